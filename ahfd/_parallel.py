@@ -1,0 +1,84 @@
+"""A shared thread pool for the independent parts of one extraction.
+
+OpenCV and numpy release the GIL in their kernels, so threads use all cores
+as OpenCV's own detectors do. The pool follows ``cv2.getNumThreads()``: with
+``cv2.setNumThreads(1)`` everything runs serially. Results do not depend on
+the number of threads (each task is a pure function of its inputs).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any, TypeVar
+
+import cv2
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+_lock = threading.Lock()
+_pool: ThreadPoolExecutor | None = None
+_worker = threading.local()
+
+
+def threads() -> int:
+    """Threads available to one extraction (OpenCV's setting, at least 1)."""
+    return max(1, cv2.getNumThreads())
+
+
+def _executor() -> ThreadPoolExecutor:
+    global _pool
+    with _lock:
+        if _pool is None or _pool._max_workers != threads():
+            _pool = ThreadPoolExecutor(
+                threads(), "ahfd", initializer=lambda: setattr(_worker, "inside", True)
+            )
+        return _pool
+
+
+def _serial() -> bool:
+    # Inside a worker, run nested work serially: a task waiting on tasks of a
+    # full pool would never finish.
+    return threads() == 1 or getattr(_worker, "inside", False)
+
+
+def submit(fn: Callable[..., R], *args: Any) -> Future[R]:
+    """Run ``fn(*args)`` in the pool (or now, when running serially)."""
+    if _serial():
+        future: Future[R] = Future()
+        future.set_result(fn(*args))
+        return future
+    return _executor().submit(fn, *args)
+
+
+def pmap(fn: Callable[[T], R], items: Iterable[T]) -> list[R]:
+    """``[fn(x) for x in items]``, spread over the pool, in order."""
+    items = list(items)
+    if len(items) < 2 or _serial():
+        return [fn(x) for x in items]
+    return list(_executor().map(fn, items))
+
+
+_scratch = threading.local()
+
+
+def scratch(name: str, shape: tuple[int, ...], dtype: Any = "float32") -> Any:
+    """A per-thread reusable buffer (uninitialised).
+
+    Hot kernels write their large temporaries here instead of allocating new
+    arrays: on virtual machines a fresh multi-megabyte array costs more in
+    page faults than the arithmetic that fills it (measured: 12 ms against
+    3 ms for one Hessian layer of an 800x640 image).
+    """
+    import numpy as np
+
+    pool = getattr(_scratch, "pool", None)
+    if pool is None:
+        pool = _scratch.pool = {}
+    size = int(np.prod(shape))
+    buf = pool.get((name, np.dtype(dtype)))
+    if buf is None or buf.size < size:
+        buf = pool[(name, np.dtype(dtype))] = np.empty(max(size, 1), dtype)
+    return buf[:size].reshape(shape)

@@ -1,0 +1,104 @@
+"""Paper 3.4, corner branch: FAST or Harris corners on an image pyramid.
+
+Corners get the scale of the pyramid level they were found on, so that they
+can be described like blobs. Their strength is the Harris response at the
+corner (FAST's own score does not rank well across images).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["Corners", "detect_corners"]
+
+_KERNEL3 = np.ones((3, 3), np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class Corners:
+    """Corners in full-resolution coordinates.
+
+    Attributes
+    ----------
+    xy : (N, 2) float32
+    scale : (N,) float32
+        SURF-equivalent scale: ``corner_scale * factor ** level``.
+    response : (N,) float32
+        Harris response at the corner on its level.
+    """
+
+    xy: np.ndarray
+    scale: np.ndarray
+    response: np.ndarray
+
+    @staticmethod
+    def empty() -> Corners:
+        return Corners(np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32))
+
+
+def _harris(level: np.ndarray) -> np.ndarray:
+    return cv2.cornerHarris(level, blockSize=3, ksize=3, k=0.04)
+
+
+def detect_corners(
+    image_u8: np.ndarray,
+    method: str = "fast",
+    levels: int = 4,
+    factor: float = 1.5,
+    base_scale: float = 2.0,
+    fast_threshold: int = 15,
+) -> Corners:
+    """Corners over ``levels`` pyramid levels.
+
+    Parameters
+    ----------
+    image_u8 : (H, W) uint8
+    method : {"fast", "harris", "none"}
+    levels : int
+    factor : float
+        Downsampling between levels.
+    base_scale : float
+        Scale given to corners of the finest level.
+    fast_threshold : int
+
+    Returns
+    -------
+    Corners
+    """
+    if method == "none":
+        return Corners.empty()
+    h, w = image_u8.shape
+    xy_parts, scale_parts, resp_parts = [], [], []
+    fast = cv2.FastFeatureDetector_create(fast_threshold, True) if method == "fast" else None
+    for k in range(levels):
+        f = factor**k
+        size = (round(w / f), round(h / f))
+        if min(size) < 16:
+            break
+        level = image_u8 if k == 0 else cv2.resize(image_u8, size, interpolation=cv2.INTER_AREA)
+        harris = _harris(level.astype(np.float32) * np.float32(1.0 / 255.0))
+        if fast is not None:
+            pts = cv2.KeyPoint_convert(fast.detect(level))
+            if len(pts) == 0:
+                continue
+            pts = np.asarray(pts, np.float32).reshape(-1, 2)
+            col = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, size[0] - 1)
+            row = np.clip(np.rint(pts[:, 1]).astype(np.int64), 0, size[1] - 1)
+            resp = harris[row, col]
+        else:
+            peak = (harris >= cv2.dilate(harris, _KERNEL3)) & (harris > 1e-6)
+            row, col = np.nonzero(peak)
+            pts = np.stack([col, row], -1).astype(np.float32)
+            resp = harris[row, col]
+        keep = resp > 0  # FAST fires on edges too; Harris rejects them
+        rx, ry = w / size[0], h / size[1]
+        xy = np.stack([(pts[keep, 0] + 0.5) * rx - 0.5, (pts[keep, 1] + 0.5) * ry - 0.5], -1)
+        xy_parts.append(xy.astype(np.float32))
+        scale_parts.append(np.full(xy.shape[0], base_scale * f, np.float32))
+        resp_parts.append(resp[keep].astype(np.float32))
+    if not xy_parts:
+        return Corners.empty()
+    return Corners(np.concatenate(xy_parts), np.concatenate(scale_parts), np.concatenate(resp_parts))

@@ -1,0 +1,322 @@
+"""Paper 3.5: orientation and the (modified) SURF descriptor, batched over keypoints.
+
+Intensities are read from a half-octave pyramid: a keypoint of scale s
+samples the level whose pixel is about s wide, on a grid of spacing s that is
+rotated by the keypoint's angle. Central differences on that patch are the
+Haar responses of SURF (span 2 s) already expressed in the keypoint's frame,
+so no per-sample rotation is needed. All patches of a level come from one
+``cv2.remap`` call and the subregion sums are two small matrix products: no
+Python loop runs over keypoints.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "MSURF",
+    "SURF64",
+    "DescriptorLayout",
+    "IntensityPyramid",
+    "binary_descriptors",
+    "orientations",
+    "surf_descriptors",
+]
+
+# remap's maps are kept below SHRT_MAX rows.
+_CHUNK = 16384
+
+
+@dataclass(frozen=True, eq=False)
+class IntensityPyramid:
+    """An image and its lazily built downsamplings by 2 ** (k / 2).
+
+    Attributes
+    ----------
+    image : (H, W) float32
+        Full-resolution level 0.
+    """
+
+    image: np.ndarray
+    _levels: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.image.shape[:2]
+
+    def build(self, levels: np.ndarray) -> None:
+        """Build the given levels now (so that threads only read)."""
+        for k in sorted(int(k) for k in levels):
+            self.level(k)
+
+    def level(self, k: int) -> np.ndarray:
+        """Level k, (round(H / 2**(k/2)), round(W / 2**(k/2))) float32."""
+        if k not in self._levels:
+            h, w = self.shape
+            f = 2.0 ** (k / 2.0)
+            size = (max(2, round(w / f)), max(2, round(h / f)))
+            # Build from the nearest finer octave: cheaper and as smooth.
+            src = self.level(k - 2) if k >= 2 else self.image
+            self._levels[k] = self.image if k == 0 else cv2.resize(src, size, interpolation=cv2.INTER_AREA)
+        return self._levels[k]
+
+
+def level_of(scale: np.ndarray) -> np.ndarray:
+    """Pyramid level whose pixel is closest to s wide (k = round(2 log2 s))."""
+    return np.clip(np.rint(2.0 * np.log2(np.maximum(scale, 1e-3))), 0, 16).astype(np.int64)
+
+
+def sample_patches(
+    pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray, angle: np.ndarray, grid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Intensity patches on a rotated square grid around each keypoint.
+
+    Parameters
+    ----------
+    pyr : IntensityPyramid
+    xy : (N, 2) float32
+    scale : (N,) float32
+    angle : (N,) float32
+        Degrees; the grid's u axis points along the angle.
+    grid : (m,) float32
+        Sample positions along each axis in units of s.
+
+    Returns
+    -------
+    patches : (m, N * m) float32
+        The patches side by side, in the order ``order``: ``patches[i, p * m + j]``
+        is the intensity at ``xy[n] + s R(angle) (grid[j], grid[i])`` for
+        ``n = order[p]``, zero outside the image. One wide image, so that
+        OpenCV filters and matrix products run on all patches at once.
+    order : (N,) int64
+        Keypoints sorted by pyramid level (each level is one contiguous run).
+    """
+    n, m = xy.shape[0], grid.size
+    out = np.zeros((m, n * m), np.float32)
+    levels = level_of(scale)
+    order = np.argsort(levels, kind="stable")
+    if n == 0:
+        return out, order
+    theta = np.radians(angle[order].astype(np.float32))
+    x, y, s = xy[order, 0], xy[order, 1], scale[order].astype(np.float32)
+    c, si = np.cos(theta) * s, np.sin(theta) * s
+    g = grid.astype(np.float32)
+    h, w = pyr.shape
+    bounds = np.concatenate([[0], np.flatnonzero(np.diff(levels[order])) + 1, [n]])
+    per_call = max(1, (_CHUNK - 1) // m)  # remap's output stays below SHRT_MAX columns
+    for lo, hi in itertools.pairwise(bounds):
+        img = pyr.level(int(levels[order[lo]]))
+        rx, ry = np.float32(img.shape[1] / w), np.float32(img.shape[0] / h)
+        for a in range(lo, hi, per_call):
+            b = min(a + per_call, hi)
+            # Level coordinates at (i, p, j) are affine in v = grid[i] and u = grid[j]:
+            # x = x0 + c u - si v, y = y0 + si u + c v (scaled to the level).
+            x0, y0 = (x[a:b] + 0.5) * rx - 0.5, (y[a:b] + 0.5) * ry - 0.5
+            px = (x0 - g[:, None] * (si[a:b] * rx))[:, :, None] + (c[a:b] * rx)[None, :, None] * g
+            py = (y0 + g[:, None] * (c[a:b] * ry))[:, :, None] + (si[a:b] * ry)[None, :, None] * g
+            out[:, a * m : b * m] = cv2.remap(
+                img,
+                px.reshape(m, -1),
+                py.reshape(m, -1),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0,
+            )
+    return out, order
+
+
+def _haar(patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sobel responses of side-by-side patches ((m, N m) -> two (m, N m) arrays).
+
+    The difference spans 2 samples (2 s, SURF's Haar side) and the [1, 2, 1]
+    weights across it stand in for the Haar box's extent. The first and last
+    row and column of each patch are not valid responses: callers give them
+    zero weight.
+    """
+    dx = cv2.Sobel(patches, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(patches, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    return dx, dy
+
+
+# Orientation (Bay et al.): responses in a disc of radius 6 s at step s, Gaussian 2.5 s,
+# the longest vector sum in a sliding window of pi / 3.
+_ORI_GRID = np.arange(-7, 8, dtype=np.float32)  # 15 samples: 13 x 13 interior responses
+_ORI_R2 = (_ORI_GRID[:, None] ** 2 + _ORI_GRID[None, :] ** 2).ravel()
+_ORI_SEL = np.nonzero(_ORI_R2 < 36)[0]  # inside the disc, so never a patch border
+_ORI_WEIGHT = np.exp(-_ORI_R2[_ORI_SEL] / (2 * 2.5**2)).astype(np.float32)
+_ORI_BINS = 36
+_ORI_WINDOW = 6  # pi / 3 of 36 bins
+
+
+def orientations(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """SURF dominant orientation: the longest sum of Haar responses in a pi/3 window.
+
+    Parameters
+    ----------
+    pyr : IntensityPyramid
+    xy : (N, 2) float32
+    scale : (N,) float32
+
+    Returns
+    -------
+    (N,) float32
+        Degrees in [0, 360), OpenCV convention (y down).
+    """
+    n = xy.shape[0]
+    if n == 0:
+        return np.zeros(0, np.float32)
+    m = _ORI_GRID.size
+    patches, order = sample_patches(pyr, xy, scale, np.zeros(n, np.float32), _ORI_GRID)
+    dx, dy = _haar(patches)
+
+    def per_keypoint(f: np.ndarray) -> np.ndarray:  # (m, n m) -> (n, disc samples)
+        return f.reshape(m, n, m).transpose(1, 0, 2).reshape(n, m * m)[:, _ORI_SEL] * _ORI_WEIGHT
+
+    gx, gy = per_keypoint(dx), per_keypoint(dy)
+    phase = cv2.phase(gx, gy, angleInDegrees=True)  # [0, 360), much faster than arctan2
+    b = np.minimum((phase * (_ORI_BINS / 360.0)).astype(np.int64), _ORI_BINS - 1)
+    flat = (np.arange(n)[:, None] * _ORI_BINS + b).ravel()
+    sx = np.bincount(flat, gx.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
+    sy = np.bincount(flat, gy.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
+    # Window sums over the circle: cumulative sums of the histogram extended by one window.
+    cx = np.cumsum(np.concatenate([np.zeros((n, 1)), sx, sx[:, :_ORI_WINDOW]], 1), 1)
+    cy = np.cumsum(np.concatenate([np.zeros((n, 1)), sy, sy[:, :_ORI_WINDOW]], 1), 1)
+    wx = cx[:, _ORI_WINDOW : _ORI_WINDOW + _ORI_BINS] - cx[:, :_ORI_BINS]
+    wy = cy[:, _ORI_WINDOW : _ORI_WINDOW + _ORI_BINS] - cy[:, :_ORI_BINS]
+    best = np.argmax(wx * wx + wy * wy, axis=1)
+    rows = np.arange(n)
+    angle = np.empty(n, np.float32)
+    angle[order] = np.mod(np.degrees(np.arctan2(wy[rows, best], wx[rows, best])), 360.0)
+    return angle
+
+
+@dataclass(frozen=True, eq=False)
+class DescriptorLayout:
+    """Sample grid and subregion weights of a SURF-family descriptor.
+
+    Attributes
+    ----------
+    grid : (m,) float32
+        Response positions along one axis, in units of s.
+    weights : (4, m) float32
+        Weight of each response in each of the 4 subregions along that axis
+        (separable: the 2-D weight is ``weights[a, i] * weights[b, j]``).
+    region_weight : (4, 4) float32
+        Weight of each subregion vector.
+    """
+
+    grid: np.ndarray
+    weights: np.ndarray
+    region_weight: np.ndarray
+
+
+def _surf64() -> DescriptorLayout:
+    # Bay et al.: 20 s window, 4x4 subregions of 5x5 samples, Gaussian 3.3 s over the window.
+    grid = (np.arange(20) - 9.5).astype(np.float32)
+    member = (np.arange(20)[None, :] // 5) == np.arange(4)[:, None]
+    gauss = np.exp(-(grid**2) / (2 * 3.3**2))
+    return DescriptorLayout(grid, (member * gauss).astype(np.float32), np.ones((4, 4), np.float32))
+
+
+def _msurf() -> DescriptorLayout:
+    # After Agrawal et al. 2008 (M-SURF) on SURF's 20 s window: subregions of
+    # 8x8 samples overlapping by half, each Gaussian-weighted (2 s) about its
+    # centre, and the 4x4 subregion vectors weighted by a Gaussian of 1.5 cells,
+    # so a sample moving across a subregion border changes the vector smoothly.
+    grid = (np.arange(20) - 9.5).astype(np.float32)
+    starts = np.array([0, 4, 8, 12])
+    idx = np.arange(20)
+    member = (idx[None, :] >= starts[:, None]) & (idx[None, :] < starts[:, None] + 8)
+    centres = (grid[starts] + grid[starts + 7]) / 2
+    gauss = np.exp(-((grid[None, :] - centres[:, None]) ** 2) / (2 * 2.0**2))
+    cell = np.arange(4) - 1.5
+    region = np.exp(-(cell[:, None] ** 2 + cell[None, :] ** 2) / (2 * 1.5**2))
+    return DescriptorLayout(grid, (member * gauss).astype(np.float32), region.astype(np.float32))
+
+
+#: The original SURF-64 layout (Bay et al. 2008).
+SURF64 = _surf64()
+#: The modified SURF layout AHFD uses: overlapping, Gaussian-weighted subregions.
+MSURF = _msurf()
+
+
+def surf_descriptors(
+    pyr: IntensityPyramid,
+    xy: np.ndarray,
+    scale: np.ndarray,
+    angle: np.ndarray,
+    layout: DescriptorLayout = MSURF,
+) -> np.ndarray:
+    """64-D SURF-family descriptors, unit length (paper eq. 4).
+
+    Parameters
+    ----------
+    pyr : IntensityPyramid
+    xy : (N, 2) float32
+    scale : (N,) float32
+    angle : (N,) float32
+        Degrees.
+    layout : DescriptorLayout
+        :data:`MSURF` (AHFD) or :data:`SURF64` (faithful SURF).
+
+    Returns
+    -------
+    (N, 64) float32
+        Per subregion (row-major 4x4): sum dx, sum dy, sum |dx|, sum |dy|,
+        with dx along the keypoint's orientation.
+    """
+    n = xy.shape[0]
+    if n == 0:
+        return np.zeros((0, 64), np.float32)
+    g = layout.grid
+    m = g.size + 2
+    grid = np.concatenate([[g[0] - 1], g, [g[-1] + 1]]).astype(np.float32)  # one sample of border
+    patches, order = sample_patches(pyr, xy, scale, angle, grid)
+    dx, dy = _haar(patches)
+    wt = np.zeros((4, m), np.float32)
+    wt[:, 1:-1] = layout.weights  # border samples get no weight
+    # desc[n, a, b] = sum_ij W[a, i] W[b, j] f[i, n, j] for f in dx, dy, |dx|, |dy|:
+    # two plain matrix products on the side-by-side layout.
+    parts = []
+    for f in (dx, dy, np.abs(dx), np.abs(dy)):
+        cols = f.reshape(m * n, m) @ wt.T  # (m n, 4) = [i, n, b]: sum over j
+        parts.append((wt @ cols.reshape(m, n * 4)).reshape(4, n, 4))  # [a, n, b]: sum over i
+    desc = np.stack(parts, -1).transpose(1, 0, 2, 3) * layout.region_weight[None, :, :, None]
+    desc = np.ascontiguousarray(desc).reshape(n, 64)[np.argsort(order)]
+    norm = np.linalg.norm(desc, axis=1, keepdims=True)
+    return np.divide(desc, norm, out=np.zeros_like(desc), where=norm > 0).astype(np.float32)
+
+
+def binary_descriptors(
+    image_u8: np.ndarray, keypoints: list[cv2.KeyPoint], bits: int = 256
+) -> tuple[np.ndarray, np.ndarray]:
+    """TEBLID binary descriptors on given keypoints (Suarez et al. 2021).
+
+    Parameters
+    ----------
+    image_u8 : (H, W) uint8
+    keypoints : list of cv2.KeyPoint
+        SURF-convention keypoints (size = 7.5 s), with orientation.
+    bits : {256, 512}
+
+    Returns
+    -------
+    kept : (K,) int64
+        Indices of the keypoints TEBLID could describe (it drops some at borders).
+    descriptors : (K, bits // 8) uint8
+    """
+    if not keypoints:
+        return np.zeros(0, np.int64), np.zeros((0, bits // 8), np.uint8)
+    size = cv2.xfeatures2d.TEBLID_SIZE_256_BITS if bits == 256 else cv2.xfeatures2d.TEBLID_SIZE_512_BITS
+    tagged = [
+        cv2.KeyPoint(k.pt[0], k.pt[1], k.size, k.angle, k.response, 0, i) for i, k in enumerate(keypoints)
+    ]
+    # 6.25 is the authors' setting for SURF-size keypoints.
+    out_kp, desc = cv2.xfeatures2d.TEBLID_create(6.25, size).compute(image_u8, tagged)
+    if desc is None or not out_kp:
+        return np.zeros(0, np.int64), np.zeros((0, bits // 8), np.uint8)
+    return np.array([k.class_id for k in out_kp], np.int64), desc

@@ -1,0 +1,113 @@
+"""Input validation and conversion at the API boundary.
+
+Everything downstream works on a C-contiguous float32 grey image in [0, 1];
+this module is the only place that knows about dtypes, channel layouts and
+masks as the user hands them in.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .errors import InvalidImageError, InvalidMaskError
+
+__all__ = ["MIN_IMAGE_SIDE", "to_gray_float", "validate_mask"]
+
+#: Smallest accepted image side in pixels: the smallest Hessian filter (9 px)
+#: plus the border it needs, and room for one descriptor window.
+MIN_IMAGE_SIDE = 16
+
+_SCALES = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
+
+
+def to_gray_float(image: object, name: str = "image") -> np.ndarray:
+    """Convert any supported image to float32 grey in [0, 1].
+
+    Parameters
+    ----------
+    image : ndarray
+        ``(H, W)``, ``(H, W, 1)``, ``(H, W, 3)`` (BGR) or ``(H, W, 4)`` (BGRA);
+        dtype uint8, uint16, float32 or float64. Float images in [0, 1] are
+        taken as they are; other finite float ranges are stretched to [0, 1].
+    name : str
+        How the image is called in error messages (a file name, ``"image1"``).
+
+    Returns
+    -------
+    gray : (H, W) float32
+        C-contiguous grey image in [0, 1].
+
+    Raises
+    ------
+    InvalidImageError
+        For non-arrays, wrong dimensionality or channel count, unsupported
+        dtypes, non-finite values and images smaller than ``MIN_IMAGE_SIDE``.
+    """
+    if not isinstance(image, np.ndarray):
+        raise InvalidImageError(
+            f"{name}: expected a numpy array, got {type(image).__name__}; "
+            "load files with cv2.imread or ahfd.io.read_image first"
+        )
+    if image.size == 0:
+        raise InvalidImageError(f"{name}: the image is empty (shape {image.shape})")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (3, 4)):
+        raise InvalidImageError(
+            f"{name}: shape {image.shape} is not an image; expected (H, W) grey, "
+            "(H, W, 3) BGR or (H, W, 4) BGRA"
+        )
+    h, w = image.shape[:2]
+    if min(h, w) < MIN_IMAGE_SIDE:
+        raise InvalidImageError(
+            f"{name}: {w}x{h} px is smaller than the smallest filter; "
+            f"images need at least {MIN_IMAGE_SIDE} px per side (upsample it first)"
+        )
+    dtype = image.dtype
+    if dtype in _SCALES:
+        gray = image.astype(np.float32) * np.float32(1.0 / _SCALES[dtype])
+    elif dtype in (np.float32, np.float64):
+        gray = image.astype(np.float32)
+        if not np.isfinite(gray).all():
+            bad = int(np.count_nonzero(~np.isfinite(gray)))
+            raise InvalidImageError(
+                f"{name}: {bad} NaN or infinite values; replace them (e.g. np.nan_to_num) "
+                "or mask them out before detection"
+            )
+        lo, hi = float(gray.min()), float(gray.max())
+        if lo < 0.0 or hi > 1.0:
+            gray = (gray - lo) * np.float32(1.0 / (hi - lo)) if hi > lo else np.zeros_like(gray)
+    else:
+        raise InvalidImageError(
+            f"{name}: dtype {dtype} is not supported; use uint8, uint16, float32 or float64 "
+            "(e.g. image.astype(np.float32))"
+        )
+    if gray.ndim == 3:
+        code = cv2.COLOR_BGR2GRAY if gray.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        gray = cv2.cvtColor(gray, code)
+    return np.ascontiguousarray(gray, dtype=np.float32)
+
+
+def validate_mask(mask: object, shape: tuple[int, int], name: str = "mask") -> np.ndarray | None:
+    """Return ``mask`` as a (H, W) bool array (True = detect here), or None.
+
+    Raises
+    ------
+    InvalidMaskError
+        When the mask is not a 2-D array of the image's size.
+    """
+    if mask is None:
+        return None
+    if not isinstance(mask, np.ndarray):
+        raise InvalidMaskError(f"{name}: expected a numpy array, got {type(mask).__name__}")
+    if mask.ndim == 3 and mask.shape[2] == 1:
+        mask = mask[:, :, 0]
+    if mask.shape != tuple(shape):
+        raise InvalidMaskError(
+            f"{name}: shape {mask.shape} does not match the image ({shape[0]}, {shape[1]}); "
+            "a mask must have the image's height and width"
+        )
+    if mask.dtype.kind not in "biuf":
+        raise InvalidMaskError(f"{name}: dtype {mask.dtype} is not a mask; use uint8 or bool")
+    return np.asarray(mask != 0)

@@ -1,0 +1,116 @@
+"""Paper 3.6: nearest-neighbour ratio matching with an adaptive threshold."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .config import MatchConfig
+from .errors import InvalidParameterError
+from .types import Features, Matches
+
+__all__ = ["adaptive_ratio", "knn2", "match", "match_descriptors"]
+
+
+def knn2(query: np.ndarray, train: np.ndarray, norm: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two nearest neighbours of every query descriptor (brute force, OpenCV kernels).
+
+    Parameters
+    ----------
+    query : (N, D) float32 or uint8
+    train : (M, D), same dtype
+    norm : int
+        ``cv2.NORM_L2`` or ``cv2.NORM_HAMMING``.
+
+    Returns
+    -------
+    dist : (N, 2) float32
+    idx : (N, 2) int32
+        Second column is -1 when ``train`` has a single row.
+    """
+    n = query.shape[0]
+    if n == 0 or train.shape[0] == 0:
+        return np.zeros((n, 2), np.float32), np.full((n, 2), -1, np.int32)
+    k = min(2, train.shape[0])
+    dtype = cv2.CV_32S if norm == cv2.NORM_HAMMING else cv2.CV_32F
+    dist, idx = cv2.batchDistance(query, train, dtype, normType=norm, K=k)
+    dist = dist.astype(np.float32)
+    if k == 1:
+        dist = np.concatenate([dist, np.full((n, 1), np.inf, np.float32)], 1)
+        idx = np.concatenate([idx, np.full((n, 1), -1, np.int32)], 1)
+    return dist, idx.astype(np.int32)
+
+
+def adaptive_ratio(ratios: np.ndarray, config: MatchConfig) -> float:
+    """tau for this pair (paper 3.7).
+
+    ``config.ratio`` when at least ``min_matches`` ratios pass it; otherwise
+    the ``min_matches``-th smallest ratio, so that the most distinctive
+    candidates still reach the estimator, capped at ``max_ratio`` beyond which
+    ratio-test matches are mostly wrong (Lowe 2004, Fig. 11).
+    """
+    tau = config.ratio
+    if not config.adaptive_ratio or ratios.size == 0:
+        return float(tau)
+    if np.count_nonzero(ratios < tau) >= config.min_matches:
+        return float(tau)
+    k = min(config.min_matches, ratios.size) - 1
+    wanted = float(np.partition(ratios, k)[k]) + 1e-6 if k >= 0 else tau
+    return float(min(max(tau, wanted), config.max_ratio))
+
+
+def match_descriptors(
+    d1: np.ndarray, d2: np.ndarray, norm: int, config: MatchConfig | None = None
+) -> Matches:
+    """Ratio-test matches from descriptors of image 1 to image 2.
+
+    Parameters
+    ----------
+    d1 : (N, D), d2 : (M, D)
+        float32 for ``NORM_L2``, uint8 for ``NORM_HAMMING``.
+    norm : int
+    config : MatchConfig, optional
+
+    Returns
+    -------
+    Matches
+    """
+    config = config or MatchConfig()
+    if d1.ndim != 2 or d2.ndim != 2 or (d1.size and d2.size and d1.shape[1] != d2.shape[1]):
+        raise InvalidParameterError(
+            f"descriptors of shapes {d1.shape} and {d2.shape} cannot be matched; "
+            "both must be (N, D) with the same D (extract both with the same descriptor option)"
+        )
+    if d1.size and d2.size and d1.dtype != d2.dtype:
+        raise InvalidParameterError(
+            f"descriptor dtypes differ ({d1.dtype} vs {d2.dtype}); use one descriptor type"
+        )
+    dist, idx = knn2(d1, d2, norm)
+    valid = idx[:, 1] >= 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dist[:, 1] > 0, dist[:, 0] / dist[:, 1], np.where(dist[:, 0] > 0, np.inf, 1.0))
+    ratio = ratio.astype(np.float32)
+    tau = adaptive_ratio(ratio[valid], config)
+    keep = valid & (ratio < tau)
+    if config.mutual and keep.any():
+        _, back = knn2(d2, d1, norm)
+        q = np.arange(d1.shape[0])
+        keep &= back[np.clip(idx[:, 0], 0, None), 0] == q
+    q = np.nonzero(keep)[0].astype(np.int32)
+    return Matches(q, idx[q, 0].astype(np.int32), dist[q, 0], ratio[q], tau, int(np.count_nonzero(valid)))
+
+
+def match(f1: Features, f2: Features, config: MatchConfig | None = None) -> Matches:
+    """Match two :class:`Features` with the norm their descriptors need.
+
+    Raises
+    ------
+    InvalidParameterError
+        When the two feature sets use different descriptors.
+    """
+    if f1.norm != f2.norm:
+        raise InvalidParameterError(
+            "the two feature sets use different norms (float vs binary descriptors); "
+            "extract both with the same descriptor option"
+        )
+    return match_descriptors(f1.descriptors, f2.descriptors, f1.norm, config)

@@ -1,0 +1,165 @@
+"""The AHFD pipeline as pure functions: preprocess -> detect -> describe."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ._parallel import pmap, threads
+from .config import AHFDConfig, DescribeConfig
+from .describe import (
+    MSURF,
+    DescriptorLayout,
+    IntensityPyramid,
+    binary_descriptors,
+    level_of,
+    orientations,
+    surf_descriptors,
+)
+from .detect import Detections, detect
+from .image import to_gray_float, validate_mask
+from .preprocess import Preprocessed, preprocess
+from .types import SIZE_PER_SCALE, Adaptive, Features
+
+__all__ = ["describe", "extract", "extract_at"]
+
+
+def _adaptive(pre: Preprocessed, det: Detections | None) -> Adaptive:
+    return Adaptive(
+        noise_sigma=pre.noise_sigma,
+        smoothing_sigma=pre.smoothing_sigma,
+        contrast=pre.contrast,
+        entropy_threshold=det.entropy_threshold if det is not None else float("nan"),
+        blocks_selected=int(det.selected.sum()) if det is not None else 0,
+        blocks_total=int(det.selected.size) if det is not None else 0,
+    )
+
+
+def _chunked(fn: Callable[..., np.ndarray], pyr: IntensityPyramid, *arrays: Any) -> np.ndarray:
+    """``fn(pyr, *arrays)`` on one slice of the keypoints per thread, concatenated."""
+    args = arrays if not isinstance(arrays[-1], DescriptorLayout) else arrays[:-1]
+    extra = arrays[len(args) :]
+    n = args[0].shape[0]
+    parts = max(1, min(threads(), n // 256))
+    bounds = np.linspace(0, n, parts + 1).astype(int)
+    chunks = [tuple(a[lo:hi] for a in args) for lo, hi in itertools.pairwise(bounds)]
+    return np.concatenate(pmap(lambda c: fn(pyr, *c, *extra), chunks))
+
+
+def describe(
+    pre: Preprocessed,
+    xy: np.ndarray,
+    scale: np.ndarray,
+    response: np.ndarray,
+    branch: np.ndarray,
+    config: DescribeConfig | None = None,
+    adaptive: Adaptive | None = None,
+) -> Features:
+    """Orientation and descriptors for keypoints on a preprocessed image (paper 3.5).
+
+    Parameters
+    ----------
+    pre : Preprocessed
+    xy : (N, 2) float32
+    scale, response : (N,) float32
+    branch : (N,) uint8
+    config : DescribeConfig, optional
+    adaptive : Adaptive, optional
+        Carried into the result.
+
+    Returns
+    -------
+    Features
+        For the binary descriptor, keypoints that TEBLID cannot describe
+        (too close to the border) are dropped.
+    """
+    config = config or DescribeConfig()
+    pyr = IntensityPyramid(pre.image)
+    pyr.build(np.unique(level_of(scale)))  # before the threads share it
+    angle = np.zeros(xy.shape[0], np.float32) if config.upright else _chunked(orientations, pyr, xy, scale)
+    if config.descriptor == "binary":
+        kps = [
+            cv2.KeyPoint(float(x), float(y), float(s * SIZE_PER_SCALE), float(a))
+            for (x, y), s, a in zip(xy.tolist(), scale.tolist(), angle.tolist(), strict=True)
+        ]
+        kept, desc = binary_descriptors(pre.image_u8, kps, config.binary_bits)
+        xy, scale, angle, response, branch = xy[kept], scale[kept], angle[kept], response[kept], branch[kept]
+        norm = cv2.NORM_HAMMING
+    else:
+        desc = _chunked(surf_descriptors, pyr, xy, scale, angle, MSURF)
+        norm = cv2.NORM_L2
+    return Features(
+        xy=np.ascontiguousarray(xy, np.float32),
+        scale=np.ascontiguousarray(scale, np.float32),
+        angle=np.ascontiguousarray(angle, np.float32),
+        response=np.ascontiguousarray(response, np.float32),
+        branch=np.ascontiguousarray(branch, np.uint8),
+        descriptors=desc,
+        norm=norm,
+        image_size=pre.image.shape[:2],
+        adaptive=adaptive,
+    )
+
+
+def extract(image: np.ndarray, config: AHFDConfig | None = None, mask: np.ndarray | None = None) -> Features:
+    """Detect and describe AHFD features (paper section 3).
+
+    Parameters
+    ----------
+    image : ndarray
+        Grey, BGR or BGRA; uint8, uint16, float32 or float64.
+    config : AHFDConfig, optional
+    mask : (H, W) array, optional
+        Non-zero where keypoints may be detected.
+
+    Returns
+    -------
+    Features
+        Strongest first; ``adaptive`` holds the automatic choices made.
+
+    Examples
+    --------
+    >>> import ahfd, numpy as np
+    >>> f = ahfd.extract(np.zeros((64, 64), np.uint8))
+    >>> len(f), f.descriptors.shape
+    (0, (0, 64))
+    """
+    config = config or AHFDConfig()
+    gray = to_gray_float(image)
+    valid_mask = validate_mask(mask, gray.shape)
+    pre = preprocess(gray, config.preprocess)
+    det = detect(pre.image, pre.image_u8, config.detect, config.entropy, valid_mask)
+    return describe(pre, det.xy, det.scale, det.response, det.branch, config.describe, _adaptive(pre, det))
+
+
+def extract_at(
+    image: np.ndarray, xy: np.ndarray, scale: np.ndarray, config: AHFDConfig | None = None
+) -> Features:
+    """Describe given keypoints with AHFD's preprocessing and descriptor.
+
+    Parameters
+    ----------
+    image : ndarray
+    xy : (N, 2) float32
+    scale : (N,) float32
+        SURF scale s (``cv2.KeyPoint.size / 7.5``).
+    config : AHFDConfig, optional
+
+    Returns
+    -------
+    Features
+        Branch is marked as blob; response is 1.
+    """
+    config = config or AHFDConfig()
+    gray = to_gray_float(image)
+    pre = preprocess(gray, config.preprocess)
+    xy = np.asarray(xy, np.float32).reshape(-1, 2)
+    scale = np.asarray(scale, np.float32).reshape(-1)
+    n = xy.shape[0]
+    return describe(
+        pre, xy, scale, np.ones(n, np.float32), np.ones(n, np.uint8), config.describe, _adaptive(pre, None)
+    )

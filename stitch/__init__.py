@@ -1,0 +1,1 @@
+"""Panorama and scan stitching on AHFD features (not built yet: see issue 4)."""

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ._parallel import scratch
+
 __all__ = [
     "MSURF",
     "SURF64",
@@ -96,7 +98,7 @@ def sample_patches(
         Keypoints sorted by pyramid level (each level is one contiguous run).
     """
     n, m = xy.shape[0], grid.size
-    out = np.zeros((m, n * m), np.float32)
+    out = scratch(f"patches{m}", (m, n * m))
     levels = level_of(scale)
     order = np.argsort(levels, kind="stable")
     if n == 0:
@@ -137,8 +139,8 @@ def _haar(patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     row and column of each patch are not valid responses: callers give them
     zero weight.
     """
-    dx = cv2.Sobel(patches, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    dy = cv2.Sobel(patches, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    dx = cv2.Sobel(patches, cv2.CV_32F, 1, 0, dst=scratch("haar.dx", patches.shape), ksize=3)
+    dy = cv2.Sobel(patches, cv2.CV_32F, 0, 1, dst=scratch("haar.dy", patches.shape), ksize=3)
     return dx, dy
 
 
@@ -172,14 +174,16 @@ def orientations(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np
     m = _ORI_GRID.size
     patches, order = sample_patches(pyr, xy, scale, np.zeros(n, np.float32), _ORI_GRID)
     dx, dy = _haar(patches)
-
-    def per_keypoint(f: np.ndarray) -> np.ndarray:  # (m, n m) -> (n, disc samples)
-        return f.reshape(m, n, m).transpose(1, 0, 2).reshape(n, m * m)[:, _ORI_SEL] * _ORI_WEIGHT
-
-    gx, gy = per_keypoint(dx), per_keypoint(dy)
+    # Disc samples of every keypoint straight from the side-by-side layout: (n, 109).
+    rows = _ORI_SEL // m
+    cols = np.arange(n)[:, None] * m + (_ORI_SEL % m)
+    gx = dx[rows, cols] * _ORI_WEIGHT
+    gy = dy[rows, cols] * _ORI_WEIGHT
     phase = cv2.phase(gx, gy, angleInDegrees=True)  # [0, 360), much faster than arctan2
-    b = np.minimum((phase * (_ORI_BINS / 360.0)).astype(np.int64), _ORI_BINS - 1)
-    flat = (np.arange(n)[:, None] * _ORI_BINS + b).ravel()
+    # Nearest bin centre (bin k covers k * 10 deg +- 5 deg); 36 wraps to 0.
+    b = cv2.convertScaleAbs(phase, alpha=_ORI_BINS / 360.0)
+    b[b == _ORI_BINS] = 0
+    flat = (np.arange(n, dtype=np.int64)[:, None] * _ORI_BINS + b).ravel()
     sx = np.bincount(flat, gx.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
     sy = np.bincount(flat, gy.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
     # Window sums over the circle: cumulative sums of the histogram extended by one window.
@@ -282,7 +286,9 @@ def surf_descriptors(
     # desc[n, a, b] = sum_ij W[a, i] W[b, j] f[i, n, j] for f in dx, dy, |dx|, |dy|:
     # two plain matrix products on the side-by-side layout.
     parts = []
-    for f in (dx, dy, np.abs(dx), np.abs(dy)):
+    # |dx| goes into the patch buffer (no longer needed) and |dy| over dy, after dy was used.
+    for f in (dx, dy, lambda: np.abs(dx, out=patches), lambda: np.abs(dy, out=dy)):
+        f = f() if callable(f) else f
         cols = f.reshape(m * n, m) @ wt.T  # (m n, 4) = [i, n, b]: sum over j
         parts.append((wt @ cols.reshape(m, n * 4)).reshape(4, n, 4))  # [a, n, b]: sum over i
     desc = np.stack(parts, -1).transpose(1, 0, 2, 3) * layout.region_weight[None, :, :, None]

@@ -101,9 +101,13 @@ class EntropyConfig:
         How many standard deviations below the mean block entropy T_H sits.
     min_entropy : float
         Floor of the adaptive T_H in bits: flat blocks are never informative.
+    keypoints_per_block : float
+        Keypoint density: the budget is ``keypoints_per_block`` times the
+        number of selected blocks, so it follows the informative area of the
+        image rather than its pixel count.
     max_keypoints : int
-        Total keypoint budget; each selected block gets a share proportional
-        to its entropy (at least one), so strong texture cannot take it all.
+        Cap of the budget. Each selected block gets a share proportional to
+        its entropy (at least one), so strong texture cannot take it all.
     block_budget_slack : float
         A block may hold up to ``slack`` times its proportional share, so the
         budget left unused by weak blocks can go to strong ones.
@@ -114,6 +118,7 @@ class EntropyConfig:
     entropy_threshold: float | None = None
     entropy_k: float = 1.5
     min_entropy: float = 0.5
+    keypoints_per_block: float = 8.0
     max_keypoints: int = 4000
     block_budget_slack: float = 3.0
 
@@ -128,6 +133,7 @@ class EntropyConfig:
         )
         _check(self.entropy_k >= 0, "entropy_k", self.entropy_k, "use >= 0")
         _check(self.min_entropy >= 0, "min_entropy", self.min_entropy, "use >= 0 bits")
+        _check(self.keypoints_per_block > 0, "keypoints_per_block", self.keypoints_per_block, "use > 0")
         _check(self.max_keypoints >= 1, "max_keypoints", self.max_keypoints, "use >= 1")
         _check(self.block_budget_slack >= 1, "block_budget_slack", self.block_budget_slack, "use >= 1")
 

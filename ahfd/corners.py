@@ -43,6 +43,31 @@ def _harris(level: np.ndarray) -> np.ndarray:
     return cv2.cornerHarris(level, blockSize=3, ksize=3, k=0.04)
 
 
+def _subpixel(response: np.ndarray, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Peak of a parabola through the response and its neighbours, per axis.
+
+    Corners from coarse pyramid levels would otherwise carry that level's
+    pixel quantisation (1.7 px at a factor of 3.4) into full resolution.
+
+    Returns
+    -------
+    dx, dy : (N,) float32
+        Offsets in [-0.5, 0.5] level pixels (0 where the fit is not a peak).
+    """
+    h, w = response.shape
+    r = np.clip(row, 1, h - 2)
+    c = np.clip(col, 1, w - 2)
+    centre = response[r, c]
+
+    def offset(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        curvature = lo - 2 * centre + hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = np.where(curvature < 0, 0.5 * (lo - hi) / curvature, 0.0)
+        return np.clip(d, -0.5, 0.5).astype(np.float32)
+
+    return offset(response[r, c - 1], response[r, c + 1]), offset(response[r - 1, c], response[r + 1, c])
+
+
 def detect_corners(
     image_u8: np.ndarray,
     method: str = "fast",
@@ -84,18 +109,18 @@ def detect_corners(
             pts = cv2.KeyPoint_convert(fast.detect(level))
             if len(pts) == 0:
                 continue
-            pts = np.asarray(pts, np.float32).reshape(-1, 2)
+            pts = np.asarray(pts, np.float32).reshape(-1, 2)  # FAST corners sit on pixel centres
             col = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, size[0] - 1)
             row = np.clip(np.rint(pts[:, 1]).astype(np.int64), 0, size[1] - 1)
             resp = harris[row, col]
         else:
             peak = (harris >= cv2.dilate(harris, _KERNEL3)) & (harris > 1e-6)
             row, col = np.nonzero(peak)
-            pts = np.stack([col, row], -1).astype(np.float32)
             resp = harris[row, col]
         keep = resp > 0  # FAST fires on edges too; Harris rejects them
+        dx, dy = _subpixel(harris, row[keep], col[keep])
         rx, ry = w / size[0], h / size[1]
-        xy = np.stack([(pts[keep, 0] + 0.5) * rx - 0.5, (pts[keep, 1] + 0.5) * ry - 0.5], -1)
+        xy = np.stack([(col[keep] + dx + 0.5) * rx - 0.5, (row[keep] + dy + 0.5) * ry - 0.5], -1)
         xy_parts.append(xy.astype(np.float32))
         scale_parts.append(np.full(xy.shape[0], base_scale * f, np.float32))
         resp_parts.append(resp[keep].astype(np.float32))

@@ -10,7 +10,14 @@ from scipy.spatial import cKDTree
 from ._parallel import submit
 from .config import DetectConfig, EntropyConfig
 from .corners import detect_corners
-from .entropy import BlockEntropy, block_budget, block_entropy, entropy_threshold, select_by_budget
+from .entropy import (
+    BlockEntropy,
+    block_budget,
+    block_entropy,
+    entropy_threshold,
+    select_by_budget,
+    total_budget,
+)
 from .hessian import Blobs, pyramid_hessian
 from .types import BLOB, CORNER
 
@@ -169,7 +176,7 @@ def detect(
         selected &= _mask_blocks(mask, entropy)
     block = entropy.block_index(xy[keep])
     budget = block_budget(entropy.entropy, selected, ec)
-    keep = keep[select_by_budget(block, strength[keep], budget, ec.max_keypoints)]
+    keep = keep[select_by_budget(block, strength[keep], budget, total_budget(selected, ec))]
     return Detections(xy[keep], scale[keep], strength[keep], branch[keep], entropy, threshold, selected)
 
 

@@ -8,7 +8,14 @@ import numpy as np
 
 from .config import EntropyConfig
 
-__all__ = ["BlockEntropy", "block_budget", "block_entropy", "entropy_threshold", "select_by_budget"]
+__all__ = [
+    "BlockEntropy",
+    "block_budget",
+    "block_entropy",
+    "entropy_threshold",
+    "select_by_budget",
+    "total_budget",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,10 +80,15 @@ def entropy_threshold(entropy: np.ndarray, config: EntropyConfig) -> float:
     return max(float(config.min_entropy), adaptive)
 
 
+def total_budget(selected: np.ndarray, config: EntropyConfig) -> int:
+    """Keypoints wanted in all: ``keypoints_per_block`` per selected block, capped."""
+    return int(min(config.max_keypoints, np.ceil(config.keypoints_per_block * np.count_nonzero(selected))))
+
+
 def block_budget(entropy: np.ndarray, selected: np.ndarray, config: EntropyConfig) -> np.ndarray:
     """Keypoints each block may keep: (By*Bx,) int64.
 
-    A selected block's share of ``max_keypoints`` is proportional to its
+    A selected block's share of :func:`total_budget` is proportional to its
     entropy, at least one, and ``block_budget_slack`` times that share at most
     so that unused budget of weak blocks can flow to strong ones.
     """
@@ -84,7 +96,7 @@ def block_budget(entropy: np.ndarray, selected: np.ndarray, config: EntropyConfi
     total = weights.sum()
     if total <= 0:
         return np.zeros(weights.shape, dtype=np.int64)
-    share = config.max_keypoints * weights / total
+    share = total_budget(selected, config) * weights / total
     budget = np.ceil(share * config.block_budget_slack).astype(np.int64)
     return np.where(weights > 0, np.maximum(budget, 1), 0)
 

@@ -36,6 +36,23 @@ METHODS = {
 }
 
 
+def register_variants(specs: list[str]) -> list[str]:
+    """Register AHFD variants given as ``label:key=value,key=value`` (for ablations); return labels."""
+    labels = []
+    for spec in specs:
+        label, _, opts = spec.partition(":")
+        kw = {}
+        for item in filter(None, opts.split(",")):
+            k, _, v = item.partition("=")
+            try:
+                kw[k] = json.loads(v)
+            except json.JSONDecodeError:
+                kw[k] = v
+        METHODS[label] = lambda kw=kw: ahfd.AHFD(**kw)
+        labels.append(label)
+    return labels
+
+
 def corner_error(h_est: np.ndarray, h_true: np.ndarray, shape: tuple[int, int]) -> float:
     """Mean distance of the image's 4 corners warped by both homographies."""
     h, w = shape
@@ -54,17 +71,21 @@ def project(xy: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def repeatability(xy1, xy2, h, shape1, shape2, px=3.0):
-    """Share of keypoints of image 1 (in the common area) with a keypoint of image 2 within px."""
-    p = project(xy1, h)
-    inside = (p[:, 0] >= 0) & (p[:, 0] < shape2[1]) & (p[:, 1] >= 0) & (p[:, 1] < shape2[0])
-    q = project(xy2, np.linalg.inv(h))
-    inside2 = (q[:, 0] >= 0) & (q[:, 0] < shape1[1]) & (q[:, 1] >= 0) & (q[:, 1] < shape1[0])
-    if not inside.any() or not inside2.any():
-        return 0.0
+    """Repeatability at ``px``: mutual nearest keypoint pairs within px (after projecting
+    image 1 into image 2), over the smaller of the two common-area counts. At most 1."""
     from scipy.spatial import cKDTree
 
-    d, _ = cKDTree(xy2[inside2]).query(p[inside], k=1)
-    return float(np.count_nonzero(d <= px) / min(inside.sum(), inside2.sum()))
+    p = project(xy1, h)
+    in1 = (p[:, 0] >= 0) & (p[:, 0] < shape2[1]) & (p[:, 1] >= 0) & (p[:, 1] < shape2[0])
+    q = project(xy2, np.linalg.inv(h))
+    in2 = (q[:, 0] >= 0) & (q[:, 0] < shape1[1]) & (q[:, 1] >= 0) & (q[:, 1] < shape1[0])
+    a, b = p[in1], xy2[in2]
+    if len(a) == 0 or len(b) == 0:
+        return 0.0
+    d12, j = cKDTree(b).query(a, k=1)
+    _, i = cKDTree(a).query(b, k=1)
+    mutual = (i[j] == np.arange(len(a))) & (d12 <= px)
+    return float(np.count_nonzero(mutual) / min(len(a), len(b)))
 
 
 def run_method(det, img1, img2):
@@ -125,19 +146,7 @@ def main(argv=None):
         sys.exit(f"manifest {args.manifest} not found; pass --manifest PATH")
     entries = json.loads(args.manifest.read_text())
     root = args.manifest.parent
-    names = args.methods.split(",")
-    for extra in args.ahfd or []:
-        # --ahfd name:key=value,key=value registers an AHFD variant (for ablations).
-        label, _, opts = extra.partition(":")
-        kw = {}
-        for item in filter(None, opts.split(",")):
-            k, _, v = item.partition("=")
-            try:
-                kw[k] = json.loads(v)
-            except json.JSONDecodeError:
-                kw[k] = v
-        METHODS[label] = lambda kw=kw: ahfd.AHFD(**kw)
-        names.append(label)
+    names = args.methods.split(",") + register_variants(args.ahfd or [])
     unknown = [n for n in names if n not in METHODS]
     if unknown:
         sys.exit(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")

@@ -8,12 +8,14 @@ the number of threads (each task is a pure function of its inputs).
 
 from __future__ import annotations
 
+import contextlib
 import threading
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
 import cv2
+from threadpoolctl import ThreadpoolController
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -82,3 +84,20 @@ def scratch(name: str, shape: tuple[int, ...], dtype: Any = "float32") -> Any:
     if buf is None or buf.size < size:
         buf = pool[(name, np.dtype(dtype))] = np.empty(max(size, 1), dtype)
     return buf[:size].reshape(shape)
+
+
+_blas = ThreadpoolController()
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Keep numpy's BLAS on one thread while AHFD runs.
+
+    AHFD's matrix products are small and skinny ((88000 x 22) @ (22 x 4));
+    OpenBLAS spreads them over its threads, which then spin and steal the
+    cores from the next operations: measured here, a median of 18 ms for a
+    product that takes 0.4 ms on one thread. AHFD parallelises over keypoint
+    chunks itself. The limit is process-wide while it lasts (threadpoolctl).
+    """
+    with _blas.limit(limits=1, user_api="blas"):
+        yield

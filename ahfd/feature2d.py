@@ -13,6 +13,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ._parallel import single_threaded_blas
 from .config import AHFDConfig, with_options
 from .describe import SURF64, IntensityPyramid, orientations, surf_descriptors
 from .errors import InvalidParameterError
@@ -154,8 +155,9 @@ class SURF(_Feature2DBase):
         self, gray: np.ndarray, xy: np.ndarray, scale: np.ndarray, response: np.ndarray
     ) -> Features:
         pyr = IntensityPyramid(gray)
-        angle = np.zeros(xy.shape[0], np.float32) if self.upright else orientations(pyr, xy, scale)
-        desc = surf_descriptors(pyr, xy, scale, angle, SURF64)
+        with single_threaded_blas():
+            angle = np.zeros(xy.shape[0], np.float32) if self.upright else orientations(pyr, xy, scale)
+            desc = surf_descriptors(pyr, xy, scale, angle, SURF64)
         return Features(
             xy.astype(np.float32),
             scale.astype(np.float32),

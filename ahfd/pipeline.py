@@ -9,7 +9,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ._parallel import pmap, threads
+from ._parallel import pmap, single_threaded_blas, threads
 from .config import AHFDConfig, DescribeConfig
 from .describe import (
     MSURF,
@@ -131,9 +131,12 @@ def extract(image: np.ndarray, config: AHFDConfig | None = None, mask: np.ndarra
     config = config or AHFDConfig()
     gray = to_gray_float(image)
     valid_mask = validate_mask(mask, gray.shape)
-    pre = preprocess(gray, config.preprocess)
-    det = detect(pre.image, pre.image_u8, config.detect, config.entropy, valid_mask)
-    return describe(pre, det.xy, det.scale, det.response, det.branch, config.describe, _adaptive(pre, det))
+    with single_threaded_blas():
+        pre = preprocess(gray, config.preprocess)
+        det = detect(pre.image, pre.image_u8, config.detect, config.entropy, valid_mask)
+        return describe(
+            pre, det.xy, det.scale, det.response, det.branch, config.describe, _adaptive(pre, det)
+        )
 
 
 def extract_at(
@@ -160,6 +163,13 @@ def extract_at(
     xy = np.asarray(xy, np.float32).reshape(-1, 2)
     scale = np.asarray(scale, np.float32).reshape(-1)
     n = xy.shape[0]
-    return describe(
-        pre, xy, scale, np.ones(n, np.float32), np.ones(n, np.uint8), config.describe, _adaptive(pre, None)
-    )
+    with single_threaded_blas():
+        return describe(
+            pre,
+            xy,
+            scale,
+            np.ones(n, np.float32),
+            np.ones(n, np.uint8),
+            config.describe,
+            _adaptive(pre, None),
+        )

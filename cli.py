@@ -1,0 +1,977 @@
+"""``ahfd``: the command line of the AHFD image-stitching and registration project.
+
+Commands (``ahfd COMMAND --help`` for each)::
+
+    ahfd demo                                   # the main job on the embedded samples
+    ahfd detect IMAGE -o keypoints.json --draw keypoints.png
+    ahfd match IMAGE1 IMAGE2 -o match.json --draw matches.png
+
+Every AHFD flag takes its default and its choices from :mod:`ahfd.config` and its
+help from the config's docstring, so each default has one home. Inputs are never
+modified; outputs are written atomically and never overwritten without ``--force``.
+
+Exit codes: 0 success, 1 the job ran but found no (correct) homography, 2 bad
+input, option or output path (one-line message on stderr, no traceback).
+
+Later commands (``stitch``, ``register``, ``bench``) are added with :func:`command`
+like the ones below, and a ``--rerun`` viewer flag as one more :class:`OptionGroup`.
+"""
+
+import dataclasses
+import functools
+import inspect
+import io
+import json
+import math
+import os
+import re
+import struct
+import tempfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import cv2
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn
+
+import ahfd
+from ahfd.config import (
+    CONTRAST_METHODS,
+    CORNER_METHODS,
+    DESCRIPTORS,
+    AHFDConfig,
+    DescribeConfig,
+    DetectConfig,
+    EntropyConfig,
+    MatchConfig,
+    PreprocessConfig,
+)
+from ahfd.errors import AHFDError, InvalidImageError, InvalidParameterError
+from ahfd.image import to_gray_float
+from ahfd.types import BLOB, CORNER, Features, Matches
+
+__all__ = ["HomographyConfig", "app", "main", "read_image"]
+
+#: The embedded samples, made by ``samples/make_samples.py``.
+SAMPLES = Path(__file__).resolve().parent / "samples"
+#: Where ``ahfd demo`` writes its drawing unless ``--out`` is given (regenerated each run).
+DEMO_OUT = Path("out/demo_matches.png")
+#: A homography is correct when its mean corner error is at most this (the benchmark's criterion).
+CORRECT_PX = 3.0
+#: Longest side of a match drawing, and most inlier lines drawn (the most distinctive).
+DRAWING_MAX_SIDE = 800
+DRAWN_MATCHES = 100
+#: BGR colours of the drawings.
+BRANCH_COLORS = {CORNER: (0, 140, 255), BLOB: (255, 200, 0)}
+MATCH_COLOR = (60, 220, 60)
+
+#: Robust estimators of ``cv2.findHomography``, by flag value.
+ESTIMATORS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC}
+
+
+class OutputError(AHFDError):
+    """An output path cannot be written (exists, is an input, a folder, or I/O failed)."""
+
+
+@dataclass(frozen=True)
+class HomographyConfig:
+    """Robust homography estimation with ``cv2.findHomography``.
+
+    Attributes
+    ----------
+    estimator : {"magsac", "ransac"}
+        Robust estimator: USAC MAGSAC++ or classic RANSAC.
+    reproj_threshold : float
+        Inlier threshold on the reprojection error, in pixels.
+    max_iters : int
+        Iteration cap of the estimator.
+    confidence : float
+        Confidence at which the estimator may stop early.
+    min_inliers : int
+        A fit is verified when it has more than ``min_inliers + inlier_share * matches``
+        inliers (Brown and Lowe 2007, as in OpenCV's stitcher).
+    inlier_share : float
+        Share of the matches that must be inliers, on top of ``min_inliers``.
+    """
+
+    estimator: str = "magsac"
+    reproj_threshold: float = 3.0
+    max_iters: int = 10000
+    confidence: float = 0.999
+    min_inliers: int = 8
+    inlier_share: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            raise InvalidParameterError(
+                f"estimator={self.estimator!r} is invalid: choose one of {', '.join(ESTIMATORS)}"
+            )
+        if not self.reproj_threshold > 0:
+            raise InvalidParameterError(
+                f"reproj_threshold={self.reproj_threshold!r} is invalid: use > 0 px (3 is typical)"
+            )
+        if self.max_iters < 1 or not 0 < self.confidence < 1:
+            raise InvalidParameterError("max_iters must be >= 1 and confidence in (0, 1)")
+        if self.min_inliers < 0 or not 0 <= self.inlier_share <= 1:
+            raise InvalidParameterError(
+                f"min_inliers={self.min_inliers!r}, inlier_share={self.inlier_share!r}: use >= 0 and 0..1"
+            )
+
+    def verified(self, inliers: int, matches: int) -> bool:
+        """Whether ``inliers`` of ``matches`` make a trustworthy homography."""
+        return inliers > self.min_inliers + self.inlier_share * matches
+
+
+# --------------------------------------------------------------------------------------
+# Option groups: typer flags generated from the frozen config dataclasses.
+# --------------------------------------------------------------------------------------
+
+
+def attribute_help(*config_types: type) -> dict[str, str]:
+    """Each attribute's description from the numpydoc "Attributes" sections of classes.
+
+    Parameters
+    ----------
+    *config_types : type
+        Classes whose docstring has an ``Attributes`` section.
+
+    Returns
+    -------
+    dict
+        ``{attribute: one-line description}``, RST literals unquoted.
+    """
+    helps: dict[str, str] = {}
+    for cls in config_types:
+        section = (inspect.getdoc(cls) or "").partition("Attributes\n----------\n")[2]
+        section = re.split(r"\n\S[^\n]*\n-{3,}\n", section)[0]  # up to the next section
+        names: list[str] = []
+        for line in section.splitlines():
+            if line and not line[0].isspace():
+                names = [n.strip() for n in line.partition(" :")[0].split(",")]
+                helps.update(dict.fromkeys(names, ""))
+            elif line.strip():
+                for n in names:
+                    helps[n] = f"{helps[n]} {line.strip()}".strip()
+    return {k: _first_clause(v) for k, v in helps.items()}
+
+
+def _first_clause(text: str) -> str:
+    """``text`` up to its first ``;`` or sentence end, without RST markup, as a sentence."""
+    text = re.sub(r":\w+:`([^`]*)`", r"\1", text).replace("``", "")
+    depth = 0
+    for i, ch in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth == 0 and ch in ";." and text[i + 1 : i + 2] in (" ", ""):
+            text = text[:i]
+            break
+    return f"{text}." if text else ""
+
+
+@dataclass(frozen=True)
+class OptionGroup:
+    """Flags for some fields of a config, shown in one help panel.
+
+    Attributes
+    ----------
+    keyword : str
+        Keyword argument through which a command receives the built config.
+    panel : str
+        Help panel title.
+    types : Mapping[str, Any]
+        ``{field: annotation}`` of the fields offered as ``--field-name`` flags.
+    defaults : Mapping[str, Any]
+        ``{field: default}``, taken from the config dataclass.
+    build : callable
+        ``build(**{field: value}) -> config``.
+    helps : Mapping[str, str]
+        ``{field: help text}``.
+    """
+
+    keyword: str
+    panel: str
+    types: Mapping[str, Any]
+    defaults: Mapping[str, Any]
+    build: Callable[..., Any]
+    helps: Mapping[str, str]
+
+    def parameters(self) -> list[inspect.Parameter]:
+        """The flags as keyword-only parameters typer understands."""
+        return [
+            inspect.Parameter(
+                name,
+                inspect.Parameter.KEYWORD_ONLY,
+                default=self.defaults[name],
+                annotation=Annotated[tp, typer.Option(help=self.help(name), rich_help_panel=self.panel)],
+            )
+            for name, tp in self.types.items()
+        ]
+
+    def help(self, name: str) -> str:
+        """Help of one flag; a field whose default is None is chosen adaptively."""
+        adaptive = " Adaptive when omitted." if self.defaults[name] is None else ""
+        return self.helps.get(name, "") + adaptive
+
+
+AHFD_OPTIONS = OptionGroup(
+    keyword="config",
+    panel="AHFD detector",
+    types={
+        "max_keypoints": int,
+        "corners": Literal[CORNER_METHODS],
+        "blobs": bool,
+        "descriptor": Literal[DESCRIPTORS],
+        "upright": bool,
+        "contrast": Literal[CONTRAST_METHODS],
+        "sigma": float | None,
+        "entropy_threshold": float | None,
+        "block_size": int,
+        "fast_threshold": int,
+        "hessian_threshold": float,
+        "octaves": int,
+    },
+    defaults=AHFDConfig().options(),
+    build=AHFDConfig.from_options,
+    helps=attribute_help(PreprocessConfig, EntropyConfig, DetectConfig, DescribeConfig),
+)
+MATCH_OPTIONS = OptionGroup(
+    keyword="match_config",
+    panel="Matching",
+    types={"ratio": float, "adaptive_ratio": bool, "min_matches": int, "max_ratio": float, "mutual": bool},
+    defaults=dataclasses.asdict(MatchConfig()),
+    build=MatchConfig,
+    helps=attribute_help(MatchConfig),
+)
+HOMOGRAPHY_OPTIONS = OptionGroup(
+    keyword="homography",
+    panel="Homography",
+    types={"estimator": Literal[tuple(ESTIMATORS)], "reproj_threshold": float, "min_inliers": int},
+    defaults=dataclasses.asdict(HomographyConfig()),
+    build=HomographyConfig,
+    helps=attribute_help(HomographyConfig),
+)
+
+
+# --------------------------------------------------------------------------------------
+# The app and the command decorator.
+# --------------------------------------------------------------------------------------
+
+app = typer.Typer(
+    name="ahfd",
+    help="Image stitching and registration on AHFD, the Adaptive Hybrid Feature Detector.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+)
+
+
+def fail(message: str, code: int = 2) -> typer.Exit:
+    """Print ``ahfd: error: message`` on stderr and return the exit to raise."""
+    typer.echo(f"ahfd: error: {message}", err=True)
+    return typer.Exit(code)
+
+
+def command(*groups: OptionGroup) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """Register a function as a command of :data:`app`, with the flags of ``groups``.
+
+    The function declares ``*, <group.keyword>: <config type>`` for each group and
+    receives the config built from the flags. Every :class:`ahfd.AHFDError` becomes
+    a one-line message and exit code 2.
+
+    Parameters
+    ----------
+    *groups : OptionGroup
+
+    Returns
+    -------
+    callable
+        The decorator.
+    """
+
+    def decorate(fn: Callable[..., None]) -> Callable[..., None]:
+        signature = inspect.signature(fn)
+        keywords = {g.keyword for g in groups}
+        params = [p for p in signature.parameters.values() if p.name not in keywords]
+        params += [p for g in groups for p in g.parameters()]
+
+        @functools.wraps(fn)
+        def run(**kwargs: Any) -> None:
+            try:
+                for g in groups:
+                    kwargs[g.keyword] = g.build(**{name: kwargs.pop(name) for name in g.types})
+                fn(**kwargs)
+            except AHFDError as exc:
+                raise fail(str(exc)) from None
+
+        run.__signature__ = signature.replace(parameters=params)  # type: ignore[attr-defined]
+        run.__annotations__ = {p.name: p.annotation for p in params}
+        app.command()(run)
+        return run
+
+    return decorate
+
+
+def show_version(value: bool) -> None:
+    """``--version``: print the version and exit."""
+    if value:
+        typer.echo(f"ahfd {ahfd.__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=show_version, is_eager=True, help="Show the version and exit."),
+    ] = False,
+) -> None:
+    """Image stitching and registration on AHFD, the Adaptive Hybrid Feature Detector."""
+
+
+# --------------------------------------------------------------------------------------
+# Reading images.
+# --------------------------------------------------------------------------------------
+
+#: EXIF orientation (1..8) -> the transform OpenCV applies in ``cv::ApplyExifOrientation``.
+_ORIENT: dict[int, Callable[[np.ndarray], np.ndarray]] = {
+    1: lambda a: a,
+    2: lambda a: a[:, ::-1],
+    3: lambda a: a[::-1, ::-1],
+    4: lambda a: a[::-1],
+    5: lambda a: a.swapaxes(0, 1),
+    6: lambda a: a.swapaxes(0, 1)[:, ::-1],
+    7: lambda a: a.swapaxes(0, 1)[::-1, ::-1],
+    8: lambda a: a.swapaxes(0, 1)[::-1],
+}
+
+
+def exif_orientation(exif: bytes) -> int:
+    """The orientation tag (0x0112) of a TIFF-structured EXIF block, 1 when absent or invalid.
+
+    Parameters
+    ----------
+    exif : bytes
+        EXIF as ``cv2.imdecodeWithMetadata`` returns it (starting ``II*`` or ``MM*``).
+
+    Returns
+    -------
+    int
+        1..8.
+    """
+    order = {b"II": "<", b"MM": ">"}.get(exif[:2])
+    if order is None or len(exif) < 8:
+        return 1
+    (ifd,) = struct.unpack_from(order + "I", exif, 4)
+    if ifd + 2 > len(exif):
+        return 1
+    (entries,) = struct.unpack_from(order + "H", exif, ifd)
+    for k in range(entries):
+        at = ifd + 2 + 12 * k
+        if at + 12 > len(exif):
+            break
+        tag, kind = struct.unpack_from(order + "HH", exif, at)
+        if tag == 0x0112 and kind == 3:  # SHORT
+            (value,) = struct.unpack_from(order + "H", exif, at + 8)
+            return value if value in _ORIENT else 1
+    return 1
+
+
+def read_image(path: Path) -> np.ndarray:
+    """Read an image file with all its channels and depth, upright as OpenCV shows it.
+
+    Decodes with ``cv2.IMREAD_UNCHANGED`` (8/16-bit or float, grey/BGR/BGRA kept) and
+    then applies the EXIF orientation exactly as ``cv2.imread`` does for its other modes.
+
+    Parameters
+    ----------
+    path : Path
+
+    Returns
+    -------
+    ndarray
+        ``(H, W)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, C-contiguous.
+
+    Raises
+    ------
+    InvalidImageError
+        Naming the file, for a missing, empty, unreadable or undecodable file.
+    """
+    if not path.exists():
+        raise InvalidImageError(f"{path}: no such file; check the path")
+    if path.is_dir():
+        raise InvalidImageError(f"{path}: is a folder; give an image file")
+    try:
+        buf = np.fromfile(path, np.uint8)
+    except OSError as exc:
+        raise InvalidImageError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
+    if buf.size == 0:
+        raise InvalidImageError(f"{path}: the file is empty (0 bytes); re-export or re-download it")
+    image, kinds, blobs = cv2.imdecodeWithMetadata(buf, cv2.IMREAD_UNCHANGED)
+    if image is None or image.size == 0:
+        raise InvalidImageError(
+            f"{path}: not an image OpenCV can decode (corrupt or unsupported); convert it to PNG or JPEG"
+        )
+    exif = [
+        bytes(b) for k, b in zip(np.ravel(kinds).tolist(), blobs, strict=True) if k == cv2.IMAGE_METADATA_EXIF
+    ]
+    orientation = exif_orientation(exif[0]) if exif else 1
+    return np.ascontiguousarray(_ORIENT[orientation](image))
+
+
+def display_bgr(image: np.ndarray) -> np.ndarray:
+    """An 8-bit BGR grey version of any supported image, as background of drawings."""
+    gray = np.rint(to_gray_float(image) * 255.0).astype(np.uint8)
+    return cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+
+
+def load_homography(path: Path, key: str = "H_1to2") -> np.ndarray:
+    """The 3x3 homography stored under ``key`` in a JSON file."""
+    try:
+        h = np.array(json.loads(path.read_text(encoding="utf-8"))[key], np.float64)
+    except (OSError, ValueError, KeyError) as exc:
+        raise InvalidParameterError(
+            f"{path}: no readable {key!r} homography ({exc}); regenerate with python samples/make_samples.py"
+        ) from None
+    if h.shape != (3, 3):
+        raise InvalidParameterError(f"{path}: {key!r} has shape {h.shape}, expected 3x3")
+    return h
+
+
+# --------------------------------------------------------------------------------------
+# Writing outputs: checked before any work, written atomically.
+# --------------------------------------------------------------------------------------
+
+#: Output kinds: JSON (any name), NumPy ``.npy``, and images (any suffix OpenCV can encode).
+_JSON, _NPY, _IMAGE = "json", "npy", "image"
+#: A JSON list of numbers only, as ``json.dumps(indent=...)`` spreads it over lines.
+_NUMBER_LIST = re.compile(r"\[\s+(-?[0-9][-+.0-9eE]*(?:,\s+-?[0-9][-+.0-9eE]*)*)\s+\]")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name the same file (also through links)."""
+    return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
+
+
+def check_outputs(outputs: Sequence[tuple[Path | None, str]], inputs: Sequence[Path], force: bool) -> None:
+    """Refuse unusable output paths before any work is done.
+
+    Parameters
+    ----------
+    outputs : sequence of (path or None, kind)
+        Requested outputs (None = not requested); kind is ``"json"``, ``"npy"`` or ``"image"``.
+    inputs : sequence of Path
+        Files the command reads; never overwritten, even with ``force``.
+    force : bool
+        Whether existing files may be replaced.
+
+    Raises
+    ------
+    OutputError
+        Naming the path: an input, a folder, an existing file without ``force``, a
+        path given twice, or a suffix the kind cannot be written as.
+    """
+    given = [(path, kind) for path, kind in outputs if path is not None]
+    for n, (path, kind) in enumerate(given):
+        if any(_same_file(path, other) for other, _ in given[:n]):
+            raise OutputError(f"{path}: given for two outputs; give each output its own file")
+        if any(_same_file(path, i) for i in inputs):
+            raise OutputError(f"{path}: is an input of this command; write the output elsewhere")
+        if path.is_dir():
+            raise OutputError(f"{path}: is a folder; give a file name")
+        if path.exists() and not force:
+            raise OutputError(f"{path}: already exists; pass --force to overwrite it or choose another path")
+        if kind == _IMAGE and not cv2.haveImageWriter(str(path)):
+            raise OutputError(
+                f"{path}: OpenCV cannot write {path.suffix or 'files without a suffix'}; use .png"
+            )
+        if kind == _NPY and path.suffix != ".npy":
+            raise OutputError(f"{path}: descriptors are saved as NumPy arrays; use a .npy file name")
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, then rename it into place.
+
+    Readers never see a partial file, and a failure leaves no temporary file behind.
+
+    Raises
+    ------
+    OutputError
+        When the folder cannot be created or the file cannot be written.
+    """
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
+        os.replace(tmp, path)
+    except OSError as exc:
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with tuples as lists, NumPy scalars as Python numbers and NaN as None."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(path: Path, payload: Mapping[str, Any]) -> None:
+    """Write ``payload`` atomically as indented JSON, each list of numbers on one line."""
+    text = json.dumps(jsonable(payload), indent=1, allow_nan=False)
+    text = _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text)
+    write_atomic(path, (text + "\n").encode("utf-8"))
+
+
+def write_npy(path: Path, array: np.ndarray) -> None:
+    """Write ``array`` atomically in NumPy's ``.npy`` format."""
+    buf = io.BytesIO()
+    np.save(buf, array, allow_pickle=False)
+    write_atomic(path, buf.getvalue())
+
+
+def write_image(path: Path, image: np.ndarray) -> None:
+    """Encode ``image`` by the suffix of ``path`` and write it atomically."""
+    ok, encoded = cv2.imencode(path.suffix, image)
+    if not ok:
+        raise OutputError(f"{path}: OpenCV could not encode the drawing as {path.suffix}")
+    write_atomic(path, encoded.tobytes())
+
+
+# --------------------------------------------------------------------------------------
+# Progress on a terminal, silence elsewhere.
+# --------------------------------------------------------------------------------------
+
+
+@contextmanager
+def steps(total: int) -> Iterator[Callable[[str], None]]:
+    """A transient spinner and step counter on stderr, shown only on a terminal.
+
+    Yields ``step(description)``, which marks the previous step done and names the next.
+    """
+    console = Console(stderr=True)
+    with Progress(
+        SpinnerColumn(),
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        console=console,
+        transient=True,
+        disable=not console.is_terminal,
+    ) as progress:
+        task = progress.add_task("", total=total)
+        started = False
+
+        def step(description: str) -> None:
+            nonlocal started
+            progress.update(task, description=description, advance=1 if started else 0)
+            started = True
+
+        yield step
+
+
+# --------------------------------------------------------------------------------------
+# The work: estimation, JSON payloads, summaries and drawings.
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A robust homography fit to matches.
+
+    Attributes
+    ----------
+    H : (3, 3) float64 or None
+        ``x2 ~ H x1`` with ``H[2, 2] == 1``; None when no model was found.
+    inliers : (M,) bool
+        Inlier flag per match.
+    verified : bool
+        Whether enough matches are inliers (:meth:`HomographyConfig.verified`).
+    """
+
+    H: np.ndarray | None
+    inliers: np.ndarray
+    verified: bool = False
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """Everything known about one matched image pair.
+
+    Attributes
+    ----------
+    paths : (Path, Path)
+    images : (ndarray, ndarray)
+        As read by :func:`read_image`.
+    features : (Features, Features)
+    matches : Matches
+    fit : Estimate
+    """
+
+    paths: tuple[Path, Path]
+    images: tuple[np.ndarray, np.ndarray]
+    features: tuple[Features, Features]
+    matches: Matches
+    fit: Estimate
+
+
+def estimate_homography(f1: Features, f2: Features, matches: Matches, config: HomographyConfig) -> Estimate:
+    """Fit ``x2 ~ H x1`` to matched keypoints with ``cv2.findHomography``.
+
+    Parameters
+    ----------
+    f1, f2 : Features
+    matches : Matches
+    config : HomographyConfig
+
+    Returns
+    -------
+    Estimate
+    """
+    none = Estimate(None, np.zeros(len(matches), bool))
+    if len(matches) < 4:
+        return none
+    p1, p2 = matches.points(f1, f2)
+    h, mask = cv2.findHomography(
+        p1,
+        p2,
+        ESTIMATORS[config.estimator],
+        config.reproj_threshold,
+        maxIters=config.max_iters,
+        confidence=config.confidence,
+    )
+    if h is None or abs(h[2, 2]) < 1e-12:
+        return none
+    inliers = mask.ravel().astype(bool)
+    return Estimate(h / h[2, 2], inliers, config.verified(int(inliers.sum()), len(matches)))
+
+
+def corner_error(h_est: np.ndarray, h_true: np.ndarray, size: tuple[int, int]) -> float:
+    """Mean distance in pixels between the image's 4 corners mapped by two homographies.
+
+    Parameters
+    ----------
+    h_est, h_true : (3, 3)
+    size : (height, width)
+    """
+    h, w = size
+    c = np.float64([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]]).reshape(-1, 1, 2)
+    d = cv2.perspectiveTransform(c, h_est) - cv2.perspectiveTransform(c, h_true)
+    return float(np.linalg.norm(d, axis=2).mean())
+
+
+def f32(values: np.ndarray) -> list[Any]:
+    """A float32 array as nested lists of the shortest decimals that round-trip in float32."""
+    a = np.asarray(values, np.float32)
+    return np.vectorize(float, otypes=[float])(a.astype(str)).tolist()
+
+
+def features_payload(
+    image: Path, f: Features, config: AHFDConfig, descriptors: Path | None
+) -> dict[str, Any]:
+    """The JSON document of ``ahfd detect``."""
+    return {
+        "image": str(image),
+        "width": f.image_size[1],
+        "height": f.image_size[0],
+        "count": len(f),
+        "counts": f.counts(),
+        "adaptive": dataclasses.asdict(f.adaptive) if f.adaptive else None,
+        "config": config.options(),
+        "descriptor": {
+            "kind": config.describe.descriptor,
+            "shape": list(f.descriptors.shape),
+            "dtype": str(f.descriptors.dtype),
+            "file": str(descriptors) if descriptors else None,
+        },
+        "branches": {"corner": CORNER, "blob": BLOB},
+        "keypoints": {
+            "xy": f32(f.xy),
+            "scale": f32(f.scale),
+            "angle": f32(f.angle),
+            "response": f32(f.response),
+            "branch": f.branch.tolist(),
+        },
+    }
+
+
+def features_brief(f: Features) -> dict[str, Any]:
+    """Counts and adaptive choices of one image, for the ``ahfd match`` JSON."""
+    return {
+        "count": len(f),
+        "counts": f.counts(),
+        "adaptive": dataclasses.asdict(f.adaptive) if f.adaptive else None,
+    }
+
+
+def match_payload(
+    pair: PairResult, config: AHFDConfig, match_config: MatchConfig, homography: HomographyConfig
+) -> dict[str, Any]:
+    """The JSON document of ``ahfd match``."""
+    fit = pair.fit
+    return {
+        "image1": str(pair.paths[0]),
+        "image2": str(pair.paths[1]),
+        "features": {"image1": features_brief(pair.features[0]), "image2": features_brief(pair.features[1])},
+        "matches": len(pair.matches),
+        "candidates": pair.matches.candidates,
+        "tau": pair.matches.tau,
+        "inliers": int(fit.inliers.sum()),
+        "verified": fit.verified,
+        "H": fit.H.tolist() if fit.H is not None else None,
+        "convention": "x2 ~ H @ [x1, y1, 1]; (x, y) pixels, OpenCV",
+        "config": config.options(),
+        "match_config": dataclasses.asdict(match_config),
+        "homography": dataclasses.asdict(homography),
+    }
+
+
+def features_summary(name: str, f: Features) -> list[str]:
+    """Human lines on one image's keypoints and adaptive choices."""
+    c = f.counts()
+    lines = [
+        f"{name}: {f.image_size[1]}x{f.image_size[0]} px, {len(f)} keypoints "
+        f"({c['corner']} corners, {c['blob']} blobs)"
+    ]
+    a = f.adaptive
+    if a is not None:
+        lines.append(
+            f"  noise sigma {a.noise_sigma:.4f}, smoothing sigma {a.smoothing_sigma:.2f} px, "
+            f"contrast {a.contrast}, T_H {a.entropy_threshold:.2f} bits, "
+            f"blocks {a.blocks_selected}/{a.blocks_total}"
+        )
+    return lines
+
+
+def pair_summary(pair: PairResult, homography: HomographyConfig) -> list[str]:
+    """Human lines on both images, the matching and the estimation."""
+    matches, fit = pair.matches, pair.fit
+    lines = [
+        line
+        for path, f in zip(pair.paths, pair.features, strict=True)
+        for line in features_summary(path.name, f)
+    ]
+    lines.append(f"matches: {len(matches)} of {matches.candidates} (ratio test, tau {matches.tau:.3f})")
+    method = f"{homography.estimator} {homography.reproj_threshold:g} px"
+    if fit.H is None:
+        lines.append(f"homography: none found ({method})")
+    else:
+        inliers = int(fit.inliers.sum())
+        wanted = homography.min_inliers + homography.inlier_share * len(matches)
+        verdict = "" if fit.verified else f"; unverified: needs more than {wanted:.0f} inliers"
+        lines.append(f"homography: {inliers} inliers ({inliers / len(matches):.0%}), {method}{verdict}")
+    return lines
+
+
+def draw_keypoints(image: np.ndarray, f: Features) -> np.ndarray:
+    """Keypoints over the grey image: circles of radius 3.75 s with orientation, coloured by branch."""
+    canvas = display_bgr(image)
+    keypoints = f.keypoints()
+    for branch, color in BRANCH_COLORS.items():
+        mine = [k for k in keypoints if k.class_id == branch]
+        cv2.drawKeypoints(
+            canvas,
+            mine,
+            canvas,
+            color,
+            cv2.DrawMatchesFlags_DRAW_OVER_OUTIMG | cv2.DrawMatchesFlags_DRAW_RICH_KEYPOINTS,
+        )
+    c = f.counts()
+    for row, (branch, label) in enumerate(((CORNER, f"corners {c['corner']}"), (BLOB, f"blobs {c['blob']}"))):
+        org = (8, 20 + 20 * row)
+        cv2.putText(canvas, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(canvas, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.55, BRANCH_COLORS[branch], 1, cv2.LINE_AA)
+    return canvas
+
+
+def draw_matches(pair: PairResult) -> np.ndarray:
+    """Side-by-side drawing of the most distinctive inliers (all matches when no H), downscaled."""
+    images, features, matches, fit = pair.images, pair.features, pair.matches, pair.fit
+    chosen = np.nonzero(fit.inliers)[0] if fit.H is not None else np.arange(len(matches))
+    chosen = chosen[np.argsort(matches.ratio[chosen], kind="stable")][:DRAWN_MATCHES]
+    dmatches = [
+        cv2.DMatch(int(matches.query[i]), int(matches.train[i]), float(matches.distance[i])) for i in chosen
+    ]
+    canvas = cv2.drawMatches(
+        display_bgr(images[0]),
+        features[0].keypoints(),
+        display_bgr(images[1]),
+        features[1].keypoints(),
+        dmatches,
+        None,
+        matchColor=MATCH_COLOR,
+        singlePointColor=MATCH_COLOR,
+        flags=cv2.DrawMatchesFlags_NOT_DRAW_SINGLE_POINTS,
+    )
+    scale = DRAWING_MAX_SIDE / max(canvas.shape[:2])
+    if scale < 1:
+        canvas = cv2.resize(canvas, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return canvas
+
+
+def shown(path: Path) -> Path:
+    """``path`` relative to the working folder when it lies inside it, for messages."""
+    try:
+        return path.relative_to(Path.cwd())
+    except ValueError:
+        return path
+
+
+def echo(lines: Sequence[str]) -> None:
+    """Print summary lines on stdout."""
+    typer.echo("\n".join(lines))
+
+
+# --------------------------------------------------------------------------------------
+# Commands.
+# --------------------------------------------------------------------------------------
+
+ImageArg = Annotated[Path, typer.Argument(help="Input image (PNG, JPEG, TIFF, ...); never modified.")]
+DrawOpt = Annotated[Path | None, typer.Option("--draw", help="Write a drawing (PNG) here.")]
+ForceOpt = Annotated[bool, typer.Option("--force", "-f", help="Overwrite existing output files.")]
+
+
+@command(AHFD_OPTIONS)
+def detect(
+    image: ImageArg,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Write the keypoints as JSON here.")] = None,
+    draw: DrawOpt = None,
+    descriptors: Annotated[
+        Path | None, typer.Option("--descriptors", help="Save the (N, D) descriptors as .npy here.")
+    ] = None,
+    force: ForceOpt = False,
+    *,
+    config: AHFDConfig,
+) -> None:
+    """Detect and describe AHFD keypoints of IMAGE; summarise, and write JSON, .npy and a drawing."""
+    check_outputs([(out, _JSON), (descriptors, _NPY), (draw, _IMAGE)], [image], force)
+    with steps(3) as step:
+        step(f"reading {image.name}")
+        pixels = read_image(image)
+        step(f"detecting in {image.name}")
+        features = ahfd.extract(pixels, config)
+        step("writing outputs")
+        if descriptors:
+            write_npy(descriptors, features.descriptors)
+        if out:
+            write_json(out, features_payload(image, features, config, descriptors))
+        if draw:
+            write_image(draw, draw_keypoints(pixels, features))
+    echo([*features_summary(image.name, features), *(f"wrote {p}" for p in (out, descriptors, draw) if p)])
+
+
+@command(AHFD_OPTIONS, MATCH_OPTIONS, HOMOGRAPHY_OPTIONS)
+def match(
+    image1: ImageArg,
+    image2: ImageArg,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Write matches, tau, inliers and H as JSON here.")
+    ] = None,
+    draw: DrawOpt = None,
+    force: ForceOpt = False,
+    *,
+    config: AHFDConfig,
+    match_config: MatchConfig,
+    homography: HomographyConfig,
+) -> None:
+    """Match IMAGE1 to IMAGE2 and fit a homography x2 ~ H x1; exit 1 when none is verified."""
+    check_outputs([(out, _JSON), (draw, _IMAGE)], [image1, image2], force)
+    pair = run_pair((image1, image2), config, match_config, homography)
+    if out:
+        write_json(out, match_payload(pair, config, match_config, homography))
+    if draw:
+        write_image(draw, draw_matches(pair))
+    echo([*pair_summary(pair, homography), *(f"wrote {p}" for p in (out, draw) if p)])
+    if not pair.fit.verified:
+        raise fail(
+            "no verified homography; do the images overlap? Try --ratio 0.8 or more --max-keypoints", 1
+        )
+
+
+@command(AHFD_OPTIONS, MATCH_OPTIONS, HOMOGRAPHY_OPTIONS)
+def demo(
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help=f"Write the match drawing here [default: {DEMO_OUT}, rewritten]."),
+    ] = None,
+    force: ForceOpt = False,
+    *,
+    config: AHFDConfig,
+    match_config: MatchConfig,
+    homography: HomographyConfig,
+) -> None:
+    """Run AHFD on the embedded sample pair and check the homography against the truth.
+
+    Detects and matches samples/pair/image1.png and image2.png, fits a homography and
+    reports its mean corner error against samples/pair/H_1to2.json; exit 1 when the
+    error exceeds 3 px. The default drawing is rewritten on every run.
+    """
+    folder = SAMPLES / "pair"
+    paths = (folder / "image1.png", folder / "image2.png")
+    if out is None:
+        out, force = DEMO_OUT, True
+    check_outputs([(out, _IMAGE)], paths, force)
+    truth = load_homography(folder / "H_1to2.json")
+    pair = run_pair(paths, config, match_config, homography)
+    write_image(out, draw_matches(pair))
+    fit = pair.fit
+    error = corner_error(fit.H, truth, pair.features[0].image_size) if fit.H is not None else math.inf
+    echo(
+        [
+            f"AHFD demo on {shown(folder)} (image2 = image1 under a known homography)",
+            *pair_summary(pair, homography),
+            f"corner error: {error:.2f} px against {shown(folder / 'H_1to2.json')} "
+            f"(correct <= {CORRECT_PX:g} px)",
+            f"wrote {out}",
+        ]
+    )
+    if not error <= CORRECT_PX:
+        raise fail(f"the demo homography is off by {error:.2f} px (> {CORRECT_PX:g} px)", 1)
+
+
+def run_pair(
+    paths: tuple[Path, Path], config: AHFDConfig, match_config: MatchConfig, homography: HomographyConfig
+) -> PairResult:
+    """Read, detect, match and fit one image pair, with progress on a terminal."""
+    with steps(5) as step:
+        step(f"reading {paths[0].name}, {paths[1].name}")
+        images = (read_image(paths[0]), read_image(paths[1]))
+        step(f"detecting in {paths[0].name}")
+        f1 = ahfd.extract(images[0], config)
+        step(f"detecting in {paths[1].name}")
+        f2 = ahfd.extract(images[1], config)
+        step("matching")
+        matches = ahfd.match(f1, f2, match_config)
+        step(f"fitting a homography ({homography.estimator})")
+        fit = estimate_homography(f1, f2, matches, homography)
+    return PairResult(paths, images, (f1, f2), matches, fit)
+
+
+# Later: `stitch` (issue 4), `register` (issue 5) and `bench` are added here with
+# @command(...), and a `--rerun` flag (log to the rerun viewer) as an OptionGroup.
+
+
+def main() -> None:
+    """Entry point of the ``ahfd`` console script."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -14,6 +14,8 @@ import difflib
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .errors import InvalidParameterError
 
 __all__ = [
@@ -39,6 +41,37 @@ DESCRIPTORS = ("surf", "binary")
 def _check(ok: bool, name: str, value: Any, expect: str) -> None:
     if not ok:
         raise InvalidParameterError(f"{name}={value!r} is invalid: {expect}")
+
+
+def _check_types(config: Any) -> None:
+    """Reject values whose type does not fit the field (before any comparison)."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        if kind == "bool":
+            ok = isinstance(value, bool)
+        elif kind == "int":
+            ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+        elif kind.startswith("float"):
+            ok = (value is None and "None" in kind) or (
+                isinstance(value, (int, float, np.integer, np.floating))
+                and not isinstance(value, bool)
+                and bool(np.isfinite(value))
+            )
+        elif kind == "str":
+            ok = isinstance(value, str)
+        elif kind.startswith("tuple[float, float]"):
+            ok = (
+                isinstance(value, tuple)
+                and len(value) == 2
+                and all(isinstance(v, (int, float, np.integer, np.floating)) for v in value)
+            )
+        else:
+            ok = True
+        if not ok:
+            raise InvalidParameterError(
+                f"{f.name}={value!r} is invalid: expected {kind}, got {type(value).__name__}"
+            )
 
 
 def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
@@ -75,6 +108,7 @@ class PreprocessConfig:
     clahe_tiles: int = 8
 
     def __post_init__(self) -> None:
+        _check_types(self)
         _check(self.sigma is None or self.sigma >= 0, "sigma", self.sigma, "use None or >= 0")
         _check(self.sigma_per_noise >= 0, "sigma_per_noise", self.sigma_per_noise, "use >= 0")
         lo, hi = self.sigma_range
@@ -123,6 +157,7 @@ class EntropyConfig:
     block_budget_slack: float = 3.0
 
     def __post_init__(self) -> None:
+        _check_types(self)
         _check(self.block_size >= 8, "block_size", self.block_size, "use >= 8 px")
         _check(2 <= self.entropy_bins <= 256, "entropy_bins", self.entropy_bins, "use 2..256")
         _check(
@@ -184,6 +219,7 @@ class DetectConfig:
     dedupe_scale_ratio: float = 1.6
 
     def __post_init__(self) -> None:
+        _check_types(self)
         _check_choice("corners", self.corners, CORNER_METHODS)
         _check(1 <= self.octaves <= 8, "octaves", self.octaves, "use 1..8")
         _check(self.hessian_threshold >= 0, "hessian_threshold", self.hessian_threshold, "use >= 0")
@@ -222,6 +258,7 @@ class DescribeConfig:
     binary_bits: int = 256
 
     def __post_init__(self) -> None:
+        _check_types(self)
         _check_choice("descriptor", self.descriptor, DESCRIPTORS)
         _check(self.binary_bits in (256, 512), "binary_bits", self.binary_bits, "use 256 or 512")
 
@@ -253,6 +290,7 @@ class MatchConfig:
     mutual: bool = False
 
     def __post_init__(self) -> None:
+        _check_types(self)
         _check(0 < self.ratio <= 1, "ratio", self.ratio, "use 0 < ratio <= 1 (0.75 is typical)")
         _check(self.min_matches >= 0, "min_matches", self.min_matches, "use >= 0")
         _check(self.ratio <= self.max_ratio <= 1, "max_ratio", self.max_ratio, "use ratio <= max_ratio <= 1")

@@ -195,6 +195,7 @@ def orientations(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np
     rows = np.arange(n)
     angle = np.empty(n, np.float32)
     angle[order] = np.mod(np.degrees(np.arctan2(wy[rows, best], wx[rows, best])), 360.0)
+    angle[angle >= 360.0] = 0.0  # float32 rounding of 359.99999...
     return angle
 
 

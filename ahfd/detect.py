@@ -85,14 +85,16 @@ def dedupe(
     n = xy.shape[0]
     if n < 2 or radius <= 0:
         return np.arange(n, dtype=np.int64)
-    # Candidate pairs by octave band b (scales in [2**b, 2**(b+1))): a pair of
-    # similar scales lies in one band or in b and b + 1, and its smaller scale,
-    # which sets the radius, is then below 2**(b+1). Pairs inside band b + 1
-    # are found when that band's turn comes.
+    # Candidate pairs by octave band b (scales in [2**b, 2**(b+1))): a pair whose
+    # scales differ by less than scale_ratio spans at most `reach` bands above
+    # its smaller scale's band b, and that smaller scale, which sets the radius,
+    # is below 2**(b+1). Pairs whose smaller scale is in a higher band are found
+    # when that band's turn comes.
     band = np.floor(np.log2(np.maximum(scale, 1e-6))).astype(np.int64)
+    reach = max(1, int(np.ceil(np.log2(scale_ratio))))  # bands a similar pair can span
     pairs = []
     for b in np.unique(band):
-        members = np.nonzero((band == b) | (band == b + 1))[0]
+        members = np.nonzero((band >= b) & (band <= b + reach))[0]
         if members.size < 2:
             continue
         found = cKDTree(xy[members]).query_pairs(radius * 2.0 ** (b + 1), output_type="ndarray")

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from .config import EntropyConfig
@@ -42,6 +44,22 @@ class BlockEntropy:
         return row * bx + col
 
 
+_LEVELS = {
+    b: ((np.arange(256) * b) >> 8).astype(np.uint8) for b in (2, 4, 8, 16, 32, 64, 128, 256) if b < 256
+}
+
+
+@functools.lru_cache(maxsize=8)
+def _bin_offsets(h: int, w: int, block_size: int, bins: int) -> np.ndarray:
+    """(H * W,) int64: index of each pixel's block times ``bins`` (cached per image shape)."""
+    bx = -(-w // block_size)
+    rows = np.arange(h) // block_size
+    cols = np.arange(w) // block_size
+    offsets = ((rows[:, None] * bx + cols[None, :]) * bins).ravel()
+    offsets.setflags(write=False)
+    return offsets
+
+
 def block_entropy(image_u8: np.ndarray, block_size: int, bins: int = 32) -> BlockEntropy:
     """Entropy ``H = -sum p_i log2 p_i`` of every ``block_size`` block (paper eq. 2).
 
@@ -54,11 +72,10 @@ def block_entropy(image_u8: np.ndarray, block_size: int, bins: int = 32) -> Bloc
     """
     h, w = image_u8.shape
     by, bx = -(-h // block_size), -(-w // block_size)
-    rows = np.arange(h) // block_size
-    cols = np.arange(w) // block_size
-    block = (rows[:, None] * bx + cols[None, :]).ravel()
-    level = (image_u8.ravel().astype(np.int64) * bins) >> 8
-    counts = np.bincount(block * bins + level, minlength=by * bx * bins).reshape(by * bx, bins)
+    # Levels as integers 0..bins-1 (256 / bins grey levels each), offset by the block's first bin.
+    level = cv2.LUT(image_u8, _LEVELS[bins]) if bins in _LEVELS else (image_u8.astype(np.int64) * bins) >> 8
+    index = _bin_offsets(h, w, block_size, bins) + level.ravel()
+    counts = np.bincount(index, minlength=by * bx * bins).reshape(by * bx, bins)
     p = counts / counts.sum(axis=1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
         terms = np.where(p > 0, -p * np.log2(p), 0.0)

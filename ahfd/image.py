@@ -68,16 +68,19 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
     if dtype in _SCALES:
         gray = image.astype(np.float32) * np.float32(1.0 / _SCALES[dtype])
     elif dtype in (np.float32, np.float64):
-        gray = image.astype(np.float32)
-        if not np.isfinite(gray).all():
-            bad = int(np.count_nonzero(~np.isfinite(gray)))
+        finite = np.isfinite(image)
+        if not finite.all():
+            bad = int(np.count_nonzero(~finite))
             raise InvalidImageError(
                 f"{name}: {bad} NaN or infinite values; replace them (e.g. np.nan_to_num) "
                 "or mask them out before detection"
             )
-        lo, hi = float(gray.min()), float(gray.max())
+        lo, hi = float(image.min()), float(image.max())
         if lo < 0.0 or hi > 1.0:
-            gray = (gray - lo) * np.float32(1.0 / (hi - lo)) if hi > lo else np.zeros_like(gray)
+            # Stretch in the input's precision: float64 values may exceed float32's range.
+            gray = ((image - lo) / (hi - lo) if hi > lo else np.zeros_like(image)).astype(np.float32)
+        else:
+            gray = image.astype(np.float32)
     else:
         raise InvalidImageError(
             f"{name}: dtype {dtype} is not supported; use uint8, uint16, float32 or float64 "

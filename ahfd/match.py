@@ -81,10 +81,19 @@ def match_descriptors(
             f"descriptors of shapes {d1.shape} and {d2.shape} cannot be matched; "
             "both must be (N, D) with the same D (extract both with the same descriptor option)"
         )
-    if d1.size and d2.size and d1.dtype != d2.dtype:
+    if norm == cv2.NORM_HAMMING:
+        if d1.dtype != np.uint8 or d2.dtype != np.uint8:
+            raise InvalidParameterError(
+                f"Hamming matching needs uint8 descriptors, got {d1.dtype} and {d2.dtype}; "
+                "use norm=cv2.NORM_L2 for float descriptors"
+            )
+    elif d1.dtype.kind != "f" or d2.dtype.kind != "f":
         raise InvalidParameterError(
-            f"descriptor dtypes differ ({d1.dtype} vs {d2.dtype}); use one descriptor type"
+            f"L2 matching needs float descriptors, got {d1.dtype} and {d2.dtype}; "
+            "use norm=cv2.NORM_HAMMING for binary descriptors"
         )
+    else:
+        d1, d2 = np.ascontiguousarray(d1, np.float32), np.ascontiguousarray(d2, np.float32)
     dist, idx = knn2(d1, d2, norm)
     valid = idx[:, 1] >= 0
     with np.errstate(divide="ignore", invalid="ignore"):

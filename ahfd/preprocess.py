@@ -16,6 +16,9 @@ __all__ = ["Preprocessed", "enhance_contrast", "estimate_noise", "preprocess", "
 _IMMERKAER = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
 
 
+_MIN_SIGMA = 0.05
+
+
 @dataclass(frozen=True, eq=False)
 class Preprocessed:
     """Output of :func:`preprocess`.
@@ -95,7 +98,9 @@ def preprocess(gray: np.ndarray, config: PreprocessConfig | None = None) -> Prep
     config = config or PreprocessConfig()
     noise = estimate_noise(gray)
     sigma = smoothing_sigma(noise, config)
-    smoothed = cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT) if sigma > 0.05 else gray
+    if sigma < _MIN_SIGMA:  # a kernel this narrow would not change the image
+        sigma = 0.0
+    smoothed = cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT) if sigma else gray
     image_u8 = enhance_contrast(cv2.convertScaleAbs(smoothed, alpha=255.0), config)
     # Downstream stages see the enhanced image (or the smoothed one when contrast is off).
     image = smoothed if config.contrast == "none" else image_u8.astype(np.float32) * np.float32(1.0 / 255.0)

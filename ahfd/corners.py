@@ -104,7 +104,8 @@ def detect_corners(
         if min(size) < 16:
             break
         level = image_u8 if k == 0 else cv2.resize(image_u8, size, interpolation=cv2.INTER_AREA)
-        harris = _harris(level.astype(np.float32) * np.float32(1.0 / 255.0))
+        # On 8-bit input OpenCV scales the derivatives by 1/255: the same response as on [0, 1].
+        harris = _harris(level)
         if fast is not None:
             pts = cv2.KeyPoint_convert(fast.detect(level))
             if len(pts) == 0:

@@ -175,15 +175,20 @@ def orientations(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np
     patches, order = sample_patches(pyr, xy, scale, np.zeros(n, np.float32), _ORI_GRID)
     dx, dy = _haar(patches)
     # Disc samples of every keypoint straight from the side-by-side layout: (n, 109).
-    rows = _ORI_SEL // m
-    cols = np.arange(n)[:, None] * m + (_ORI_SEL % m)
-    gx = dx[rows, cols] * _ORI_WEIGHT
-    gy = dy[rows, cols] * _ORI_WEIGHT
-    phase = cv2.phase(gx, gy, angleInDegrees=True)  # [0, 360), much faster than arctan2
+    k = _ORI_SEL.size
+    flat_pos = scratch("ori.pos", (n, k), np.int64)
+    # Sample (i, j) of keypoint p sits at i * (n m) + p m + j in the flattened layout.
+    offsets = (_ORI_SEL // m) * (n * m) + (_ORI_SEL % m)
+    np.add((np.arange(n, dtype=np.int64) * m)[:, None], offsets, out=flat_pos)
+    gx = np.take(dx.reshape(-1), flat_pos, out=scratch("ori.gx", (n, k)))
+    gy = np.take(dy.reshape(-1), flat_pos, out=scratch("ori.gy", (n, k)))
+    gx *= _ORI_WEIGHT
+    gy *= _ORI_WEIGHT
+    phase = cv2.phase(gx, gy, scratch("ori.phase", (n, k)), angleInDegrees=True)  # [0, 360)
     # Nearest bin centre (bin k covers k * 10 deg +- 5 deg); 36 wraps to 0.
-    b = cv2.convertScaleAbs(phase, alpha=_ORI_BINS / 360.0)
+    b = cv2.convertScaleAbs(phase, scratch("ori.bin", (n, k), np.uint8), alpha=_ORI_BINS / 360.0)
     b[b == _ORI_BINS] = 0
-    flat = (np.arange(n, dtype=np.int64)[:, None] * _ORI_BINS + b).ravel()
+    flat = np.add((np.arange(n, dtype=np.int64) * _ORI_BINS)[:, None], b, out=flat_pos).ravel()
     sx = np.bincount(flat, gx.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
     sy = np.bincount(flat, gy.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
     # Window sums over the circle: cumulative sums of the histogram extended by one window.

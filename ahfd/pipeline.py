@@ -22,6 +22,7 @@ from .describe import (
 )
 from .detect import Detections, detect
 from .image import to_gray_float, validate_mask
+from .observe import NULL_OBSERVER, Observer, log_detections, log_features, log_preprocessed
 from .preprocess import Preprocessed, preprocess
 from .types import SIZE_PER_SCALE, Adaptive, Features
 
@@ -105,7 +106,13 @@ def describe(
     )
 
 
-def extract(image: np.ndarray, config: AHFDConfig | None = None, mask: np.ndarray | None = None) -> Features:
+def extract(
+    image: np.ndarray,
+    config: AHFDConfig | None = None,
+    mask: np.ndarray | None = None,
+    *,
+    observer: Observer = NULL_OBSERVER,
+) -> Features:
     """Detect and describe AHFD features (paper section 3).
 
     Parameters
@@ -115,6 +122,8 @@ def extract(image: np.ndarray, config: AHFDConfig | None = None, mask: np.ndarra
     config : AHFDConfig, optional
     mask : (H, W) array, optional
         Non-zero where keypoints may be detected.
+    observer : Observer, optional
+        Shown each stage's result (:mod:`ahfd.observe`); the default shows nothing.
 
     Returns
     -------
@@ -133,10 +142,14 @@ def extract(image: np.ndarray, config: AHFDConfig | None = None, mask: np.ndarra
     valid_mask = validate_mask(mask, gray.shape)
     with single_threaded_blas():
         pre = preprocess(gray, config.preprocess)
+        log_preprocessed(observer, gray, pre)
         det = detect(pre.image, pre.image_u8, config.detect, config.entropy, valid_mask)
-        return describe(
+        log_detections(observer, det, gray.shape)
+        features = describe(
             pre, det.xy, det.scale, det.response, det.branch, config.describe, _adaptive(pre, det)
         )
+    log_features(observer, features)
+    return features
 
 
 def extract_at(

@@ -1,0 +1,558 @@
+"""The rerun viewer as an :class:`ahfd.observe.Observer`.
+
+``make_observer("spawn" | "save:PATH.rrd" | "connect:URL" | "off")`` opens a
+:class:`RerunObserver` (or returns :data:`ahfd.observe.NULL_OBSERVER` for
+``"off"`` and for a viewer that cannot be reached). rerun is imported only when
+an observer is opened, so importing this module costs nothing.
+
+Sinks:
+
+- ``spawn``: start a rerun viewer (the ``rerun`` executable of this Python
+  environment, else the one on PATH) and stream to it. Without a display, or
+  without the executable, a warning is given and nothing is logged.
+- ``save:PATH.rrd``: write a recording, atomically: it is streamed into a
+  temporary file beside PATH and renamed into place by :meth:`RerunObserver.close`
+  (discarded when the work failed). Open it with ``rerun PATH.rrd``.
+- ``connect:URL``: stream to a running viewer or server, e.g.
+  ``connect:rerun+http://127.0.0.1:9876/proxy`` (``connect:HOST:PORT`` and plain
+  ``connect`` = that default also work). An unreachable URL gives a warning and
+  nothing is logged.
+
+Every recording carries a default blueprint (:func:`default_blueprint`).
+Entity paths are documented in ``docs/rerun.md``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import socket
+import sys
+import tempfile
+import uuid
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType, TracebackType
+from typing import Any, Literal
+from urllib.parse import urlsplit
+
+import numpy as np
+
+from .errors import InvalidParameterError
+from .observe import NULL_OBSERVER, Observer
+
+__all__ = [
+    "APPLICATION_ID",
+    "RerunObserver",
+    "RerunSink",
+    "RerunUnavailableWarning",
+    "default_blueprint",
+    "make_observer",
+    "open_observer",
+    "parse_rerun_spec",
+    "recording_contents",
+]
+
+#: Application id of every recording (the viewer groups recordings and blueprints by it).
+APPLICATION_ID = "ahfd"
+#: Where ``connect`` streams by default, and the port ``spawn`` starts the viewer on.
+DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+SPAWN_PORT = 9876
+#: How long to wait for a viewer's TCP port before giving up, in seconds.
+PROBE_TIMEOUT = 1.0
+#: Longest wait for the last data to reach a viewer when closing, in seconds.
+FLUSH_TIMEOUT = 5.0
+#: The accepted forms, for error messages.
+SPEC_FORMS = "off, spawn, save:PATH.rrd or connect:URL (e.g. connect:rerun+http://127.0.0.1:9876/proxy)"
+_SCHEMES = {"rerun": 443, "rerun+http": 80, "rerun+https": 443}
+
+
+class RerunUnavailableWarning(UserWarning):
+    """The viewer cannot be reached or started; the work goes on without logging."""
+
+
+@dataclass(frozen=True)
+class RerunSink:
+    """Where a :class:`RerunObserver` sends its data, as parsed from a spec.
+
+    Attributes
+    ----------
+    kind : {"spawn", "save", "connect"}
+    target : str
+        The ``.rrd`` path for ``save``, the gRPC URL for ``connect``, ``""`` for ``spawn``.
+    """
+
+    kind: Literal["spawn", "save", "connect"]
+    target: str = ""
+
+    @property
+    def path(self) -> Path | None:
+        """The recording file of a ``save`` sink, else None."""
+        return Path(self.target) if self.kind == "save" else None
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.target}" if self.target else self.kind
+
+
+def parse_rerun_spec(spec: str | None) -> RerunSink | None:
+    """Parse ``off``, ``spawn``, ``save:PATH.rrd`` or ``connect[:URL]``.
+
+    Parameters
+    ----------
+    spec : str or None
+        None, ``""`` and ``"off"`` mean no logging.
+
+    Returns
+    -------
+    RerunSink or None
+
+    Raises
+    ------
+    InvalidParameterError
+        Naming the accepted forms, for anything else.
+    """
+    text = (spec or "").strip()
+    kind, sep, target = text.partition(":")
+    kind = kind.lower()
+    if kind in ("", "off", "none") and not sep:
+        return None
+    if kind == "spawn" and not target:
+        return RerunSink("spawn")
+    if kind == "save":
+        path = Path(target).expanduser()
+        if not target or path.suffix != ".rrd":
+            raise InvalidParameterError(
+                f"rerun={spec!r} is invalid: save needs a .rrd file name, e.g. save:out/run.rrd"
+            )
+        return RerunSink("save", str(path))
+    if kind == "connect":
+        return RerunSink("connect", _grpc_url(spec or "", target))
+    raise InvalidParameterError(f"rerun={spec!r} is invalid: use {SPEC_FORMS}")
+
+
+def _grpc_url(spec: str, target: str) -> str:
+    """The full gRPC URL of ``connect:target``."""
+    if not target:
+        return DEFAULT_URL
+    if "://" not in target:
+        target = f"rerun+http://{target}"
+    parts = urlsplit(target)
+    try:
+        port = parts.port
+    except ValueError:
+        port = -1
+    if parts.scheme not in _SCHEMES or not parts.hostname or port == -1:
+        raise InvalidParameterError(
+            f"rerun={spec!r} is invalid: connect needs a viewer URL rerun+http://HOST:PORT/proxy "
+            f"(also rerun:// or rerun+https://), or HOST:PORT"
+        )
+    return f"{parts.scheme}://{parts.netloc}{parts.path.rstrip('/') or '/proxy'}"
+
+
+def _endpoint(url: str) -> tuple[str, int]:
+    parts = urlsplit(url)
+    return parts.hostname or "127.0.0.1", parts.port or _SCHEMES.get(parts.scheme, 80)
+
+
+def _reachable(host: str, port: int, timeout: float = PROBE_TIMEOUT) -> str | None:
+    """None when a TCP connection to ``host:port`` opens, else the reason it does not."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return None
+    except OSError as exc:
+        return exc.strerror or str(exc) or type(exc).__name__
+
+
+def viewer_executable() -> str | None:
+    """The ``rerun`` viewer of this Python environment, else the one on PATH, else None."""
+    name = "rerun.exe" if sys.platform == "win32" else "rerun"
+    beside = Path(sys.executable).parent / name
+    return str(beside) if beside.is_file() and os.access(beside, os.X_OK) else shutil.which("rerun")
+
+
+def has_display() -> bool:
+    """Whether a viewer window can open (on Linux: an X11 or Wayland display is set)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
+
+
+def _import_rerun() -> ModuleType:
+    import rerun
+
+    return rerun
+
+
+# --------------------------------------------------------------------------------------
+# The default layout.
+# --------------------------------------------------------------------------------------
+
+
+def default_blueprint(images: Sequence[str] = ("image1", "image2"), pairs: Sequence[str] = ("pair",)) -> Any:
+    """The default viewer layout: matched pairs on top, each image's detection below.
+
+    Each image ``detect/<image>`` gets tabs *keypoints* (preprocessed image and both
+    branches), *entropy* (heat image and selected blocks over the preprocessed
+    image), *input* and *preprocessed*; each pair ``match/<pair>`` one view of the
+    side-by-side images with the match lines and the warped outline. A side
+    column holds the adaptive choices and matching summaries as text, and a plot
+    of the scalars.
+
+    Parameters
+    ----------
+    images : sequence of str
+        Names under ``detect/``.
+    pairs : sequence of str
+        Names under ``match/``.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
+    import rerun.blueprint as rrb
+
+    def detection(name: str) -> Any:
+        origin = f"detect/{name}"
+        return rrb.Tabs(
+            rrb.Spatial2DView(
+                name=f"{name}: keypoints",
+                origin=origin,
+                contents=["$origin/preprocessed", "$origin/keypoints/**"],
+            ),
+            rrb.Spatial2DView(
+                name=f"{name}: entropy",
+                origin=origin,
+                contents=["$origin/preprocessed", "$origin/entropy/**"],
+            ),
+            rrb.Spatial2DView(name=f"{name}: input", origin=origin, contents=["$origin/input"]),
+            rrb.Spatial2DView(name=f"{name}: preprocessed", origin=origin, contents=["$origin/preprocessed"]),
+            name=name,
+        )
+
+    texts = [
+        *(rrb.TextDocumentView(name=f"{p}: matching", origin=f"match/{p}/summary") for p in pairs),
+        *(rrb.TextDocumentView(name=f"{n}: adaptive", origin=f"detect/{n}/adaptive") for n in images),
+    ]
+    plot = rrb.TimeSeriesView(
+        name="scalars",
+        origin="/",
+        contents=[
+            *(f"detect/{n}/adaptive/**" for n in images),
+            *(f"match/{p}/summary/**" for p in pairs),
+        ],
+        interaction=rrb.PlotInteraction(points_display="Always"),
+    )
+    side = rrb.Vertical(rrb.Tabs(*texts, name="text"), plot, row_shares=[2, 1])
+    rows = []
+    if pairs:
+        rows.append(rrb.Horizontal(*(rrb.Spatial2DView(name=p, origin=f"match/{p}") for p in pairs)))
+    if images:
+        rows.append(rrb.Horizontal(*(detection(n) for n in images)))
+    main = rrb.Vertical(*rows, row_shares=[1] * len(rows)) if len(rows) > 1 else rows[0]
+    return rrb.Blueprint(rrb.Horizontal(main, side, column_shares=[3, 1]), collapse_panels=False)
+
+
+# --------------------------------------------------------------------------------------
+# The observer.
+# --------------------------------------------------------------------------------------
+
+
+class RerunObserver(Observer):
+    """An :class:`~ahfd.observe.Observer` that logs to a rerun recording stream.
+
+    Geometry is shifted by +0.5 px from OpenCV's convention (pixel centres at
+    integers) to rerun's (pixel centres at half-integers), so that points land on
+    the pixels they name.
+
+    Parameters
+    ----------
+    recording : rerun.RecordingStream
+        Already connected to its sink.
+    rr : module
+        The ``rerun`` module.
+    path, temporary : Path, optional
+        For a ``save`` sink: the final recording file and the temporary file it
+        is streamed into; :meth:`close` renames one to the other.
+    warn : callable, optional
+        Receives a message when the last data cannot be delivered.
+    """
+
+    enabled = True
+
+    def __init__(
+        self,
+        recording: Any,
+        rr: ModuleType,
+        path: Path | None = None,
+        temporary: Path | None = None,
+        warn: Callable[[str], None] | None = None,
+    ) -> None:
+        self._rec = recording
+        self._rr = rr
+        self._path = path
+        self._temporary = temporary
+        self._warn = warn or _warn
+        self._closed = False
+
+    @property
+    def recording(self) -> Any:
+        """The ``rerun.RecordingStream`` (for logging what the verbs do not cover)."""
+        return self._rec
+
+    def step(self, timeline: str, value: int) -> None:
+        self._rec.set_time(timeline, sequence=int(value))
+
+    def image(
+        self, path: str, image: np.ndarray, *, opacity: float | None = None, draw_order: float | None = None
+    ) -> None:
+        model = "L" if image.ndim == 2 else {1: "L", 3: "BGR", 4: "BGRA"}[image.shape[2]]
+        rr = self._rr
+        self._rec.log(path, rr.Image(image, color_model=model, opacity=opacity, draw_order=draw_order))
+
+    def points(
+        self,
+        path: str,
+        xy: np.ndarray,
+        *,
+        radii: np.ndarray | float | None = None,
+        colors: Any = None,
+        class_ids: np.ndarray | None = None,
+    ) -> None:
+        positions = np.asarray(xy, np.float32).reshape(-1, 2) + np.float32(0.5)
+        self._rec.log(path, self._rr.Points2D(positions, radii=radii, colors=colors, class_ids=class_ids))
+
+    def lines(
+        self,
+        path: str,
+        strips: np.ndarray | Sequence[np.ndarray],
+        *,
+        colors: Any = None,
+        radii: float | None = None,
+    ) -> None:
+        if isinstance(strips, np.ndarray):
+            shifted: Any = strips.astype(np.float32) + np.float32(0.5)
+        else:
+            shifted = [np.asarray(s, np.float32) + np.float32(0.5) for s in strips]
+        self._rec.log(path, self._rr.LineStrips2D(shifted, colors=colors, radii=radii))
+
+    def boxes(
+        self,
+        path: str,
+        mins: np.ndarray,
+        sizes: np.ndarray,
+        *,
+        colors: Any = None,
+        radii: float | None = None,
+    ) -> None:
+        corner = np.asarray(mins, np.float32).reshape(-1, 2) + np.float32(0.5)
+        extent = np.asarray(sizes, np.float32).reshape(-1, 2)
+        self._rec.log(path, self._rr.Boxes2D(mins=corner, sizes=extent, colors=colors, radii=radii))
+
+    def scalar(self, path: str, value: float) -> None:
+        self._rec.log(path, self._rr.Scalars(float(value)))
+
+    def text(self, path: str, text: str, *, markdown: bool = True) -> None:
+        media = self._rr.MediaType.MARKDOWN if markdown else self._rr.MediaType.TEXT
+        self._rec.log(path, self._rr.TextDocument(text, media_type=media))
+
+    def close(self, keep: bool = True) -> None:
+        """Flush and disconnect; for a ``save`` sink, move the recording into place.
+
+        Parameters
+        ----------
+        keep : bool
+            False discards a ``save`` recording (the work it records failed).
+        """
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        except RuntimeError as exc:  # a viewer that went away
+            self._warn(f"rerun: the last data did not reach the viewer ({exc})")
+        self._rec.disconnect()
+        if self._temporary is None or self._path is None:
+            return
+        if keep:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self._temporary, 0o666 & ~umask)  # mkstemp makes 0600
+            os.replace(self._temporary, self._path)
+        else:
+            with contextlib.suppress(OSError):
+                self._temporary.unlink()
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close(keep=exc_type is None)
+
+    def __repr__(self) -> str:
+        return f"RerunObserver({self._path or 'live'})"
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, RerunUnavailableWarning, stacklevel=3)
+
+
+def open_observer(
+    sink: RerunSink | None,
+    *,
+    images: Sequence[str] = ("image1", "image2"),
+    pairs: Sequence[str] = ("pair",),
+    blueprint: Any = None,
+    warn: Callable[[str], None] | None = None,
+) -> Observer:
+    """Open a :class:`RerunObserver` on ``sink``; :data:`NULL_OBSERVER` for None or an unusable viewer.
+
+    Parameters
+    ----------
+    sink : RerunSink or None
+    images, pairs : sequence of str
+        The ``detect/<image>`` and ``match/<pair>`` names that :func:`default_blueprint` lays out.
+    blueprint : rerun.blueprint.Blueprint, optional
+        Instead of the default layout.
+    warn : callable, optional
+        Receives a one-line message when the viewer cannot be started or reached
+        (default: a :class:`RerunUnavailableWarning`).
+
+    Returns
+    -------
+    Observer
+        Use it as a context manager, or call ``close()`` when done.
+
+    Raises
+    ------
+    InvalidParameterError
+        When a ``save`` file cannot be created.
+    """
+    if sink is None:
+        return NULL_OBSERVER
+    warn = warn or _warn
+    if sink.kind == "connect":
+        reason = _reachable(*_endpoint(sink.target))
+        if reason is not None:
+            warn(
+                f"rerun: no viewer at {sink.target} ({reason}); continuing without logging. "
+                "Start one with `rerun`, or record with --rerun save:PATH.rrd"
+            )
+            return NULL_OBSERVER
+    elif sink.kind == "spawn":
+        reason = _spawn_problem()
+        if reason is not None:
+            warn(f"rerun: cannot spawn a viewer: {reason}; continuing without logging")
+            return NULL_OBSERVER
+    rr = _import_rerun()
+    layout = blueprint if blueprint is not None else default_blueprint(images, pairs)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+    if sink.kind == "save":
+        path = Path(sink.target)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            os.close(fd)
+        except OSError as exc:
+            raise InvalidParameterError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+        rec.save(name, default_blueprint=layout)
+        return RerunObserver(rec, rr, path, Path(name), warn)
+    if sink.kind == "spawn":
+        if _reachable("127.0.0.1", SPAWN_PORT) is not None:  # no viewer there yet
+            try:
+                rr.spawn(port=SPAWN_PORT, connect=False, executable_path=viewer_executable(), recording=rec)
+            except RuntimeError as exc:
+                first = str(exc).strip().splitlines()[0]
+                warn(f"rerun: cannot spawn a viewer: {first}; continuing without logging")
+                return NULL_OBSERVER
+            reason = _reachable("127.0.0.1", SPAWN_PORT)
+            if reason is not None:
+                warn(f"rerun: the spawned viewer does not listen ({reason}); continuing without logging")
+                return NULL_OBSERVER
+        rec.connect_grpc(f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy", default_blueprint=layout)
+    else:
+        rec.connect_grpc(sink.target, default_blueprint=layout)
+    return RerunObserver(rec, rr, warn=warn)
+
+
+def _spawn_problem() -> str | None:
+    """Why ``spawn`` cannot work here, or None."""
+    if _reachable("127.0.0.1", SPAWN_PORT, timeout=0.2) is None:
+        return None  # a viewer already listens: rerun connects to it
+    if viewer_executable() is None:
+        return "no `rerun` executable beside this Python or on PATH (pip install rerun-sdk)"
+    if not has_display():
+        return "no display (DISPLAY and WAYLAND_DISPLAY are unset); record with save:PATH.rrd instead"
+    return None
+
+
+def make_observer(spec: str | None, **options: Any) -> Observer:
+    """An observer for a ``--rerun`` spec: ``off``, ``spawn``, ``save:PATH.rrd`` or ``connect:URL``.
+
+    Parameters
+    ----------
+    spec : str or None
+    **options
+        Passed to :func:`open_observer` (``images``, ``pairs``, ``blueprint``, ``warn``).
+
+    Returns
+    -------
+    Observer
+        :data:`NULL_OBSERVER` for ``off`` or when the viewer cannot be reached
+        (after a warning); a :class:`RerunObserver` otherwise.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a spec of another form (the message names the accepted ones).
+
+    Examples
+    --------
+    >>> import ahfd, numpy as np
+    >>> from ahfd.rerun_observer import make_observer
+    >>> with make_observer("off") as observer:
+    ...     f = ahfd.extract(np.zeros((64, 64), np.uint8), observer=observer.scoped("detect/image"))
+    """
+    return open_observer(parse_rerun_spec(spec), **options)
+
+
+# --------------------------------------------------------------------------------------
+# Reading a recording back.
+# --------------------------------------------------------------------------------------
+
+
+def recording_contents(path: str | Path) -> dict[str, dict[str, int]]:
+    """What a ``.rrd`` recording holds: instances per archetype per entity, at its last log.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        ``{entity path (no leading /): {archetype: instances}}``, e.g.
+        ``{"detect/image1/keypoints/corner": {"Points2D": 998}}``. Instances are
+        points, strips, boxes, images (1) or documents (1) of the entity's last
+        row. Rerun's own entities (``__properties``) are left out.
+    """
+    from rerun.chunk import RrdReader
+
+    contents: dict[str, dict[str, int]] = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        entity = chunk.entity_path.strip("/")
+        if entity.startswith("__") or chunk.num_rows == 0:
+            continue
+        batch = chunk.to_record_batch()
+        found: dict[str, int] = {}
+        for field, column in zip(batch.schema, batch.columns, strict=True):
+            meta = field.metadata or {}
+            if meta.get(b"rerun:kind") != b"data" or b"rerun:archetype" not in meta:
+                continue
+            archetype = meta[b"rerun:archetype"].decode().rpartition(".")[2]
+            last = column[batch.num_rows - 1]
+            count = len(last) if last.is_valid else 0
+            found[archetype] = max(found.get(archetype, 0), count)
+        contents.setdefault(entity, {}).update(found)
+    return contents

@@ -49,7 +49,7 @@ def _check_types(config: Any) -> None:
         value = getattr(config, f.name)
         kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
         if kind == "bool":
-            ok = isinstance(value, bool)
+            ok = isinstance(value, (bool, np.bool_))
         elif kind == "int":
             ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
         elif kind.startswith("float"):
@@ -61,6 +61,9 @@ def _check_types(config: Any) -> None:
         elif kind == "str":
             ok = isinstance(value, str)
         elif kind.startswith("tuple[float, float]"):
+            if isinstance(value, list):  # as read from JSON or YAML
+                value = tuple(value)
+                object.__setattr__(config, f.name, value)
             ok = (
                 isinstance(value, tuple)
                 and len(value) == 2
@@ -293,7 +296,13 @@ class MatchConfig:
         _check_types(self)
         _check(0 < self.ratio <= 1, "ratio", self.ratio, "use 0 < ratio <= 1 (0.75 is typical)")
         _check(self.min_matches >= 0, "min_matches", self.min_matches, "use >= 0")
-        _check(self.ratio <= self.max_ratio <= 1, "max_ratio", self.max_ratio, "use ratio <= max_ratio <= 1")
+        _check(
+            self.ratio <= self.max_ratio <= 1,
+            "max_ratio",
+            self.max_ratio,
+            f"the adaptive ceiling must lie between ratio ({self.ratio}) and 1; "
+            f"with ratio={self.ratio}, also pass max_ratio >= {self.ratio}",
+        )
 
 
 @dataclass(frozen=True)

@@ -118,8 +118,16 @@ def sample_patches(
             # Level coordinates at (i, p, j) are affine in v = grid[i] and u = grid[j]:
             # x = x0 + c u - si v, y = y0 + si u + c v (scaled to the level).
             x0, y0 = (x[a:b] + 0.5) * rx - 0.5, (y[a:b] + 0.5) * ry - 0.5
-            px = (x0 - g[:, None] * (si[a:b] * rx))[:, :, None] + (c[a:b] * rx)[None, :, None] * g
-            py = (y0 + g[:, None] * (c[a:b] * ry))[:, :, None] + (si[a:b] * ry)[None, :, None] * g
+            px = np.add(
+                (x0 - g[:, None] * (si[a:b] * rx))[:, :, None],
+                (c[a:b] * rx)[None, :, None] * g,
+                out=scratch("patches.px", (m, b - a, m)),
+            )
+            py = np.add(
+                (y0 + g[:, None] * (c[a:b] * ry))[:, :, None],
+                (si[a:b] * ry)[None, :, None] * g,
+                out=scratch("patches.py", (m, b - a, m)),
+            )
             out[:, a * m : b * m] = cv2.remap(
                 img,
                 px.reshape(m, -1),
@@ -318,7 +326,8 @@ def binary_descriptors(
     Returns
     -------
     kept : (K,) int64
-        Indices of the keypoints TEBLID could describe (it drops some at borders).
+        Indices of the keypoints TEBLID described (OpenCV 5.1 keeps all, but the
+        Feature2D contract allows dropping some, so the caller is told which).
     descriptors : (K, bits // 8) uint8
     """
     if not keypoints:

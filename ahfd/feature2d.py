@@ -59,9 +59,19 @@ class _Feature2DBase:
         return tuple(f.keypoints()), f.descriptors
 
     def detectAndCompute(  # noqa: N802 (OpenCV's name)
-        self, image: np.ndarray, mask: np.ndarray | None = None, *args: Any
+        self,
+        image: np.ndarray,
+        mask: np.ndarray | None = None,
+        keypoints: Sequence[cv2.KeyPoint] | None = None,
+        useProvidedKeypoints: bool = False,  # noqa: N803 (OpenCV's name)
     ) -> tuple[tuple[cv2.KeyPoint, ...], np.ndarray]:
-        """Keypoints and their descriptors, like ``cv2.Feature2D.detectAndCompute``."""
+        """Keypoints and their descriptors, like ``cv2.Feature2D.detectAndCompute``.
+
+        With ``useProvidedKeypoints=True`` the given ``keypoints`` are described
+        (as :meth:`compute` does) instead of detecting new ones.
+        """
+        if useProvidedKeypoints:
+            return self.compute(image, keypoints or ())
         f = self._features(image, mask)
         return tuple(f.keypoints()), f.descriptors
 

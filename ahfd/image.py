@@ -78,7 +78,8 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
         lo, hi = float(image.min()), float(image.max())
         if lo < 0.0 or hi > 1.0:
             # Stretch in the input's precision: float64 values may exceed float32's range.
-            gray = ((image - lo) / (hi - lo) if hi > lo else np.zeros_like(image)).astype(np.float32)
+            wide = image.astype(np.float64)  # float32 ranges near its maximum overflow in float32
+            gray = ((wide - lo) / (hi - lo) if hi > lo else np.zeros_like(wide)).astype(np.float32)
         else:
             gray = image.astype(np.float32)
     else:

@@ -251,6 +251,8 @@ def default_blueprint(images: Sequence[str] = ("image1", "image2"), pairs: Seque
         rows.append(rrb.Horizontal(*(rrb.Spatial2DView(name=p, origin=f"match/{p}") for p in pairs)))
     if images:
         rows.append(rrb.Horizontal(*(detection(n) for n in images)))
+    if not rows:
+        return rrb.Blueprint(auto_views=True)
     main = rrb.Vertical(*rows, row_shares=[1] * len(rows)) if len(rows) > 1 else rows[0]
     return rrb.Blueprint(rrb.Horizontal(main, side, column_shares=[3, 1]), collapse_panels=False)
 

@@ -1,0 +1,187 @@
+import cv2
+import numpy as np
+import pytest
+
+import ahfd
+from ahfd import InvalidParameterError, MatchConfig, match, match_descriptors
+from ahfd.match import adaptive_ratio, knn2
+
+
+@pytest.fixture
+def unit_descriptors(rng):
+    d = rng.normal(size=(60, 64)).astype(np.float32)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@pytest.fixture
+def bits(rng):
+    return rng.integers(0, 256, (60, 32), dtype=np.uint8)
+
+
+def test_identical_sets_match_to_the_identity(unit_descriptors):
+    m = match_descriptors(unit_descriptors, unit_descriptors, cv2.NORM_L2)
+    np.testing.assert_array_equal(m.query, np.arange(60))
+    np.testing.assert_array_equal(m.train, np.arange(60))
+    np.testing.assert_allclose(m.distance, 0.0, atol=1e-6)
+    assert m.candidates == 60
+
+
+def test_a_permutation_of_the_train_rows_is_recovered(unit_descriptors, rng):
+    perm = rng.permutation(60)
+    m = match_descriptors(unit_descriptors, unit_descriptors[perm], cv2.NORM_L2)
+    assert len(m) == 60
+    np.testing.assert_array_equal(perm[m.train], m.query)
+
+
+def test_hamming_permutation_is_recovered(bits, rng):
+    perm = rng.permutation(60)
+    m = match_descriptors(bits, bits[perm], cv2.NORM_HAMMING)
+    assert len(m) == 60
+    np.testing.assert_array_equal(perm[m.train], m.query)
+
+
+def test_distance_and_ratio_are_nearest_over_second_nearest():
+    query = np.float32([[0, 0]])
+    train = np.float32([[0, 2], [1, 0], [3, 4]])
+    m = match_descriptors(query, train, cv2.NORM_L2, MatchConfig(min_matches=0))
+    np.testing.assert_array_equal(m.train, [1])
+    assert m.distance[0] == pytest.approx(1.0) and m.ratio[0] == pytest.approx(0.5)
+
+
+def test_hamming_distance_counts_differing_bits():
+    query = np.array([[0b1111_0000, 0]], np.uint8)
+    train = np.array([[0b1111_0001, 0], [0, 0], [255, 255]], np.uint8)  # 1, 4 and 12 bits away
+    m = match_descriptors(query, train, cv2.NORM_HAMMING, MatchConfig(min_matches=0))
+    assert m.train[0] == 0 and m.distance[0] == 1.0 and m.ratio[0] == pytest.approx(1 / 4)
+
+
+def test_ratio_test_rejects_ambiguous_duplicates(unit_descriptors):
+    train = np.vstack([unit_descriptors[:1], unit_descriptors[:1], unit_descriptors[1:]])
+    m = match_descriptors(unit_descriptors[:1] + 0.01, train, cv2.NORM_L2, MatchConfig(min_matches=0))
+    assert len(m) == 0 and m.candidates == 1
+    m = match_descriptors(unit_descriptors[:1], train, cv2.NORM_L2, MatchConfig(max_ratio=1.0))
+    assert len(m) == 0  # ratio 1 never passes, whatever tau becomes
+
+
+def test_ratio_threshold_is_strict():
+    query = np.float32([[0, 0]])
+    train = np.float32([[3, 0], [0, 4]])  # ratio exactly 0.75
+    assert len(match_descriptors(query, train, cv2.NORM_L2, MatchConfig(ratio=0.75, min_matches=0))) == 0
+    assert len(match_descriptors(query, train, cv2.NORM_L2, MatchConfig(ratio=0.76, min_matches=0))) == 1
+
+
+RATIOS = np.array([0.1, 0.2, 0.5, 0.8, 0.85, 0.95], np.float32)
+
+
+def test_tau_is_kept_when_enough_matches_pass():
+    assert adaptive_ratio(RATIOS, MatchConfig(ratio=0.6, min_matches=3)) == 0.6
+
+
+@pytest.mark.parametrize("min_matches", [4, 5])
+def test_tau_rises_just_enough_for_min_matches(min_matches):
+    tau = adaptive_ratio(RATIOS, MatchConfig(ratio=0.6, min_matches=min_matches, max_ratio=0.9))
+    assert np.count_nonzero(tau > RATIOS) == min_matches
+    assert tau == pytest.approx(RATIOS[min_matches - 1], abs=1e-5)
+
+
+def test_tau_never_exceeds_max_ratio():
+    assert adaptive_ratio(RATIOS, MatchConfig(ratio=0.6, min_matches=6, max_ratio=0.9)) == 0.9
+    assert adaptive_ratio(RATIOS, MatchConfig(ratio=0.6, min_matches=100, max_ratio=0.9)) == 0.9
+
+
+def test_tau_is_fixed_when_adaptation_is_off():
+    assert adaptive_ratio(RATIOS, MatchConfig(ratio=0.6, min_matches=6, adaptive_ratio=False)) == 0.6
+
+
+def test_tau_of_no_candidates_is_the_ratio():
+    assert adaptive_ratio(np.zeros(0, np.float32), MatchConfig(ratio=0.7)) == 0.7
+
+
+def test_adapted_tau_is_reported_and_applied(rng):
+    query = rng.normal(size=(20, 8)).astype(np.float32)
+    train = rng.normal(size=(40, 8)).astype(np.float32)  # unrelated: ratios near 1
+    strict = match_descriptors(query, train, cv2.NORM_L2, MatchConfig(ratio=0.3, adaptive_ratio=False))
+    loose = match_descriptors(
+        query, train, cv2.NORM_L2, MatchConfig(ratio=0.3, min_matches=10, max_ratio=1.0)
+    )
+    assert strict.tau == 0.3 and loose.tau > 0.3
+    assert len(loose) == 10 and np.all(loose.ratio < loose.tau)
+
+
+def test_mutual_keeps_only_two_way_nearest_neighbours():
+    query = np.float32([[1, 0], [0.9, 0.1]])
+    train = np.float32([[1, 0], [0, 1]])
+    config = MatchConfig(ratio=0.9, min_matches=0)
+    np.testing.assert_array_equal(match_descriptors(query, train, cv2.NORM_L2, config).query, [0, 1])
+    mutual = MatchConfig(ratio=0.9, min_matches=0, mutual=True)
+    np.testing.assert_array_equal(match_descriptors(query, train, cv2.NORM_L2, mutual).query, [0])
+
+
+@pytest.mark.parametrize(("n1", "n2"), [(0, 10), (10, 0), (0, 0)])
+def test_no_features_on_either_side_give_empty_matches(unit_descriptors, n1, n2):
+    m = match_descriptors(unit_descriptors[:n1], unit_descriptors[:n2], cv2.NORM_L2)
+    assert len(m) == 0 and m.candidates == 0
+    assert m.query.dtype == np.int32 and m.train.dtype == np.int32
+    assert m.distance.dtype == np.float32 and m.ratio.dtype == np.float32
+    assert m.dmatches() == []
+
+
+def test_a_single_train_row_gives_no_ratio_candidates(unit_descriptors):
+    m = match_descriptors(unit_descriptors[:5], unit_descriptors[:1], cv2.NORM_L2)
+    assert len(m) == 0 and m.candidates == 0
+
+
+def test_knn2_pads_a_single_train_row():
+    dist, idx = knn2(np.float32([[0, 0]]), np.float32([[3, 4]]), cv2.NORM_L2)
+    np.testing.assert_array_equal(idx, [[0, -1]])
+    assert dist[0, 0] == pytest.approx(5.0) and np.isinf(dist[0, 1])
+
+
+def test_descriptor_lengths_must_agree(unit_descriptors):
+    with pytest.raises(InvalidParameterError, match=r"shapes \(60, 64\) and \(60, 32\) cannot be matched"):
+        match_descriptors(unit_descriptors, unit_descriptors[:, :32], cv2.NORM_L2)
+
+
+def test_l2_matching_needs_float_descriptors(bits):
+    with pytest.raises(InvalidParameterError, match="L2 matching needs float descriptors, got uint8"):
+        match_descriptors(bits, bits, cv2.NORM_L2)
+
+
+def test_hamming_matching_needs_uint8_descriptors(unit_descriptors):
+    with pytest.raises(InvalidParameterError, match="Hamming matching needs uint8 descriptors"):
+        match_descriptors(unit_descriptors, unit_descriptors, cv2.NORM_HAMMING)
+
+
+def test_descriptors_must_be_2d(unit_descriptors):
+    with pytest.raises(InvalidParameterError, match="cannot be matched"):
+        match_descriptors(unit_descriptors[0], unit_descriptors, cv2.NORM_L2)
+
+
+def test_float64_and_mixed_float_descriptors_match(unit_descriptors, rng):
+    perm = rng.permutation(60)
+    d64 = unit_descriptors.astype(np.float64)
+    for query, train in ((d64, d64[perm]), (unit_descriptors, d64[perm])):
+        m = match_descriptors(query, train, cv2.NORM_L2)
+        assert len(m) == 60
+        np.testing.assert_array_equal(perm[m.train], m.query)
+
+
+def test_features_with_different_norms_cannot_be_matched():
+    blank = np.zeros((64, 64), np.uint8)
+    surf, binary = ahfd.extract(blank), ahfd.AHFD(descriptor="binary").extract(blank)
+    with pytest.raises(InvalidParameterError, match="different norms"):
+        match(surf, binary)
+
+
+def test_matches_convert_to_points_and_dmatches(camera):
+    f = ahfd.extract(camera)
+    m = match(f, f)
+    assert len(m) >= 0.95 * len(f) > 0
+    np.testing.assert_array_equal(m.query, m.train)
+    p1, p2 = m.points(f, f)
+    np.testing.assert_array_equal(p1, f.xy[m.query])
+    np.testing.assert_array_equal(p2, f.xy[m.train])
+    dm = m.dmatches()
+    assert [(d.queryIdx, d.trainIdx) for d in dm] == list(
+        zip(m.query.tolist(), m.train.tolist(), strict=True)
+    )

@@ -13,8 +13,10 @@ modified; outputs are written atomically and never overwritten without ``--force
 Exit codes: 0 success, 1 the job ran but found no (correct) homography, 2 bad
 input, option or output path (one-line message on stderr, no traceback).
 
+Every command takes ``--rerun spawn|save:PATH.rrd|connect:URL`` (:data:`RERUN_OPTIONS`,
+off by default) and passes the observer it opens to the pipeline; see docs/rerun.md.
 Later commands (``stitch``, ``register``, ``bench``) are added with :func:`command`
-like the ones below, and a ``--rerun`` viewer flag as one more :class:`OptionGroup`.
+like the ones below, with ``RERUN_OPTIONS`` among their groups.
 """
 
 import dataclasses
@@ -53,6 +55,8 @@ from ahfd.config import (
 )
 from ahfd.errors import AHFDError, InvalidImageError, InvalidParameterError
 from ahfd.image import to_gray_float
+from ahfd.observe import NULL_OBSERVER, Observer, log_match
+from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
 from ahfd.types import BLOB, CORNER, Features, Matches
 
 __all__ = ["HomographyConfig", "app", "main", "read_image"]
@@ -254,6 +258,18 @@ HOMOGRAPHY_OPTIONS = OptionGroup(
     build=HomographyConfig,
     helps=attribute_help(HomographyConfig),
 )
+RERUN_OPTIONS = OptionGroup(
+    keyword="rerun",
+    panel="Visual debugging",
+    types={"rerun": str},
+    defaults={"rerun": "off"},
+    build=lambda rerun: parse_rerun_spec(rerun),
+    helps={
+        "rerun": "Log every stage to the rerun viewer: spawn (open one), save:PATH.rrd (a recording; "
+        "--force replaces it), connect:URL (a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy) "
+        "or off. See docs/rerun.md."
+    },
+)
 
 
 # --------------------------------------------------------------------------------------
@@ -445,8 +461,9 @@ def load_homography(path: Path, key: str = "H_1to2") -> np.ndarray:
 # Writing outputs: checked before any work, written atomically.
 # --------------------------------------------------------------------------------------
 
-#: Output kinds: JSON (any name), NumPy ``.npy``, and images (any suffix OpenCV can encode).
-_JSON, _NPY, _IMAGE = "json", "npy", "image"
+#: Output kinds: JSON (any name), NumPy ``.npy``, images (any suffix OpenCV can encode) and
+#: rerun recordings (``.rrd``, enforced by :func:`ahfd.rerun_observer.parse_rerun_spec`).
+_JSON, _NPY, _IMAGE, _RRD = "json", "npy", "image", "rrd"
 #: A JSON list of numbers only, as ``json.dumps(indent=...)`` spreads it over lines.
 _NUMBER_LIST = re.compile(r"\[\s+(-?[0-9][-+.0-9eE]*(?:,\s+-?[0-9][-+.0-9eE]*)*)\s+\]")
 
@@ -839,6 +856,16 @@ def echo(lines: Sequence[str]) -> None:
     typer.echo("\n".join(lines))
 
 
+def warn(message: str) -> None:
+    """Print ``ahfd: warning: message`` on stderr; the command goes on."""
+    typer.echo(f"ahfd: warning: {message}", err=True)
+
+
+def observing(rerun: RerunSink | None, images: Sequence[str], pairs: Sequence[str] = ()) -> Observer:
+    """The ``--rerun`` observer (a context manager), laid out for ``detect/<image>``, ``match/<pair>``."""
+    return open_observer(rerun, images=images, pairs=pairs, warn=warn)
+
+
 # --------------------------------------------------------------------------------------
 # Commands.
 # --------------------------------------------------------------------------------------
@@ -848,7 +875,7 @@ DrawOpt = Annotated[Path | None, typer.Option("--draw", help="Write a drawing (P
 ForceOpt = Annotated[bool, typer.Option("--force", "-f", help="Overwrite existing output files.")]
 
 
-@command(AHFD_OPTIONS)
+@command(AHFD_OPTIONS, RERUN_OPTIONS)
 def detect(
     image: ImageArg,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Write the keypoints as JSON here.")] = None,
@@ -859,14 +886,16 @@ def detect(
     force: ForceOpt = False,
     *,
     config: AHFDConfig,
+    rerun: RerunSink | None,
 ) -> None:
     """Detect and describe AHFD keypoints of IMAGE; summarise, and write JSON, .npy and a drawing."""
-    check_outputs([(out, _JSON), (descriptors, _NPY), (draw, _IMAGE)], [image], force)
-    with steps(3) as step:
+    recording = rerun and rerun.path
+    check_outputs([(out, _JSON), (descriptors, _NPY), (draw, _IMAGE), (recording, _RRD)], [image], force)
+    with observing(rerun, images=("image",)) as observer, steps(3) as step:
         step(f"reading {image.name}")
         pixels = read_image(image)
         step(f"detecting in {image.name}")
-        features = ahfd.extract(pixels, config)
+        features = ahfd.extract(pixels, config, observer=observer.scoped("detect/image"))
         step("writing outputs")
         if descriptors:
             write_npy(descriptors, features.descriptors)
@@ -874,10 +903,11 @@ def detect(
             write_json(out, features_payload(image, features, config, descriptors))
         if draw:
             write_image(draw, draw_keypoints(pixels, features))
-    echo([*features_summary(image.name, features), *(f"wrote {p}" for p in (out, descriptors, draw) if p)])
+    written = (out, descriptors, draw, recording)
+    echo([*features_summary(image.name, features), *(f"wrote {p}" for p in written if p)])
 
 
-@command(AHFD_OPTIONS, MATCH_OPTIONS, HOMOGRAPHY_OPTIONS)
+@command(AHFD_OPTIONS, MATCH_OPTIONS, HOMOGRAPHY_OPTIONS, RERUN_OPTIONS)
 def match(
     image1: ImageArg,
     image2: ImageArg,
@@ -890,22 +920,25 @@ def match(
     config: AHFDConfig,
     match_config: MatchConfig,
     homography: HomographyConfig,
+    rerun: RerunSink | None,
 ) -> None:
     """Match IMAGE1 to IMAGE2 and fit a homography x2 ~ H x1; exit 1 when none is verified."""
-    check_outputs([(out, _JSON), (draw, _IMAGE)], [image1, image2], force)
-    pair = run_pair((image1, image2), config, match_config, homography)
+    recording = rerun and rerun.path
+    check_outputs([(out, _JSON), (draw, _IMAGE), (recording, _RRD)], [image1, image2], force)
+    with observing(rerun, images=("image1", "image2"), pairs=("pair",)) as observer:
+        pair = run_pair((image1, image2), config, match_config, homography, observer)
     if out:
         write_json(out, match_payload(pair, config, match_config, homography))
     if draw:
         write_image(draw, draw_matches(pair))
-    echo([*pair_summary(pair, homography), *(f"wrote {p}" for p in (out, draw) if p)])
+    echo([*pair_summary(pair, homography), *(f"wrote {p}" for p in (out, draw, recording) if p)])
     if not pair.fit.verified:
         raise fail(
             "no verified homography; do the images overlap? Try --ratio 0.8 or more --max-keypoints", 1
         )
 
 
-@command(AHFD_OPTIONS, MATCH_OPTIONS, HOMOGRAPHY_OPTIONS)
+@command(AHFD_OPTIONS, MATCH_OPTIONS, HOMOGRAPHY_OPTIONS, RERUN_OPTIONS)
 def demo(
     out: Annotated[
         Path | None,
@@ -916,6 +949,7 @@ def demo(
     config: AHFDConfig,
     match_config: MatchConfig,
     homography: HomographyConfig,
+    rerun: RerunSink | None,
 ) -> None:
     """Run AHFD on the embedded sample pair and check the homography against the truth.
 
@@ -925,11 +959,14 @@ def demo(
     """
     folder = SAMPLES / "pair"
     paths = (folder / "image1.png", folder / "image2.png")
+    recording = rerun and rerun.path
+    check_outputs([(recording, _RRD)], paths, force)  # before the default drawing sets force
     if out is None:
         out, force = DEMO_OUT, True
     check_outputs([(out, _IMAGE)], paths, force)
     truth = load_homography(folder / "H_1to2.json")
-    pair = run_pair(paths, config, match_config, homography)
+    with observing(rerun, images=("image1", "image2"), pairs=("pair",)) as observer:
+        pair = run_pair(paths, config, match_config, homography, observer)
     write_image(out, draw_matches(pair))
     fit = pair.fit
     error = corner_error(fit.H, truth, pair.features[0].image_size) if fit.H is not None else math.inf
@@ -940,6 +977,7 @@ def demo(
             f"corner error: {error:.2f} px against {shown(folder / 'H_1to2.json')} "
             f"(correct <= {CORRECT_PX:g} px)",
             f"wrote {out}",
+            *([f"wrote {recording}"] if recording else []),
         ]
     )
     if not error <= CORRECT_PX:
@@ -947,25 +985,33 @@ def demo(
 
 
 def run_pair(
-    paths: tuple[Path, Path], config: AHFDConfig, match_config: MatchConfig, homography: HomographyConfig
+    paths: tuple[Path, Path],
+    config: AHFDConfig,
+    match_config: MatchConfig,
+    homography: HomographyConfig,
+    observer: Observer = NULL_OBSERVER,
 ) -> PairResult:
-    """Read, detect, match and fit one image pair, with progress on a terminal."""
+    """Read, detect, match and fit one image pair, with progress on a terminal.
+
+    ``observer`` receives ``detect/image1``, ``detect/image2`` and ``match/pair``.
+    """
     with steps(5) as step:
         step(f"reading {paths[0].name}, {paths[1].name}")
         images = (read_image(paths[0]), read_image(paths[1]))
         step(f"detecting in {paths[0].name}")
-        f1 = ahfd.extract(images[0], config)
+        f1 = ahfd.extract(images[0], config, observer=observer.scoped("detect/image1"))
         step(f"detecting in {paths[1].name}")
-        f2 = ahfd.extract(images[1], config)
+        f2 = ahfd.extract(images[1], config, observer=observer.scoped("detect/image2"))
         step("matching")
         matches = ahfd.match(f1, f2, match_config)
         step(f"fitting a homography ({homography.estimator})")
         fit = estimate_homography(f1, f2, matches, homography)
+        log_match(observer.scoped("match/pair"), images, (f1, f2), matches, fit.H, fit.inliers, fit.verified)
     return PairResult(paths, images, (f1, f2), matches, fit)
 
 
 # Later: `stitch` (issue 4), `register` (issue 5) and `bench` are added here with
-# @command(...), and a `--rerun` flag (log to the rerun viewer) as an OptionGroup.
+# @command(..., RERUN_OPTIONS), logging through the observer as run_pair does.
 
 
 def main() -> None:

@@ -249,7 +249,7 @@ class DescribeConfig:
     ----------
     descriptor : {"surf", "binary"}
         ``surf``: 64 floats (4x4 subregions of sum dx, dy, |dx|, |dy|),
-        L2-normalised. ``binary``: BEBLID on the same keypoints, 256 bits.
+        L2-normalised. ``binary``: TEBLID (Suarez et al. 2021) on the same keypoints, 256 bits.
     upright : bool
         Skip orientation assignment (faster; no rotation invariance).
     binary_bits : {256, 512}

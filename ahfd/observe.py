@@ -26,6 +26,8 @@ pair with its homography. Entity paths are listed in ``docs/rerun.md``.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -98,9 +100,19 @@ class Observer:
         """Log what follows at ``value`` on the sequence timeline ``timeline`` (e.g. a frame index)."""
 
     def image(
-        self, path: str, image: np.ndarray, *, opacity: float | None = None, draw_order: float | None = None
+        self,
+        path: str,
+        image: np.ndarray,
+        *,
+        pixel_size: int = 1,
+        opacity: float | None = None,
+        draw_order: float | None = None,
     ) -> None:
-        """An image: ``(H, W)`` grey, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA uint8."""
+        """An image: ``(H, W)`` grey, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA uint8.
+
+        ``pixel_size`` > 1 makes each pixel cover that many pixels of the scope's
+        images (e.g. a map computed per block), its top-left pixel on theirs.
+        """
 
     def points(
         self,
@@ -246,14 +258,25 @@ def log_detections(observer: Observer, det: Detections, size: tuple[int, int]) -
     entropy = det.entropy.entropy
     top = max(float(entropy.max(initial=0.0)), float(np.nan_to_num(det.entropy_threshold)), 1e-6)
     levels = np.clip(np.rint(entropy * (255.0 / top)), 0, 255).astype(np.uint8)
-    heat = cv2.applyColorMap(levels, cv2.COLORMAP_INFERNO)  # (By, Bx, 3) BGR, one pixel per block
-    heat = np.repeat(np.repeat(heat, b, axis=0), b, axis=1)[:h, :w]
-    observer.image("entropy/heat", np.ascontiguousarray(heat), opacity=HEAT_OPACITY, draw_order=-5.0)
+    heat = _inferno()[levels]  # (By, Bx, 3) BGR, one pixel per block
+    # Coarse pixels of side p tile both the blocks and the image (partial edge blocks included):
+    # the heat image is (H/p, W/p), e.g. one pixel per block for a 512 px image and 32 px blocks.
+    p = math.gcd(b, h, w)
+    heat = np.repeat(np.repeat(heat, b // p, axis=0), b // p, axis=1)[: h // p, : w // p]
+    observer.image(
+        "entropy/heat", np.ascontiguousarray(heat), pixel_size=p, opacity=HEAT_OPACITY, draw_order=-5.0
+    )
     rows, cols = np.nonzero(det.selected)
     left, top_edge = cols * b, rows * b
     sizes = np.stack([np.minimum(b, w - left), np.minimum(b, h - top_edge)], axis=1).astype(np.float32)
     mins = np.stack([left, top_edge], axis=1).astype(np.float32) - 0.5  # pixel edges, OpenCV convention
     observer.boxes("entropy/selected", mins, sizes, colors=SELECTED_RGB, radii=0.5)
+
+
+@functools.cache
+def _inferno() -> np.ndarray:
+    """OpenCV's inferno colour map as a (256, 3) BGR table (applyColorMap rebuilds it every call)."""
+    return cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_INFERNO)[:, 0]
 
 
 def log_features(observer: Observer, features: Features) -> None:
@@ -269,13 +292,8 @@ def log_features(observer: Observer, features: Features) -> None:
         return
     for branch, name in BRANCH_NAMES.items():
         mine = features.branch == branch
-        observer.points(
-            f"keypoints/{name}",
-            features.xy[mine],
-            radii=features.scale[mine],
-            colors=BRANCH_RGB[branch],
-            class_ids=np.full(int(mine.sum()), branch, np.uint16),
-        )
+        xy, scale = features.xy[mine], features.scale[mine]
+        observer.points(f"keypoints/{name}", xy, radii=scale, colors=BRANCH_RGB[branch])
     counts = features.counts()
     rows = [
         ("keypoints", f"{len(features)} ({counts['corner']} corners, {counts['blob']} blobs)"),
@@ -326,6 +344,7 @@ def log_match(
     matches: Matches,
     H: np.ndarray | None = None,  # noqa: N803 (the usual name of a homography)
     inliers: np.ndarray | None = None,
+    verified: bool | None = None,
 ) -> None:
     """Both images side by side (``images``), the matches as lines (``inliers``, ``outliers``),
     image 1's border mapped into image 2 by ``H`` (``outline``) and a ``summary``.
@@ -341,6 +360,8 @@ def log_match(
         ``x2 ~ H x1``; without it there is no outline.
     inliers : (M,) bool, optional
         Inlier flag per match; without it every match is drawn as an outlier.
+    verified : bool, optional
+        Whether the caller trusts ``H`` (enough inliers); shown in the summary.
     """
     if not observer.enabled:
         return
@@ -364,6 +385,8 @@ def log_match(
         ("inliers", f"{k} ({k / n:.0%})" if n else "0"),
         ("homography", "none" if H is None else _matrix(H)),
     ]
+    if verified is not None:
+        rows.append(("verified", "yes" if verified else "no (too few inliers)"))
     observer.text("summary", _table("Matching", rows))
     observer.scalar("summary/tau", matches.tau)
     observer.scalar("summary/inlier_share", k / n if n else 0.0)

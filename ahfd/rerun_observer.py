@@ -58,13 +58,19 @@ __all__ = [
 
 #: Application id of every recording (the viewer groups recordings and blueprints by it).
 APPLICATION_ID = "ahfd"
-#: Where ``connect`` streams by default, and the port ``spawn`` starts the viewer on.
+#: Where ``connect`` streams by default, and the port ``spawn`` starts the viewer on (also the
+#: port of ``connect:HOST``).
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 SPAWN_PORT = 9876
 #: How long to wait for a viewer's TCP port before giving up, in seconds.
 PROBE_TIMEOUT = 1.0
 #: Longest wait for the last data to reach a viewer when closing, in seconds.
 FLUSH_TIMEOUT = 5.0
+#: Batching of the recording stream: data is encoded and sent in the background every 20 ms
+#: (or per 256 KiB) while the pipeline runs, instead of rerun's default 200 ms, which left
+#: most of a short command's data to encode while closing.
+FLUSH_TICK = 0.02
+FLUSH_BYTES = 256 * 1024
 #: The accepted forms, for error messages.
 SPEC_FORMS = "off, spawn, save:PATH.rrd or connect:URL (e.g. connect:rerun+http://127.0.0.1:9876/proxy)"
 _SCHEMES = {"rerun": 443, "rerun+http": 80, "rerun+https": 443}
@@ -137,19 +143,20 @@ def _grpc_url(spec: str, target: str) -> str:
     """The full gRPC URL of ``connect:target``."""
     if not target:
         return DEFAULT_URL
-    if "://" not in target:
-        target = f"rerun+http://{target}"
-    parts = urlsplit(target)
+    bare = "://" not in target
+    parts = urlsplit(f"rerun+http://{target}" if bare else target)
     try:
         port = parts.port
     except ValueError:
         port = -1
-    if parts.scheme not in _SCHEMES or not parts.hostname or port == -1:
+    valid = parts.scheme in _SCHEMES and parts.hostname and port != -1
+    if not valid or parts.path not in ("", "/", "/proxy"):
         raise InvalidParameterError(
             f"rerun={spec!r} is invalid: connect needs a viewer URL rerun+http://HOST:PORT/proxy "
-            f"(also rerun:// or rerun+https://), or HOST:PORT"
+            f"(also rerun:// or rerun+https://), or HOST[:PORT]"
         )
-    return f"{parts.scheme}://{parts.netloc}{parts.path.rstrip('/') or '/proxy'}"
+    netloc = f"{parts.netloc}:{SPAWN_PORT}" if bare and port is None else parts.netloc
+    return f"{parts.scheme}://{netloc}/proxy"
 
 
 def _endpoint(url: str) -> tuple[str, int]:
@@ -194,12 +201,13 @@ def _import_rerun() -> ModuleType:
 def default_blueprint(images: Sequence[str] = ("image1", "image2"), pairs: Sequence[str] = ("pair",)) -> Any:
     """The default viewer layout: matched pairs on top, each image's detection below.
 
-    Each image ``detect/<image>`` gets tabs *keypoints* (preprocessed image and both
-    branches), *entropy* (heat image and selected blocks over the preprocessed
-    image), *input* and *preprocessed*; each pair ``match/<pair>`` one view of the
+    Each image ``detect/<image>`` gets tabs *keypoints* (both branches over the
+    preprocessed image), *entropy* (heat image and selected blocks over the
+    preprocessed image) and *input*; each pair ``match/<pair>`` one view of the
     side-by-side images with the match lines and the warped outline. A side
-    column holds the adaptive choices and matching summaries as text, and a plot
-    of the scalars.
+    column holds the adaptive choices and matching summaries as text (tabs) and a
+    plot of the scalars. About 35 blueprint entities for a pair: 5 ms to encode,
+    once per recording.
 
     Parameters
     ----------
@@ -228,7 +236,6 @@ def default_blueprint(images: Sequence[str] = ("image1", "image2"), pairs: Seque
                 contents=["$origin/preprocessed", "$origin/entropy/**"],
             ),
             rrb.Spatial2DView(name=f"{name}: input", origin=origin, contents=["$origin/input"]),
-            rrb.Spatial2DView(name=f"{name}: preprocessed", origin=origin, contents=["$origin/preprocessed"]),
             name=name,
         )
 
@@ -298,6 +305,7 @@ class RerunObserver(Observer):
         self._temporary = temporary
         self._warn = warn or _warn
         self._closed = False
+        self._scaled: set[str] = set()  # entities that got a pixel-size transform
 
     @property
     def recording(self) -> Any:
@@ -308,10 +316,19 @@ class RerunObserver(Observer):
         self._rec.set_time(timeline, sequence=int(value))
 
     def image(
-        self, path: str, image: np.ndarray, *, opacity: float | None = None, draw_order: float | None = None
+        self,
+        path: str,
+        image: np.ndarray,
+        *,
+        pixel_size: int = 1,
+        opacity: float | None = None,
+        draw_order: float | None = None,
     ) -> None:
         model = "L" if image.ndim == 2 else {1: "L", 3: "BGR", 4: "BGRA"}[image.shape[2]]
         rr = self._rr
+        if pixel_size != 1 or path in self._scaled:  # rerun pixel (i, j) spans [i, i + 1] before the scale
+            self._scaled.add(path)
+            self._rec.log(path, rr.Transform3D(scale=[pixel_size, pixel_size, 1.0]))
         self._rec.log(path, rr.Image(image, color_model=model, opacity=opacity, draw_order=draw_order))
 
     def points(
@@ -449,7 +466,8 @@ def open_observer(
             return NULL_OBSERVER
     rr = _import_rerun()
     layout = blueprint if blueprint is not None else default_blueprint(images, pairs)
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+    batching = rr.ChunkBatcherConfig(flush_tick=FLUSH_TICK, flush_num_bytes=FLUSH_BYTES)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), batcher_config=batching)
     if sink.kind == "save":
         path = Path(sink.target)
         try:
@@ -524,6 +542,17 @@ def make_observer(spec: str | None, **options: Any) -> Observer:
 # --------------------------------------------------------------------------------------
 
 
+#: The component whose length is the instance count of an archetype (others may be one splat value).
+_PRIMARY = {
+    "Points2D": "positions",
+    "LineStrips2D": "strips",
+    "Boxes2D": "half_sizes",
+    "Image": "buffer",
+    "TextDocument": "text",
+    "Scalars": "scalars",
+}
+
+
 def recording_contents(path: str | Path) -> dict[str, dict[str, int]]:
     """What a ``.rrd`` recording holds: instances per archetype per entity, at its last log.
 
@@ -537,7 +566,8 @@ def recording_contents(path: str | Path) -> dict[str, dict[str, int]]:
         ``{entity path (no leading /): {archetype: instances}}``, e.g.
         ``{"detect/image1/keypoints/corner": {"Points2D": 998}}``. Instances are
         points, strips, boxes, images (1) or documents (1) of the entity's last
-        row. Rerun's own entities (``__properties``) are left out.
+        row (0 for an empty batch). Rerun's own entities (``__properties``) are
+        left out.
     """
     from rerun.chunk import RrdReader
 
@@ -553,8 +583,13 @@ def recording_contents(path: str | Path) -> dict[str, dict[str, int]]:
             if meta.get(b"rerun:kind") != b"data" or b"rerun:archetype" not in meta:
                 continue
             archetype = meta[b"rerun:archetype"].decode().rpartition(".")[2]
+            component = field.name.rpartition(":")[2]
             last = column[batch.num_rows - 1]
             count = len(last) if last.is_valid else 0
-            found[archetype] = max(found.get(archetype, 0), count)
+            if archetype in _PRIMARY:
+                if component == _PRIMARY[archetype]:
+                    found[archetype] = count
+            else:  # the longest component
+                found[archetype] = max(found.get(archetype, 0), count)
         contents.setdefault(entity, {}).update(found)
     return contents

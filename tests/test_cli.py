@@ -39,9 +39,11 @@ def spy_extract(monkeypatch: pytest.MonkeyPatch) -> list[AHFDConfig]:
     seen: list[AHFDConfig] = []
     real = ahfd.extract
 
-    def extract(image: np.ndarray, config: AHFDConfig | None = None, mask: Any = None) -> ahfd.Features:
+    def extract(
+        image: np.ndarray, config: AHFDConfig | None = None, mask: Any = None, **kw: Any
+    ) -> ahfd.Features:
         seen.append(config)
-        return real(image, config, mask)
+        return real(image, config, mask, **kw)
 
     monkeypatch.setattr(cli.ahfd, "extract", extract)
     return seen

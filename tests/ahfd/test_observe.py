@@ -160,8 +160,9 @@ def test_hooks_log_every_stage_with_the_documented_paths(camera):
     for path, archetype in DETECT_ENTITIES.items():
         assert logged[f"detect/cam/{path}"][0] == verbs.get(archetype, "scalar"), path
     for key in ("input", "preprocessed", "entropy/heat"):
-        image = logged[f"detect/cam/{key}"][1]
-        assert image.shape[:2] == camera.shape and image.dtype == np.uint8
+        _, image, kw = logged[f"detect/cam/{key}"]
+        size = kw.get("pixel_size", 1)
+        assert tuple(size * np.array(image.shape[:2])) == camera.shape and image.dtype == np.uint8
     for branch, name in ((CORNER, "corner"), (BLOB, "blob")):
         _, xy, kw = logged[f"detect/cam/keypoints/{name}"]
         mine = f.branch == branch
@@ -172,6 +173,18 @@ def test_hooks_log_every_stage_with_the_documented_paths(camera):
     assert len(mins) == len(sizes) == f.adaptive.blocks_selected
     assert logged["detect/cam/adaptive/entropy_threshold"][1] == f.adaptive.entropy_threshold
     assert "T_H" in logged["detect/cam/adaptive"][1]
+
+
+@pytest.mark.parametrize(("shape", "pixel"), [((256, 256), 32), ((272, 328), 8), ((250, 333), 1)])
+def test_the_heat_image_tiles_blocks_and_image_exactly(camera, shape, pixel):
+    image = cv2.resize(camera, shape[::-1])
+    observer = ListObserver()
+    ahfd.extract(image, observer=observer)
+    _, heat, kw = observer.by_path()["entropy/heat"]
+    assert kw["pixel_size"] == pixel and heat.shape == (shape[0] // pixel, shape[1] // pixel, 3)
+    full = np.repeat(np.repeat(heat, pixel, axis=0), pixel, axis=1)
+    blocks = full[::32, ::32]  # the colour of each 32 px block: constant inside the block
+    np.testing.assert_array_equal(np.repeat(np.repeat(blocks, 32, 0), 32, 1)[: shape[0], : shape[1]], full)
 
 
 def test_selected_blocks_cover_their_pixels(camera):
@@ -224,6 +237,7 @@ def test_log_match_without_a_homography_has_no_outline(pair):
         ("connect", RerunSink("connect", ro.DEFAULT_URL)),
         ("connect:", RerunSink("connect", ro.DEFAULT_URL)),
         ("connect:10.0.0.2:9000", RerunSink("connect", "rerun+http://10.0.0.2:9000/proxy")),
+        ("connect:viewer.lan", RerunSink("connect", "rerun+http://viewer.lan:9876/proxy")),
         ("connect:rerun+http://h:1/proxy", RerunSink("connect", "rerun+http://h:1/proxy")),
         (
             "connect:rerun+https://viewer.example/proxy",
@@ -245,6 +259,7 @@ def test_valid_specs(spec, sink):
         ("spawn:9000", "spawn, save:PATH.rrd or connect:URL"),
         ("connect:http://127.0.0.1:9876/proxy", "rerun+http://HOST:PORT/proxy"),
         ("connect:rerun+http://host:port/proxy", "rerun+http://HOST:PORT/proxy"),
+        ("connect:rerun+http://host:9876/other", "rerun+http://HOST:PORT/proxy"),
     ],
 )
 def test_invalid_specs_name_the_accepted_forms(spec, says):
@@ -268,7 +283,9 @@ def test_a_saved_recording_holds_what_extract_returned(tmp_path, camera, pair):
     contents = recording_contents(path)
     expected = {f"detect/cam/{p}": a for p, a in DETECT_ENTITIES.items()}
     expected |= {f"match/pair/{p}": a for p, a in MATCH_ENTITIES.items()}
-    assert {e: next(iter(c)) for e, c in contents.items()} == expected
+    assert set(contents) == set(expected)
+    assert all(expected[e] in contents[e] for e in expected)
+    assert contents["detect/cam/entropy/heat"] == {"Transform3D": 1, "Image": 1}  # one pixel per block
     counts = f.counts()
     assert contents["detect/cam/keypoints/corner"]["Points2D"] == counts["corner"]
     assert contents["detect/cam/keypoints/blob"]["Points2D"] == counts["blob"]
@@ -279,6 +296,24 @@ def test_a_saved_recording_holds_what_extract_returned(tmp_path, camera, pair):
     from rerun.chunk import RrdReader
 
     assert RrdReader(str(path)).blueprints(), "the default blueprint is in the recording"
+
+
+def test_empty_results_are_recorded_as_empty(tmp_path):
+    path, flat = tmp_path / "flat.rrd", np.full((64, 64), 128, np.uint8)
+    with make_observer(f"save:{path}") as observer:
+        f = ahfd.extract(flat, observer=observer.scoped("detect/flat"))
+        log_match(observer.scoped("match/pair"), (flat, flat), (f, f), ahfd.match(f, f))
+    contents = recording_contents(path)
+    assert len(f) == 0 and f.adaptive.blocks_selected == 0
+    for entity, archetype in (
+        ("detect/flat/keypoints/corner", "Points2D"),
+        ("detect/flat/keypoints/blob", "Points2D"),
+        ("detect/flat/entropy/selected", "Boxes2D"),
+        ("match/pair/inliers", "LineStrips2D"),
+        ("match/pair/outliers", "LineStrips2D"),
+    ):
+        assert contents[entity] == {archetype: 0}, entity
+    assert "match/pair/outline" not in contents
 
 
 def test_recorded_positions_are_shifted_to_rerun_pixel_centres(tmp_path, camera):

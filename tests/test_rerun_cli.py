@@ -1,0 +1,204 @@
+"""``--rerun`` on every command: recordings that hold what the command reported, clear errors, warnings."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+import cli
+from ahfd import rerun_observer
+from ahfd.rerun_observer import recording_contents
+
+PAIR = cli.SAMPLES / "pair"
+IMAGE1, IMAGE2 = PAIR / "image1.png", PAIR / "image2.png"
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "rerun.md"
+RERUN = Path(sys.executable).parent / "rerun"
+
+runner = CliRunner()
+
+
+def invoke(*args: Any) -> Any:
+    return runner.invoke(cli.app, [str(a) for a in args])
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def documented(**names: str) -> dict[str, str]:
+    """``{entity: archetype}`` from the tables of docs/rerun.md, placeholders filled in."""
+    rows = re.findall(r"^\| `([a-z_{}/0-9]+)` \| `(\w+)`", DOCS.read_text(encoding="utf-8"), re.M)
+    found = {}
+    for entity, archetype in rows:
+        for key, value in names.items():
+            entity = entity.replace(f"{{{key}}}", value)
+        found[entity] = archetype
+    return found
+
+
+def same_entities(contents: dict[str, dict[str, int]], expected: dict[str, str]) -> bool:
+    """The recording holds exactly the expected entities, each with its documented archetype."""
+    return set(contents) == set(expected) and all(expected[e] in contents[e] for e in expected)
+
+
+@pytest.fixture(scope="module")
+def match_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, Any], Path]:
+    folder = tmp_path_factory.mktemp("match")
+    rrd, out = folder / "match.rrd", folder / "match.json"
+    result = invoke("match", IMAGE1, IMAGE2, "-o", out, "--rerun", f"save:{rrd}")
+    return result, json.loads(out.read_text()), rrd
+
+
+def test_every_command_offers_rerun() -> None:
+    for command in ("demo", "detect", "match"):
+        result = invoke(command, "--help")
+        assert result.exit_code == 0 and "--rerun" in result.output and "save:PATH.rrd" in result.output
+
+
+def test_detect_records_the_documented_entities_with_its_counts(tmp_path: Path) -> None:
+    rrd, out = tmp_path / "runs" / "detect.rrd", tmp_path / "kp.json"
+    result = invoke("detect", IMAGE1, "-o", out, "--rerun", f"save:{rrd}")
+    assert result.exit_code == 0, result.output
+    assert f"wrote {rrd}" in result.stdout
+    doc = json.loads(out.read_text())
+    contents = recording_contents(rrd)
+    expected = {e: a for e, a in documented(image="image").items() if e.startswith("detect/")}
+    assert same_entities(contents, expected), sorted(contents)
+    assert contents["detect/image/keypoints/corner"]["Points2D"] == doc["counts"]["corner"]
+    assert contents["detect/image/keypoints/blob"]["Points2D"] == doc["counts"]["blob"]
+    assert contents["detect/image/entropy/selected"]["Boxes2D"] == doc["adaptive"]["blocks_selected"]
+
+
+def test_match_records_both_images_and_the_pair(match_run: tuple[Any, dict[str, Any], Path]) -> None:
+    result, doc, rrd = match_run
+    assert result.exit_code == 0, result.output
+    contents = recording_contents(rrd)
+    expected = documented(image="image1", pair="pair") | documented(image="image2", pair="pair")
+    assert same_entities(contents, expected), sorted(contents)
+    for n in ("1", "2"):
+        counts = doc["features"][f"image{n}"]["counts"]
+        assert contents[f"detect/image{n}/keypoints/corner"]["Points2D"] == counts["corner"]
+        assert contents[f"detect/image{n}/keypoints/blob"]["Points2D"] == counts["blob"]
+    assert contents["match/pair/inliers"]["LineStrips2D"] == doc["inliers"]
+    assert contents["match/pair/outliers"]["LineStrips2D"] == doc["matches"] - doc["inliers"]
+    assert contents["match/pair/outline"]["LineStrips2D"] == 1
+
+
+def test_rerun_rrd_print_lists_the_entities(match_run: tuple[Any, dict[str, Any], Path]) -> None:
+    _, _, rrd = match_run
+    printed = subprocess.run(
+        [str(RERUN), "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=60
+    )
+    assert printed.returncode == 0, printed.stderr
+    for entity, archetype in {
+        "/detect/image1/keypoints/corner": "Points2D:positions",
+        "/detect/image2/entropy/selected": "Boxes2D:",
+        "/match/pair/inliers": "LineStrips2D:strips",
+        "/match/pair/images": "Image:buffer",
+    }.items():
+        assert re.search(rf" - {re.escape(entity)} - data columns: \[[^\]]*{archetype}", printed.stdout), (
+            entity
+        )
+
+
+def test_demo_records_the_sample_pair(tmp_path: Path) -> None:
+    rrd = tmp_path / "demo.rrd"
+    result = invoke("demo", "--out", tmp_path / "demo.png", "--rerun", f"save:{rrd}")
+    assert result.exit_code == 0, result.output
+    assert {"detect/image1/input", "detect/image2/keypoints/blob", "match/pair/outline"} <= set(
+        recording_contents(rrd)
+    )
+
+
+@pytest.mark.parametrize("spec", ["bogus", "save:run.txt", "connect:http://127.0.0.1:9876/proxy", "spawn:1"])
+def test_a_bad_spec_is_a_usage_error_naming_the_forms(tmp_path: Path, spec: str) -> None:
+    result = invoke("detect", IMAGE1, "-o", tmp_path / "kp.json", "--rerun", spec)
+    assert result.exit_code == 2
+    assert result.stderr.startswith("ahfd: error: rerun=") and result.stderr.count("\n") == 1
+    assert "rerun+http://" in result.stderr or ".rrd" in result.stderr
+    assert "Traceback" not in result.output and list(tmp_path.iterdir()) == []
+
+
+def test_connect_to_nothing_warns_and_the_command_completes(tmp_path: Path) -> None:
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    start = time.perf_counter()
+    result = invoke("match", IMAGE1, IMAGE2, "-o", tmp_path / "m.json", "--rerun", f"connect:{url}")
+    assert result.exit_code == 0, result.output
+    assert time.perf_counter() - start < 10
+    assert "ahfd: warning: rerun: no viewer at" in result.stderr and url in result.stderr
+    assert "homography:" in result.stdout and (tmp_path / "m.json").exists()
+
+
+def test_spawn_without_a_display_warns_and_the_command_completes(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(rerun_observer, "_reachable", lambda *a, **k: "Connection refused")
+    monkeypatch.setattr(rerun_observer, "has_display", lambda: False)
+    result = invoke("detect", IMAGE1, "--rerun", "spawn")
+    assert result.exit_code == 0, result.output
+    assert "ahfd: warning: rerun: cannot spawn a viewer" in result.stderr and "keypoints" in result.stdout
+
+
+def test_an_existing_recording_needs_force(tmp_path: Path) -> None:
+    rrd = tmp_path / "run.rrd"
+    rrd.write_bytes(b"old")
+    result = invoke("detect", IMAGE1, "--rerun", f"save:{rrd}")
+    assert result.exit_code == 2 and "already exists" in result.stderr and rrd.read_bytes() == b"old"
+    result = invoke("demo", "--rerun", f"save:{rrd}")  # the demo's own --force does not cover it
+    assert result.exit_code == 2 and rrd.read_bytes() == b"old"
+    result = invoke("detect", IMAGE1, "--rerun", f"save:{rrd}", "--force")
+    assert result.exit_code == 0, result.output
+    assert "detect/image/input" in recording_contents(rrd)
+
+
+def test_a_failed_command_leaves_no_recording(tmp_path: Path) -> None:
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"not a png")
+    result = invoke("detect", broken, "--rerun", f"save:{tmp_path / 'run.rrd'}")
+    assert result.exit_code == 2 and "not an image" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.png"]
+
+
+def test_an_unverified_match_keeps_its_recording(tmp_path: Path) -> None:
+    panorama = cli.SAMPLES / "panorama"  # crops 1 and 3 barely overlap
+    rrd, out = tmp_path / "m.rrd", tmp_path / "m.json"
+    result = invoke(
+        "match", panorama / "panorama_1.png", panorama / "panorama_3.png", "-o", out, "--rerun", f"save:{rrd}"
+    )
+    assert result.exit_code == 1 and f"wrote {rrd}" in result.stdout
+    doc, contents = json.loads(out.read_text()), recording_contents(rrd)
+    assert contents["match/pair/inliers"]["LineStrips2D"] == doc["inliers"]
+    assert contents["match/pair/outliers"]["LineStrips2D"] == doc["matches"] - doc["inliers"]
+
+
+def test_connect_streams_to_a_running_server(tmp_path: Path) -> None:
+    port = free_port()
+    server = subprocess.Popen(  # .venv/bin/rerun runs the real binary as its child: own process group
+        [str(RERUN), "--serve-grpc", "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 10
+        while rerun_observer._reachable("127.0.0.1", port, timeout=0.2) is not None:
+            if time.monotonic() > deadline or server.poll() is not None:
+                pytest.skip("the rerun gRPC server did not start")
+            time.sleep(0.1)
+        result = invoke("detect", IMAGE1, "--rerun", f"connect:127.0.0.1:{port}")
+        assert result.exit_code == 0, result.output
+        assert "warning" not in result.stderr and "keypoints" in result.stdout
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=10)

@@ -15,7 +15,7 @@ input, option or output path (one-line message on stderr, no traceback).
 
 Every command takes ``--rerun spawn|save:PATH.rrd|connect:URL`` (:data:`RERUN_OPTIONS`,
 off by default) and passes the observer it opens to the pipeline; see docs/rerun.md.
-Later commands (``stitch``, ``register``, ``bench``) are added with :func:`command`
+Later commands (``stitch``, ``register``) are added with :func:`command`
 like the ones below, with ``RERUN_OPTIONS`` among their groups.
 """
 
@@ -42,6 +42,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn
 
 import ahfd
+import bench.cli
 from ahfd.config import (
     CONTRAST_METHODS,
     CORNER_METHODS,
@@ -1010,7 +1011,12 @@ def run_pair(
     return PairResult(paths, images, (f1, f2), matches, fit)
 
 
-# Later: `stitch` (issue 4), `register` (issue 5) and `bench` are added here with
+# The benchmark's command lives with the benchmark (bench/cli.py).
+app.command("bench", help="Compare AHFD with SIFT, SURF, ORB, ... on synthetic and real pairs.")(
+    bench.cli.bench
+)
+
+# Later: `stitch` (issue 4) and `register` (issue 5) are added here with
 # @command(..., RERUN_OPTIONS), logging through the observer as run_pair does.
 
 

@@ -1,0 +1,43 @@
+"""``ahfd bench --quick`` end to end, through the project's CLI."""
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+import cli
+
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "homography" / "pairs.json"
+
+
+def test_quick_bench_writes_every_output(tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    args = ["bench", "--quick", "--workers", "1", "--methods", "ahfd,sift", "--out", str(out)]
+    if DATA.exists():
+        args += ["--manifest", str(DATA)]
+    result = CliRunner().invoke(cli.app, args)
+    assert result.exit_code == 0, result.output
+    for name in (
+        "report.md",
+        "report.json",
+        "table_synthetic.md",
+        "table_synthetic.csv",
+        "fig7_keypoints.png",
+    ):
+        assert (out / name).stat().st_size > 0, name
+    rows = json.loads((out / "report.json").read_text())["rows"]
+    methods = {r["method"] for r in rows}
+    assert methods == {"ahfd", "sift"}
+    assert all(r["metrics"]["keypoints1"] > 0 for r in rows)
+    if DATA.exists():
+        assert (out / "table_real.md").exists()
+        assert any(r["protocol"] == "real" for r in rows)
+
+
+def test_bench_refuses_to_overwrite_a_report_without_force(tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    out.mkdir()
+    (out / "report.md").write_text("earlier run")
+    result = CliRunner().invoke(cli.app, ["bench", "--quick", "--workers", "1", "--out", str(out)])
+    assert result.exit_code == 2
+    assert (out / "report.md").read_text() == "earlier run"

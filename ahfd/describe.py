@@ -128,11 +128,12 @@ def sample_patches(
                 (si[a:b] * ry)[None, :, None] * g,
                 out=scratch("patches.py", (m, b - a, m)),
             )
-            out[:, a * m : b * m] = cv2.remap(
+            cv2.remap(  # straight into this run's columns of the wide image
                 img,
                 px.reshape(m, -1),
                 py.reshape(m, -1),
                 cv2.INTER_LINEAR,
+                dst=out[:, a * m : b * m],
                 borderMode=cv2.BORDER_CONSTANT,
                 borderValue=0,
             )

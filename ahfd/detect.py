@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._parallel import submit
+from ._parallel import pmap, submit
 from .config import DetectConfig, EntropyConfig
 from .corners import detect_corners
 from .entropy import (
@@ -92,13 +92,15 @@ def dedupe(
     # when that band's turn comes.
     band = np.floor(np.log2(np.maximum(scale, 1e-6))).astype(np.int64)
     reach = max(1, int(np.ceil(np.log2(scale_ratio))))  # bands a similar pair can span
-    pairs = []
-    for b in np.unique(band):
+
+    def band_pairs(b: int) -> np.ndarray:
         members = np.nonzero((band >= b) & (band <= b + reach))[0]
         if members.size < 2:
-            continue
+            return np.zeros((0, 2), np.int64)
         found = cKDTree(xy[members]).query_pairs(radius * 2.0 ** (b + 1), output_type="ndarray")
-        pairs.append(members[found])
+        return members[found]
+
+    pairs = [p for p in pmap(band_pairs, np.unique(band).tolist()) if p.size]
     if not pairs:
         return np.arange(n, dtype=np.int64)
     i, j = np.concatenate(pairs).T  # a pair may appear twice: harmless

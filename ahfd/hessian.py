@@ -167,27 +167,41 @@ def find_extrema(
     dilated = scratch("extrema.dilated", stack.shape)
     for i, layer in enumerate(stack):
         cv2.dilate(layer, _KERNEL3, dst=dilated[i])
+    return Blobs.concat(
+        [_layer_extrema(stack, dilated, m, sizes, threshold, step, factor) for m in range(1, n - 1)]
+    )
+
+
+def _layer_extrema(
+    stack: np.ndarray,
+    dilated: np.ndarray,
+    m: int,
+    sizes: Sequence[int],
+    threshold: float,
+    step: int,
+    factor: float,
+) -> Blobs:
+    """Extrema of layer ``m`` against its 3x3x3 neighbourhood (``dilated``: 3x3 maxima per layer)."""
+    h, w = stack.shape[1:]
     neighbourhood = scratch("extrema.neighbourhood", (h, w))
     candidate = scratch("extrema.candidate", (h, w), np.uint8)
     above = scratch("extrema.above", (h, w), np.uint8)
-    parts = []
-    for m in range(1, n - 1):
-        cv2.max(dilated[m - 1], dilated[m], dst=neighbourhood)
-        cv2.max(neighbourhood, dilated[m + 1], dst=neighbourhood)
-        cv2.compare(stack[m], neighbourhood, cv2.CMP_GE, dst=candidate)
-        cv2.compare(stack[m], threshold, cv2.CMP_GT, dst=above)
-        cv2.bitwise_and(candidate, above, dst=candidate)
-        # The layer above has the widest filter: stay where it is valid.
-        border = max(1, -(-((sizes[m + 1] - 1) // 2 + 1) // step))
-        candidate[:border] = 0
-        candidate[-border:] = 0
-        candidate[:, :border] = 0
-        candidate[:, -border:] = 0
-        points = cv2.findNonZero(candidate)
-        if points is not None:
-            points = points.reshape(-1, 2)
-            parts.append(_interpolate(stack, m, points[:, 1], points[:, 0], sizes, step, factor))
-    return Blobs.concat(parts)
+    cv2.max(dilated[m - 1], dilated[m], dst=neighbourhood)
+    cv2.max(neighbourhood, dilated[m + 1], dst=neighbourhood)
+    cv2.compare(stack[m], neighbourhood, cv2.CMP_GE, dst=candidate)
+    cv2.compare(stack[m], threshold, cv2.CMP_GT, dst=above)
+    cv2.bitwise_and(candidate, above, dst=candidate)
+    # The layer above has the widest filter: stay where it is valid.
+    border = max(1, -(-((sizes[m + 1] - 1) // 2 + 1) // step))
+    candidate[:border] = 0
+    candidate[-border:] = 0
+    candidate[:, :border] = 0
+    candidate[:, -border:] = 0
+    points = cv2.findNonZero(candidate)
+    if points is None:
+        return Blobs.empty()
+    points = points.reshape(-1, 2)
+    return _interpolate(stack, m, points[:, 1], points[:, 0], sizes, step, factor)
 
 
 def _interpolate(
@@ -259,26 +273,34 @@ def pyramid_hessian(image: np.ndarray, octaves: int, threshold: float) -> Blobs:
     -------
     Blobs
     """
-    parts = []
-    level = image
-    for octave in range(octaves):
-        if octave:
-            h, w = level.shape
-            if min(h, w) < 2 * (AHFD_LAYER_SIZES[-1] + 2):
-                break
-            # Crop to even sides so that pixel j covers full-resolution 2j, 2j + 1 exactly.
-            level = cv2.resize(
-                level[: h // 2 * 2, : w // 2 * 2], (w // 2, h // 2), interpolation=cv2.INTER_AREA
-            )
-        if min(level.shape) < AHFD_LAYER_SIZES[-1] + 2:
+    sizes = AHFD_LAYER_SIZES
+    levels = [image]
+    while len(levels) < octaves:
+        h, w = levels[-1].shape
+        if min(h, w) < 2 * (sizes[-1] + 2):
             break
-        stack = scratch(f"hessian.stack{octave}", (len(AHFD_LAYER_SIZES), *level.shape))
-        pmap(
-            lambda i, level=level, stack=stack: hessian_response(level, AHFD_LAYER_SIZES[i], stack[i]),
-            range(len(AHFD_LAYER_SIZES)),
+        # Crop to even sides so that pixel j covers full-resolution 2j, 2j + 1 exactly.
+        levels.append(
+            cv2.resize(levels[-1][: h // 2 * 2, : w // 2 * 2], (w // 2, h // 2), interpolation=cv2.INTER_AREA)
         )
-        parts.append(find_extrema(stack, AHFD_LAYER_SIZES, threshold, step=1, factor=2.0**octave))
-    return Blobs.concat(parts)
+    levels = [lv for lv in levels if min(lv.shape) >= sizes[-1] + 2]
+    # Buffers shared by the tasks, owned by this thread.
+    stacks = [scratch(f"hessian.stack{o}", (len(sizes), *lv.shape)) for o, lv in enumerate(levels)]
+    dilated = [scratch(f"hessian.dilated{o}", (len(sizes), *lv.shape)) for o, lv in enumerate(levels)]
+
+    def respond(task: tuple[int, int]) -> None:
+        o, i = task
+        hessian_response(levels[o], sizes[i], stacks[o][i])
+        cv2.dilate(stacks[o][i], _KERNEL3, dst=dilated[o][i])
+
+    def extrema(task: tuple[int, int]) -> Blobs:
+        o, m = task
+        return _layer_extrema(stacks[o], dilated[o], m, sizes, threshold, 1, 2.0**o)
+
+    # Every layer of every octave, then every detection layer, as one flat list of tasks
+    # each: the threads stay busy to the end (octave by octave they would wait on each other).
+    pmap(respond, [(o, i) for o in range(len(levels)) for i in range(len(sizes))])
+    return Blobs.concat(pmap(extrema, [(o, m) for o in range(len(levels)) for m in range(1, len(sizes) - 1)]))
 
 
 def fast_hessian(

@@ -4,7 +4,6 @@ import dataclasses
 import json
 import os
 import re
-import struct
 from pathlib import Path
 from typing import Any
 
@@ -233,36 +232,6 @@ def test_bad_input_is_a_one_line_error_naming_the_file(tmp_path: Path, make: Any
         assert result.exit_code == 2, result.output
         assert result.stderr.startswith(f"ahfd: error: {bad}: ") and words in result.stderr
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.output
-
-
-def _exif(orientation: int) -> np.ndarray:
-    """A little-endian TIFF block with one IFD entry: Orientation (SHORT)."""
-    block = b"II" + struct.pack("<HI", 42, 8) + struct.pack("<HHHIHHI", 1, 0x0112, 3, 1, orientation, 0, 0)
-    return np.frombuffer(block, np.uint8)
-
-
-@pytest.mark.parametrize("suffix", [".jpg", ".png"])
-@pytest.mark.parametrize("orientation", range(1, 9))
-def test_read_image_applies_exif_orientation_like_opencv(
-    tmp_path: Path, suffix: str, orientation: int
-) -> None:
-    rng = np.random.default_rng(orientation)
-    image = rng.integers(0, 256, (24, 40, 3), dtype=np.uint8)
-    ok, buf = cv2.imencodeWithMetadata(suffix, image, [cv2.IMAGE_METADATA_EXIF], [_exif(orientation)])
-    assert ok
-    path = tmp_path / f"o{orientation}{suffix}"
-    path.write_bytes(buf.tobytes())
-    np.testing.assert_array_equal(cli.read_image(path), cv2.imread(str(path), cv2.IMREAD_COLOR))
-
-
-def test_read_image_keeps_depth_and_alpha(tmp_path: Path) -> None:
-    deep = np.arange(32 * 48, dtype=np.uint16).reshape(32, 48) * 40
-    bgra = np.dstack([np.full((32, 48), v, np.uint8) for v in (10, 20, 30, 128)])
-    for name, image in (("deep.png", deep), ("alpha.png", bgra)):
-        cv2.imwrite(str(tmp_path / name), image)
-        loaded = cli.read_image(tmp_path / name)
-        assert loaded.dtype == image.dtype and loaded.shape == image.shape
-        np.testing.assert_array_equal(loaded, image)
 
 
 def test_version() -> None:

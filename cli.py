@@ -59,6 +59,7 @@ from ahfd.io import read_image
 from ahfd.observe import NULL_OBSERVER, Observer, log_match
 from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
 from ahfd.types import BLOB, CORNER, Features, Matches
+from bench.metrics import corner_error
 
 __all__ = ["HomographyConfig", "app", "main"]
 
@@ -594,20 +595,6 @@ def estimate_homography(f1: Features, f2: Features, matches: Matches, config: Ho
         return none
     inliers = mask.ravel().astype(bool)
     return Estimate(h / h[2, 2], inliers, config.verified(int(inliers.sum()), len(matches)))
-
-
-def corner_error(h_est: np.ndarray, h_true: np.ndarray, size: tuple[int, int]) -> float:
-    """Mean distance in pixels between the image's 4 corners mapped by two homographies.
-
-    Parameters
-    ----------
-    h_est, h_true : (3, 3)
-    size : (height, width)
-    """
-    h, w = size
-    c = np.float64([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]]).reshape(-1, 1, 2)
-    d = cv2.perspectiveTransform(c, h_est) - cv2.perspectiveTransform(c, h_true)
-    return float(np.linalg.norm(d, axis=2).mean())
 
 
 def f32(values: np.ndarray) -> list[Any]:

@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import ahfd  # noqa: E402
+from bench.metrics import corner_error  # noqa: E402
 
 DEFAULT_MANIFEST = ROOT.parent / "shared" / "data" / "homography" / "pairs.json"
 
@@ -51,17 +52,6 @@ def register_variants(specs: list[str]) -> list[str]:
         METHODS[label] = lambda kw=kw: ahfd.AHFD(**kw)
         labels.append(label)
     return labels
-
-
-def corner_error(h_est: np.ndarray, h_true: np.ndarray, shape: tuple[int, int]) -> float:
-    """Mean distance of the image's 4 corners warped by both homographies."""
-    h, w = shape
-    c = np.float32([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]]).reshape(-1, 1, 2)
-    return float(
-        np.linalg.norm(
-            cv2.perspectiveTransform(c, h_est) - cv2.perspectiveTransform(c, h_true), axis=2
-        ).mean()
-    )
 
 
 def project(xy: np.ndarray, h: np.ndarray) -> np.ndarray:

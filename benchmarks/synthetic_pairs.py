@@ -22,28 +22,17 @@ import numpy as np
 import skimage.data
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from homography_pairs import METHODS, corner_error, register_variants
+from homography_pairs import METHODS, register_variants
 
-SOURCES = (
-    "astronaut",
-    "coffee",
-    "chelsea",
-    "rocket",
-    "camera",
-    "brick",
-    "grass",
-    "gravel",
-    "hubble_deep_field",
-)
+from bench.metrics import corner_error
+from bench.transforms import TUNING_IMAGES, to_gray_u8
+
+#: The tuning photographs (the benchmark's default evaluation leaves them out).
+SOURCES = TUNING_IMAGES
 
 
 def _gray(name: str) -> np.ndarray:
-    img = getattr(skimage.data, name)()
-    if img.ndim == 3:
-        img = cv2.cvtColor(img[..., :3], cv2.COLOR_RGB2GRAY)
-    if img.dtype != np.uint8:
-        img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    return img
+    return to_gray_u8(getattr(skimage.data, name)(), rgb=True)
 
 
 def random_pair(rng: np.random.Generator, img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

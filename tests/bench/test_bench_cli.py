@@ -6,13 +6,15 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 import cli
+from bench.methods import METHODS
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "homography" / "pairs.json"
 
 
 def test_quick_bench_writes_every_output(tmp_path: Path) -> None:
     out = tmp_path / "bench"
-    args = ["bench", "--quick", "--workers", "1", "--methods", "ahfd,sift", "--out", str(out)]
+    # The smoke run as a user types it (every method), in-process so the test needs no cluster.
+    args = ["bench", "--quick", "--workers", "1", "--out", str(out)]
     if DATA.exists():
         args += ["--manifest", str(DATA)]
     result = CliRunner().invoke(cli.app, args)
@@ -27,7 +29,7 @@ def test_quick_bench_writes_every_output(tmp_path: Path) -> None:
         assert (out / name).stat().st_size > 0, name
     rows = json.loads((out / "report.json").read_text())["rows"]
     methods = {r["method"] for r in rows}
-    assert methods == {"ahfd", "sift"}
+    assert methods == set(METHODS)
     assert all(r["metrics"]["keypoints1"] > 0 for r in rows)
     if DATA.exists():
         assert (out / "table_real.md").exists()

@@ -88,18 +88,20 @@ class Features:
     def keypoints(self) -> list[cv2.KeyPoint]:
         """The keypoints as ``cv2.KeyPoint`` (size = 7.5 s as in OpenCV's SURF;
         ``class_id`` = branch)."""
-        size = self.scale * SIZE_PER_SCALE
-        return [
-            cv2.KeyPoint(float(x), float(y), float(sz), float(a), float(r), 0, int(b))
-            for (x, y), sz, a, r, b in zip(
-                self.xy.tolist(),
-                size.tolist(),
+        n = len(self)
+        # map() over columns: the constructor is called from C, twice as fast as a comprehension.
+        return list(
+            map(
+                cv2.KeyPoint,
+                self.xy[:, 0].tolist(),
+                self.xy[:, 1].tolist(),
+                (self.scale * SIZE_PER_SCALE).tolist(),
                 self.angle.tolist(),
                 self.response.tolist(),
+                [0] * n,
                 self.branch.tolist(),
-                strict=True,
             )
-        ]
+        )
 
     def counts(self) -> dict[str, int]:
         """Keypoints per branch: ``{"corner": n, "blob": m}``."""

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ._parallel import scratch
+from .types import SIZE_PER_SCALE
 
 __all__ = [
     "MSURF",
@@ -313,15 +314,16 @@ def surf_descriptors(
 
 
 def binary_descriptors(
-    image_u8: np.ndarray, keypoints: list[cv2.KeyPoint], bits: int = 256
+    image_u8: np.ndarray, xy: np.ndarray, scale: np.ndarray, angle: np.ndarray, bits: int = 256
 ) -> tuple[np.ndarray, np.ndarray]:
     """TEBLID binary descriptors on given keypoints (Suarez et al. 2021).
 
     Parameters
     ----------
     image_u8 : (H, W) uint8
-    keypoints : list of cv2.KeyPoint
-        SURF-convention keypoints (size = 7.5 s), with orientation.
+    xy : (N, 2) float32
+    scale, angle : (N,) float32
+        SURF scale s (the keypoint's size is 7.5 s) and orientation in degrees.
     bits : {256, 512}
 
     Returns
@@ -331,14 +333,25 @@ def binary_descriptors(
         Feature2D contract allows dropping some, so the caller is told which).
     descriptors : (K, bits // 8) uint8
     """
-    if not keypoints:
+    n = xy.shape[0]
+    if n == 0:
         return np.zeros(0, np.int64), np.zeros((0, bits // 8), np.uint8)
     size = cv2.xfeatures2d.TEBLID_SIZE_256_BITS if bits == 256 else cv2.xfeatures2d.TEBLID_SIZE_512_BITS
-    tagged = [
-        cv2.KeyPoint(k.pt[0], k.pt[1], k.size, k.angle, k.response, 0, i) for i, k in enumerate(keypoints)
-    ]
+    # class_id carries each keypoint's index through OpenCV.
+    tagged = list(
+        map(
+            cv2.KeyPoint,
+            xy[:, 0].tolist(),
+            xy[:, 1].tolist(),
+            (scale * SIZE_PER_SCALE).tolist(),
+            angle.tolist(),
+            [0.0] * n,
+            [0] * n,
+            range(n),
+        )
+    )
     # 6.25 is the authors' setting for SURF-size keypoints.
     out_kp, desc = cv2.xfeatures2d.TEBLID_create(6.25, size).compute(image_u8, tagged)
     if desc is None or not out_kp:
         return np.zeros(0, np.int64), np.zeros((0, bits // 8), np.uint8)
-    return np.array([k.class_id for k in out_kp], np.int64), desc
+    return np.fromiter((k.class_id for k in out_kp), np.int64, len(out_kp)), desc

@@ -13,7 +13,6 @@ from ._parallel import pmap, single_threaded_blas, threads
 from .config import AHFDConfig, DescribeConfig
 from .describe import (
     MSURF,
-    DescriptorLayout,
     IntensityPyramid,
     binary_descriptors,
     level_of,
@@ -24,7 +23,7 @@ from .detect import Detections, detect
 from .image import to_gray_float, validate_mask
 from .observe import NULL_OBSERVER, Observer, log_detections, log_features, log_preprocessed
 from .preprocess import Preprocessed, preprocess
-from .types import SIZE_PER_SCALE, Adaptive, Features
+from .types import Adaptive, Features
 
 __all__ = ["describe", "extract", "extract_at"]
 
@@ -40,14 +39,14 @@ def _adaptive(pre: Preprocessed, det: Detections | None) -> Adaptive:
     )
 
 
-def _chunked(fn: Callable[..., np.ndarray], pyr: IntensityPyramid, *arrays: Any) -> np.ndarray:
-    """``fn(pyr, *arrays)`` on one slice of the keypoints per thread, concatenated."""
-    args = arrays if not isinstance(arrays[-1], DescriptorLayout) else arrays[:-1]
-    extra = arrays[len(args) :]
-    n = args[0].shape[0]
+def _per_chunk(
+    fn: Callable[..., np.ndarray], pyr: IntensityPyramid, arrays: tuple[np.ndarray, ...], *extra: Any
+) -> np.ndarray:
+    """``fn(pyr, *arrays, *extra)`` on one slice of the keypoint ``arrays`` per thread, concatenated."""
+    n = arrays[0].shape[0]
     parts = max(1, min(threads(), n // 256))
     bounds = np.linspace(0, n, parts + 1).astype(int)
-    chunks = [tuple(a[lo:hi] for a in args) for lo, hi in itertools.pairwise(bounds)]
+    chunks = [tuple(a[lo:hi] for a in arrays) for lo, hi in itertools.pairwise(bounds)]
     return np.concatenate(pmap(lambda c: fn(pyr, *c, *extra), chunks))
 
 
@@ -75,23 +74,21 @@ def describe(
     Returns
     -------
     Features
-        For the binary descriptor, keypoints that TEBLID cannot describe
-        (too close to the border) are dropped.
+        For the binary descriptor, keypoints that TEBLID does not describe are
+        dropped (none in OpenCV 5.1).
     """
     config = config or DescribeConfig()
     pyr = IntensityPyramid(pre.image)
     pyr.build(np.unique(level_of(scale)))  # before the threads share it
-    angle = np.zeros(xy.shape[0], np.float32) if config.upright else _chunked(orientations, pyr, xy, scale)
+    angle = (
+        np.zeros(xy.shape[0], np.float32) if config.upright else _per_chunk(orientations, pyr, (xy, scale))
+    )
     if config.descriptor == "binary":
-        kps = [
-            cv2.KeyPoint(float(x), float(y), float(s * SIZE_PER_SCALE), float(a))
-            for (x, y), s, a in zip(xy.tolist(), scale.tolist(), angle.tolist(), strict=True)
-        ]
-        kept, desc = binary_descriptors(pre.image_u8, kps, config.binary_bits)
+        kept, desc = binary_descriptors(pre.image_u8, xy, scale, angle, config.binary_bits)
         xy, scale, angle, response, branch = xy[kept], scale[kept], angle[kept], response[kept], branch[kept]
         norm = cv2.NORM_HAMMING
     else:
-        desc = _chunked(surf_descriptors, pyr, xy, scale, angle, MSURF)
+        desc = _per_chunk(surf_descriptors, pyr, (xy, scale, angle), MSURF)
         norm = cv2.NORM_L2
     return Features(
         xy=np.ascontiguousarray(xy, np.float32),

@@ -1,4 +1,3 @@
-import cv2
 import numpy as np
 import pytest
 
@@ -150,15 +149,15 @@ def test_descriptor_is_invariant_to_a_90_degree_rotation(noise_texture, rng):
 
 
 def _keypoints(xy, scale, angle=0.0):
-    return [
-        cv2.KeyPoint(float(x), float(y), float(7.5 * s), angle) for (x, y), s in zip(xy, scale, strict=True)
-    ]
+    """(xy, scale, angle) arrays as binary_descriptors takes them."""
+    xy = np.asarray(xy, np.float32).reshape(-1, 2)
+    return xy, np.asarray(scale, np.float32), np.full(len(xy), angle, np.float32)
 
 
 @pytest.mark.parametrize("bits", [256, 512])
 def test_binary_descriptors_have_the_requested_length(noise_texture, bits):
     u8 = np.rint(noise_texture * 255).astype(np.uint8)
-    kept, d = binary_descriptors(u8, _keypoints(KEYPOINTS_XY, KEYPOINTS_SCALE), bits)
+    kept, d = binary_descriptors(u8, *_keypoints(KEYPOINTS_XY, KEYPOINTS_SCALE), bits)
     np.testing.assert_array_equal(kept, np.arange(4))
     assert d.shape == (4, bits // 8) and d.dtype == np.uint8
 
@@ -166,12 +165,12 @@ def test_binary_descriptors_have_the_requested_length(noise_texture, bits):
 def test_binary_descriptors_are_per_keypoint_and_indexed(noise_texture):
     u8 = np.rint(noise_texture * 255).astype(np.uint8)
     xy = np.float32([[64, 64], [1, 1], [70, 50]])
-    kept, d = binary_descriptors(u8, _keypoints(xy, [2.0, 6.0, 2.0]))
+    kept, d = binary_descriptors(u8, *_keypoints(xy, [2.0, 6.0, 2.0]))
     assert set(kept.tolist()) <= {0, 1, 2} and 2 in kept
-    _, alone = binary_descriptors(u8, _keypoints(xy[2:], [2.0]))
+    _, alone = binary_descriptors(u8, *_keypoints(xy[2:], [2.0]))
     np.testing.assert_array_equal(d[list(kept).index(2)], alone[0])
 
 
 def test_binary_descriptors_of_no_keypoints_are_empty(noise_texture):
-    kept, d = binary_descriptors(np.zeros((32, 32), np.uint8), [])
+    kept, d = binary_descriptors(np.zeros((32, 32), np.uint8), *_keypoints(np.zeros((0, 2)), []))
     assert kept.shape == (0,) and d.shape == (0, 32) and d.dtype == np.uint8

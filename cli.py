@@ -5,6 +5,7 @@ Commands (``ahfd COMMAND --help`` for each)::
     ahfd demo                                   # the main job on the embedded samples
     ahfd detect IMAGE -o keypoints.json --draw keypoints.png
     ahfd match IMAGE1 IMAGE2 -o match.json --draw matches.png
+    ahfd stitch IMAGES_OR_FOLDER... -o panorama.png [--mode scans] --report report.json
 
 Every AHFD flag takes its default and its choices from :mod:`ahfd.config` and its
 help from the config's docstring, so each default has one home. Inputs are never
@@ -15,7 +16,7 @@ input, option or output path (one-line message on stderr, no traceback).
 
 Every command takes ``--rerun spawn|save:PATH.rrd|connect:URL`` (:data:`RERUN_OPTIONS`,
 off by default) and passes the observer it opens to the pipeline; see docs/rerun.md.
-Later commands (``stitch``, ``register``) are added with :func:`command`
+Later commands (``register``) are added with :func:`command`
 like the ones below, with ``RERUN_OPTIONS`` among their groups.
 """
 
@@ -42,6 +43,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn
 
 import ahfd
 import bench.cli
+import stitch as stitching
 from ahfd.config import (
     CONTRAST_METHODS,
     CORNER_METHODS,
@@ -60,6 +62,7 @@ from ahfd.observe import NULL_OBSERVER, Observer, log_match
 from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
 from ahfd.types import BLOB, CORNER, Features, Matches
 from bench.metrics import corner_error
+from stitch.config import SEAM_FINDERS
 
 __all__ = ["HomographyConfig", "app", "main"]
 
@@ -918,7 +921,98 @@ app.command("bench", help="Compare AHFD with SIFT, SURF, ORB, ... on synthetic a
     bench.cli.bench
 )
 
-# Later: `stitch` (issue 4) and `register` (issue 5) are added here with
+# --------------------------------------------------------------------------------------
+# `stitch` (issue 4).
+# --------------------------------------------------------------------------------------
+
+#: Suffixes of the files a folder argument of ``ahfd stitch`` contributes.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pgm", ".ppm")
+#: Stages reported by :class:`stitching.Stitcher` (for the progress counter).
+STITCH_STAGES = 13
+
+#: Flags of ``ahfd stitch`` and their types; defaults and help come from StitchConfig.
+STITCH_FLAGS: dict[str, Any] = {
+    "mode": Literal[tuple(stitching.MODES)],
+    "warper": Literal[stitching.WARPERS] | None,
+    "work_megapix": float,
+    "compose_megapix": float | None,
+    "range_width": int | None,
+    "crop": bool,
+    "seam_finder": Literal[SEAM_FINDERS],
+    "blend_strength": float,
+}
+STITCH_OPTIONS = OptionGroup(
+    keyword="stitch_config",
+    panel="Stitching",
+    types=STITCH_FLAGS,
+    defaults={k: getattr(stitching.StitchConfig(), k) for k in STITCH_FLAGS},
+    build=stitching.StitchConfig,
+    helps=attribute_help(stitching.StitchConfig),
+)
+
+
+def stitch_inputs(items: Sequence[Path]) -> list[Path]:
+    """Image files of the arguments: files as given, folders as their images sorted by name."""
+    paths: list[Path] = []
+    for item in items:
+        if item.is_dir():
+            found = sorted(p for p in item.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                raise stitching.StitchError(f"{item}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+            paths += found
+        else:
+            paths.append(item)
+    return paths
+
+
+def stitch_summary(report: stitching.StitchReport) -> list[str]:
+    """Summary lines of a stitching."""
+    lines = [
+        f"{report.status}: {len(report.images_used)} images in a {report.size[1]} x {report.size[0]} px "
+        f"{report.mode} ({report.warper}), reprojection error {report.reprojection_error_px:.2f} px, "
+        f"{report.timings_s['total']:.2f} s"
+    ]
+    lines += [f"dropped {d.image}: {d.reason}" for d in report.images_dropped]
+    return lines
+
+
+@command(STITCH_OPTIONS, RERUN_OPTIONS)
+def stitch(
+    images: Annotated[
+        list[Path], typer.Argument(help="Overlapping images, or folders of them, in order; never modified.")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Write the panorama here (PNG, JPEG, TIFF).")],
+    report: Annotated[
+        Path | None, typer.Option("--report", help="Write the stitch report as JSON here.")
+    ] = None,
+    force: ForceOpt = False,
+    *,
+    stitch_config: stitching.StitchConfig,
+    rerun: RerunSink | None,
+) -> None:
+    """Stitch overlapping photos (--mode panorama) or scans (--mode scans) into one image.
+
+    Exit 1 when some images could not be placed (the panorama of the others is still
+    written and the report says why each was dropped).
+    """
+    paths = stitch_inputs(images)
+    recording = rerun and rerun.path
+    check_outputs([(out, _IMAGE), (report, _JSON), (recording, _RRD)], paths, force)
+    names = [p.name for p in paths]
+    with observing(rerun, images=names, pairs=()) as observer, steps(STITCH_STAGES) as step:
+        panorama, result = stitching.Stitcher(stitch_config).stitch(
+            paths, observer=observer, progress=lambda stage: step(stage.replace("_", " "))
+        )
+        result = dataclasses.replace(result, output=str(out))
+        write_image(out, panorama)
+        if report:
+            write_json(report, result.to_dict())
+    echo([*stitch_summary(result), *(f"wrote {p}" for p in (out, report, recording) if p)])
+    if result.status != "ok":
+        raise fail("not every image is in the panorama; see the reasons above", 1)
+
+
+# Later: `register` (issue 5) is added here with
 # @command(..., RERUN_OPTIONS), logging through the observer as run_pair does.
 
 

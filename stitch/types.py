@@ -1,0 +1,102 @@
+"""Typed, frozen results of the stitcher."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["Dropped", "PairInfo", "StitchReport"]
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """An input image left out of the panorama.
+
+    Attributes
+    ----------
+    image : str
+        Its name.
+    reason : str
+        Why, in words a user can act on.
+    """
+
+    image: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class PairInfo:
+    """The pairwise registration of two images.
+
+    Attributes
+    ----------
+    images : (str, str)
+        Names of the two images.
+    matches : int
+        Putative AHFD matches.
+    inliers : int
+        Matches consistent with the fitted motion.
+    confidence : float
+        ``inliers / (8 + 0.3 * matches)`` (Brown and Lowe 2007); 0 for a pair
+        that looks like a duplicate (confidence above 3).
+    """
+
+    images: tuple[str, str]
+    matches: int
+    inliers: int
+    confidence: float
+
+
+@dataclass(frozen=True)
+class StitchReport:
+    """How a stitch went.
+
+    Attributes
+    ----------
+    status : {"ok", "partial"}
+        ``"ok"`` only when every input image is in the output.
+    mode : str
+        Stitching mode.
+    warper : str
+        Projection surface used.
+    images_used : tuple of str
+        Images in the panorama, in input order.
+    images_dropped : tuple of Dropped
+        Images left out, with the reason.
+    pairs : tuple of PairInfo
+        Every pair that was matched.
+    reprojection_error_px : float
+        RMS distance, in full-resolution pixels, between inlier matches mapped through
+        the final cameras.
+    output : str or None
+        Where the panorama was written (filled in by the caller that writes it).
+    size : (int, int)
+        (height, width) of the panorama.
+    timings_s : dict
+        Seconds per stage, and ``"total"``.
+    """
+
+    status: str
+    mode: str
+    warper: str
+    images_used: tuple[str, ...]
+    images_dropped: tuple[Dropped, ...]
+    pairs: tuple[PairInfo, ...]
+    reprojection_error_px: float
+    size: tuple[int, int]
+    timings_s: dict[str, float] = field(default_factory=dict)
+    output: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The report as JSON-ready builtins."""
+        return _lists(dataclasses.asdict(self))
+
+
+def _lists(value: Any) -> Any:
+    """``value`` with tuples turned into lists, recursively."""
+    if isinstance(value, dict):
+        return {k: _lists(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_lists(v) for v in value]
+    return value

@@ -1,0 +1,65 @@
+"""``ahfd stitch`` through typer's CliRunner on samples/panorama."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+from typer.testing import CliRunner
+
+import cli
+
+FOLDER = cli.SAMPLES / "panorama"
+runner = CliRunner()
+
+
+def invoke(*args: Any) -> Any:
+    return runner.invoke(cli.app, [str(a) for a in args])
+
+
+def test_stitch_folder_writes_panorama_and_report(tmp_path: Path) -> None:
+    out, report = tmp_path / "pano.png", tmp_path / "report.json"
+    result = invoke("stitch", FOLDER, "-o", out, "--report", report)
+    assert result.exit_code == 0, result.output
+    assert "ok: 3 images" in result.output
+    pano = cv2.imread(str(out))
+    data = json.loads(report.read_text())
+    assert data["status"] == "ok" and data["size"] == list(pano.shape[:2])
+    assert data["images_used"] == ["panorama_1.png", "panorama_2.png", "panorama_3.png"]
+    assert data["output"] == str(out) and data["timings_s"]["total"] > 0
+    assert len(data["pairs"]) == 3 and data["reprojection_error_px"] < 3
+
+
+def test_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
+    out = tmp_path / "pano.png"
+    out.write_bytes(b"keep me")
+    result = invoke("stitch", FOLDER, "-o", out, "--mode", "scans", "--range-width", "1")
+    assert result.exit_code == 2 and "--force" in result.output
+    assert out.read_bytes() == b"keep me"
+    result = invoke("stitch", FOLDER, "-o", out, "--mode", "scans", "--range-width", "1", "--force", "--crop")
+    assert result.exit_code == 0, result.output
+    assert cv2.imread(str(out)) is not None
+
+
+def test_never_overwrites_an_input(tmp_path: Path) -> None:
+    image = FOLDER / "panorama_1.png"
+    before = image.read_bytes()
+    result = invoke("stitch", image, FOLDER / "panorama_2.png", "-o", image, "--force")
+    assert result.exit_code == 2 and "is an input" in result.output
+    assert image.read_bytes() == before
+
+
+def test_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:
+    result = invoke("stitch", FOLDER / "panorama_1.png", "-o", tmp_path / "p.png")
+    assert result.exit_code == 2 and "at least two" in result.output
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    result = invoke("stitch", FOLDER / "panorama_1.png", empty, "-o", tmp_path / "p.png")
+    assert result.exit_code == 2 and "empty.png" in result.output and "Traceback" not in result.output
+    result = invoke("stitch", tmp_path / "nothing_here", FOLDER, "-o", tmp_path / "p.png")
+    assert result.exit_code == 2 and "nothing_here" in result.output
+    assert not (tmp_path / "p.png").exists()
+    result = invoke("stitch", FOLDER, "-o", tmp_path / "p.png", "--work-megapix", "0")
+    assert result.exit_code == 2 and "work_megapix" in result.output

@@ -70,6 +70,8 @@ __all__ = ["HomographyConfig", "app", "main"]
 SAMPLES = Path(__file__).resolve().parent / "samples"
 #: Where ``ahfd demo`` writes its drawing unless ``--out`` is given (regenerated each run).
 DEMO_OUT = Path("out/demo_matches.png")
+#: Where ``ahfd demo`` writes the stitched sample panorama (regenerated each run).
+DEMO_PANORAMA = Path("out/demo_panorama.png")
 #: A homography is correct when its mean corner error is at most this (the benchmark's criterion).
 CORRECT_PX = 3.0
 #: Longest side of a match drawing, and most inlier lines drawn (the most distinctive).
@@ -857,11 +859,13 @@ def demo(
     homography: HomographyConfig,
     rerun: RerunSink | None,
 ) -> None:
-    """Run AHFD on the embedded sample pair and check the homography against the truth.
+    """Run the main jobs on the embedded samples: match a pair, stitch a panorama.
 
     Detects and matches samples/pair/image1.png and image2.png, fits a homography and
-    reports its mean corner error against samples/pair/H_1to2.json; exit 1 when the
-    error exceeds 3 px. The default drawing is rewritten on every run.
+    reports its mean corner error against samples/pair/H_1to2.json, then stitches the
+    overlapping crops of samples/panorama into out/demo_panorama.png. Exit 1 when the
+    error exceeds 3 px or an image is left out of the panorama. The default outputs
+    are rewritten on every run.
     """
     folder = SAMPLES / "pair"
     paths = (folder / "image1.png", folder / "image2.png")
@@ -888,6 +892,16 @@ def demo(
     )
     if not error <= CORRECT_PX:
         raise fail(f"the demo homography is off by {error:.2f} px (> {CORRECT_PX:g} px)", 1)
+    crops = sorted((SAMPLES / "panorama").glob("panorama_*.png"))
+    check_outputs([(DEMO_PANORAMA, _IMAGE)], crops, True)
+    with steps(STITCH_STAGES) as step:
+        panorama, report = stitching.Stitcher(stitching.StitchConfig()).stitch(
+            crops, progress=lambda stage: step(stage.replace("_", " "))
+        )
+    write_image(DEMO_PANORAMA, panorama)
+    echo([f"stitched {shown(SAMPLES / 'panorama')}:", *stitch_summary(report), f"wrote {DEMO_PANORAMA}"])
+    if report.status != "ok":
+        raise fail("the demo panorama left an image out; see the reasons above", 1)
 
 
 def run_pair(

@@ -852,6 +852,10 @@ def demo(
         Path | None,
         typer.Option("--out", "-o", help=f"Write the match drawing here [default: {DEMO_OUT}, rewritten]."),
     ] = None,
+    panorama: Annotated[
+        Path | None,
+        typer.Option(help=f"Write the stitched sample panorama here [default: {DEMO_PANORAMA}, rewritten]."),
+    ] = None,
     force: ForceOpt = False,
     *,
     config: AHFDConfig,
@@ -871,9 +875,12 @@ def demo(
     paths = (folder / "image1.png", folder / "image2.png")
     recording = rerun and rerun.path
     check_outputs([(recording, _RRD)], paths, force)  # before the default drawing sets force
-    if out is None:
-        out, force = DEMO_OUT, True
-    check_outputs([(out, _IMAGE)], paths, force)
+    crops = sorted((SAMPLES / "panorama").glob("panorama_*.png"))
+    # The default outputs are rewritten; paths the user names need --force to be replaced.
+    check_outputs([(out, _IMAGE), (panorama, _IMAGE)], [*paths, *crops], force)
+    out = out or DEMO_OUT
+    panorama = panorama or DEMO_PANORAMA
+    check_outputs([(out, _IMAGE), (panorama, _IMAGE)], [*paths, *crops], True)
     truth = load_homography(folder / "H_1to2.json")
     with observing(rerun, images=("image1", "image2"), pairs=("pair",)) as observer:
         pair = run_pair(paths, config, match_config, homography, observer)
@@ -892,14 +899,12 @@ def demo(
     )
     if not error <= CORRECT_PX:
         raise fail(f"the demo homography is off by {error:.2f} px (> {CORRECT_PX:g} px)", 1)
-    crops = sorted((SAMPLES / "panorama").glob("panorama_*.png"))
-    check_outputs([(DEMO_PANORAMA, _IMAGE)], crops, True)
     with steps(STITCH_STAGES) as step:
-        panorama, report = stitching.Stitcher(stitching.StitchConfig()).stitch(
+        image, report = stitching.Stitcher(stitching.StitchConfig()).stitch(
             crops, progress=lambda stage: step(stage.replace("_", " "))
         )
-    write_image(DEMO_PANORAMA, panorama)
-    echo([f"stitched {shown(SAMPLES / 'panorama')}:", *stitch_summary(report), f"wrote {DEMO_PANORAMA}"])
+    write_image(panorama, image)
+    echo([f"stitched {shown(SAMPLES / 'panorama')}:", *stitch_summary(report), f"wrote {panorama}"])
     if report.status != "ok":
         raise fail("the demo panorama left an image out; see the reasons above", 1)
 

@@ -53,7 +53,8 @@ def spy_extract(monkeypatch: pytest.MonkeyPatch) -> list[AHFDConfig]:
 
 def test_demo_finds_the_known_homography(tmp_path: Path) -> None:
     out = tmp_path / "drawings" / "demo.png"
-    result = invoke("demo", "--out", out)
+    panorama = tmp_path / "panorama.png"
+    result = invoke("demo", "--out", out, "--panorama", panorama)
     assert result.exit_code == 0, result.output
     error = float(re.search(r"corner error: ([0-9.]+) px", result.stdout).group(1))
     assert error < 3.0
@@ -62,6 +63,11 @@ def test_demo_finds_the_known_homography(tmp_path: Path) -> None:
     drawing = cv2.imread(str(out))
     assert drawing is not None and max(drawing.shape[:2]) <= cli.DRAWING_MAX_SIDE
     assert files_in(out.parent) == {"demo.png"}
+    # The sample panorama is stitched with every crop, larger than any one crop.
+    assert re.search(r"^ok: 3 images", result.stdout, re.MULTILINE)
+    stitched = cv2.imread(str(panorama))
+    crop = cv2.imread(str(cli.SAMPLES / "panorama" / "panorama_1.png"))
+    assert stitched.shape[1] > 1.5 * crop.shape[1]
 
 
 # ---------------------------------------------------------------------------- detect

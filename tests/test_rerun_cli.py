@@ -116,7 +116,9 @@ def test_rerun_rrd_print_lists_the_entities(match_run: tuple[Any, dict[str, Any]
 
 def test_demo_records_the_sample_pair(tmp_path: Path) -> None:
     rrd = tmp_path / "demo.rrd"
-    result = invoke("demo", "--out", tmp_path / "demo.png", "--rerun", f"save:{rrd}")
+    result = invoke(
+        "demo", "--out", tmp_path / "demo.png", "--panorama", tmp_path / "pano.png", "--rerun", f"save:{rrd}"
+    )
     assert result.exit_code == 0, result.output
     assert {"detect/image1/input", "detect/image2/keypoints/blob", "match/pair/outline"} <= set(
         recording_contents(rrd)

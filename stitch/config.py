@@ -97,7 +97,9 @@ class StitchConfig:
     max_canvas_megapix : float
         Largest output area in megapixels, a guard against exhausting memory.
     features : AHFDConfig
-        AHFD detector configuration.
+        AHFD detector configuration; at most 1000 keypoints per work image: pairwise
+        matching costs grow with the square of the count, and 1000 (against 2000)
+        kept every image of the four public sets while matching 4x less.
     matching : MatchConfig
         AHFD matcher configuration.
     """
@@ -117,7 +119,7 @@ class StitchConfig:
     crop: bool = False
     max_canvas_side: int = 32767
     max_canvas_megapix: float = 400.0
-    features: AHFDConfig = field(default_factory=lambda: AHFDConfig.from_options(max_keypoints=2000))
+    features: AHFDConfig = field(default_factory=lambda: AHFDConfig.from_options(max_keypoints=1000))
     matching: MatchConfig = field(default_factory=MatchConfig)
 
     def __post_init__(self) -> None:

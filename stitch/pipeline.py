@@ -20,9 +20,11 @@ import itertools
 import math
 import time
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -230,6 +232,17 @@ def work_images(loaded: Loaded, scale: float) -> tuple[list[np.ndarray], list[np
 # --------------------------------------------------------------------------------------
 
 
+def _map(fn: Callable[[Any], Any], items: Sequence[Any], parallel: bool = True) -> list[Any]:
+    """``[fn(x) for x in items]``, on two threads when ``parallel`` (same results, in order).
+
+    AHFD uses about 1.3 of 2 cores on one image; two images at once fill the machine.
+    """
+    if not parallel or len(items) < 2:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(fn, items))
+
+
 def find_features(
     images: Sequence[np.ndarray],
     masks: Sequence[np.ndarray | None],
@@ -237,11 +250,14 @@ def find_features(
     config: StitchConfig,
     observer: Observer,
 ) -> list[Features]:
-    """AHFD features of each work image."""
-    return [
-        ahfd.extract(img, config.features, mask, observer=observer.scoped(f"detect/{name}"))
-        for img, mask, name in zip(images, masks, names, strict=True)
-    ]
+    """AHFD features of each work image (two at a time unless a recording is open)."""
+    return _map(
+        lambda job: ahfd.extract(
+            job[0], config.features, job[1], observer=observer.scoped(f"detect/{job[2]}")
+        ),
+        list(zip(images, masks, names, strict=True)),
+        parallel=not observer.enabled,
+    )
 
 
 def candidate_pairs(n: int, range_width: int | None) -> list[tuple[int, int]]:
@@ -309,11 +325,11 @@ def is_duplicate(
 
 
 def match_pairs(features: Sequence[Features], config: StitchConfig) -> list[PairFit]:
-    """Fit every candidate pair."""
-    return [
-        fit_pair(i, j, features[i], features[j], config)
-        for i, j in candidate_pairs(len(features), config.range_width)
-    ]
+    """Fit every candidate pair (two at a time: matching and RANSAC release the GIL)."""
+    return _map(
+        lambda ij: fit_pair(ij[0], ij[1], features[ij[0]], features[ij[1]], config),
+        candidate_pairs(len(features), config.range_width),
+    )
 
 
 def largest_component(
@@ -568,6 +584,32 @@ def check_canvas(
     return height, width
 
 
+def project(
+    warper: cv2.PyRotationWarper, image: np.ndarray, kmat: np.ndarray, rot: np.ndarray
+) -> tuple[tuple[int, int], np.ndarray, np.ndarray]:
+    """Warp an image and its full mask with one set of maps.
+
+    ``PyRotationWarper.warp`` builds the projection maps on every call; building
+    them once for the image and its mask halves the warping time (same pixels).
+
+    Returns
+    -------
+    corner : (x, y) int
+        Top-left of the warped image on the panorama surface.
+    warped : ndarray
+        The image, bilinear, reflected at its borders.
+    mask : (h, w) uint8
+        255 where the warped image has source pixels.
+    """
+    h, w = image.shape[:2]
+    roi, xmap, ymap = warper.buildMaps((w, h), kmat, rot)
+    warped = cv2.remap(image, xmap, ymap, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    mask = cv2.remap(
+        np.full((h, w), 255, np.uint8), xmap, ymap, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
+    )
+    return (int(roi[0]), int(roi[1])), warped, mask
+
+
 def warp_images(
     images: Sequence[np.ndarray],
     cameras: Sequence[cv2.detail.CameraParams],
@@ -578,12 +620,8 @@ def warp_images(
     warper = cv2.PyRotationWarper(config.surface, warp_scale(cameras) * aspect)
     corners, warped, masks = [], [], []
     for img, cam in zip(images, cameras, strict=True):
-        kmat = scaled_k(cam, aspect)
-        corner, out = warper.warp(img, kmat, cam.R, cv2.INTER_LINEAR, cv2.BORDER_REFLECT)
-        _, mask = warper.warp(
-            np.full(img.shape[:2], 255, np.uint8), kmat, cam.R, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT
-        )
-        corners.append((int(corner[0]), int(corner[1])))
+        corner, out, mask = project(warper, img, scaled_k(cam, aspect), cam.R)
+        corners.append(corner)
         warped.append(out)
         masks.append(mask)
     return Warped(corners, warped, masks)
@@ -631,12 +669,7 @@ def compose(
     corners, sizes, feeds = [], [], []
     for n, (k, cam) in enumerate(zip(keep, cameras, strict=True)):
         img = resize(loaded.images[k], compose_scale, cv2.INTER_LINEAR_EXACT)
-        kmat = scaled_k(cam, aspect)
-        corner, warped = warper.warp(img, kmat, cam.R, cv2.INTER_LINEAR, cv2.BORDER_REFLECT)
-        _, mask = warper.warp(
-            np.full(img.shape[:2], 255, np.uint8), kmat, cam.R, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT
-        )
-        corner = (int(corner[0]), int(corner[1]))
+        corner, warped, mask = project(warper, img, scaled_k(cam, aspect), cam.R)
         warped = compensator.apply(n, corner, warped, mask)
         warped = warped.get() if isinstance(warped, cv2.UMat) else warped
         seam = cv2.resize(
@@ -650,14 +683,16 @@ def compose(
     width = math.sqrt(roi[2] * roi[3]) * config.blend_strength / 100.0
     if width < 1:
         blender = cv2.detail.Blender_createDefault(cv2.detail.Blender_NO)
+        feed_type = np.int16  # the plain blender takes int16 only
     else:
         blender = cv2.detail.MultiBandBlender()
         blender.setNumBands(max(1, int(math.log2(width)) - 1))
+        feed_type = np.uint8  # converted inside, same result as int16 without the copy
     blender.prepare(roi)
     for (warped, mask), corner in zip(feeds, corners, strict=True):
-        blender.feed(warped.astype(np.int16), mask, corner)
+        blender.feed(warped.astype(feed_type, copy=False), mask, corner)
     result, result_mask = blender.blend(None, None)
-    panorama = np.clip(result, 0, 255).astype(np.uint8)
+    panorama = cv2.add(result, 0, dtype=cv2.CV_8U)  # saturating int16 -> uint8, like np.clip
     panorama[result_mask == 0] = 0
     return panorama, result_mask
 

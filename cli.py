@@ -201,6 +201,8 @@ class OptionGroup:
         ``build(**{field: value}) -> config``.
     helps : Mapping[str, str]
         ``{field: help text}``.
+    when_omitted : Mapping[str, str]
+        What a field whose default is None means (else: chosen adaptively).
     """
 
     keyword: str
@@ -209,6 +211,7 @@ class OptionGroup:
     defaults: Mapping[str, Any]
     build: Callable[..., Any]
     helps: Mapping[str, str]
+    when_omitted: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def parameters(self) -> list[inspect.Parameter]:
         """The flags as keyword-only parameters typer understands."""
@@ -224,8 +227,9 @@ class OptionGroup:
 
     def help(self, name: str) -> str:
         """Help of one flag; a field whose default is None is chosen adaptively."""
-        adaptive = " Adaptive when omitted." if self.defaults[name] is None else ""
-        return self.helps.get(name, "") + adaptive
+        if self.defaults[name] is None:
+            return f"{self.helps.get(name, '')} {self.when_omitted.get(name, 'Adaptive when omitted.')}"
+        return self.helps.get(name, "")
 
 
 AHFD_OPTIONS = OptionGroup(
@@ -967,6 +971,13 @@ STITCH_OPTIONS = OptionGroup(
     defaults={k: getattr(stitching.StitchConfig(), k) for k in STITCH_FLAGS},
     build=stitching.StitchConfig,
     helps=attribute_help(stitching.StitchConfig),
+    when_omitted={
+        "warper": "When omitted: the mode's ("
+        + ", ".join(f"{m.warper} for {name}" for name, m in stitching.MODES.items())
+        + ").",
+        "compose_megapix": "When omitted: full resolution.",
+        "range_width": "When omitted: every pair is matched.",
+    },
 )
 
 

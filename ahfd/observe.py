@@ -2,7 +2,7 @@
 
 A stage that has something worth looking at calls a few generic verbs on the
 :class:`Observer` it was given (``image``, ``points``, ``lines``, ``boxes``,
-``scalar``, ``text``, ``step``). The default, :data:`NULL_OBSERVER`, is
+``scalar``, ``series``, ``bars``, ``text``, ``step``). The default, :data:`NULL_OBSERVER`, is
 disabled: every ``log_*`` hook below returns at once when ``observer.enabled``
 is false, so that the pipeline builds nothing it would throw away.
 
@@ -21,14 +21,15 @@ Conventions of every verb:
 
 The hooks ``log_preprocessed``, ``log_detections`` and ``log_features`` are what
 :func:`ahfd.extract` calls after each stage; :func:`log_match` shows a matched
-pair with its homography. Entity paths are listed in ``docs/rerun.md``.
+pair with its homography, :func:`log_registration` a registration. Entity paths are
+listed in ``docs/rerun.md``.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import cv2
@@ -46,10 +47,12 @@ __all__ = [
     "NULL_OBSERVER",
     "NullObserver",
     "Observer",
+    "checkerboard",
     "log_detections",
     "log_features",
     "log_match",
     "log_preprocessed",
+    "log_registration",
 ]
 
 #: Keypoint colours by branch (RGB): the same orange and cyan as ``ahfd detect --draw``.
@@ -104,14 +107,17 @@ class Observer:
         path: str,
         image: np.ndarray,
         *,
-        pixel_size: int = 1,
+        pixel_size: float = 1,
         opacity: float | None = None,
         draw_order: float | None = None,
+        jpeg_quality: int | None = None,
     ) -> None:
         """An image: ``(H, W)`` grey, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA uint8.
 
-        ``pixel_size`` > 1 makes each pixel cover that many pixels of the scope's
-        images (e.g. a map computed per block), its top-left pixel on theirs.
+        ``pixel_size`` != 1 makes each pixel cover that many pixels of the scope's
+        images (e.g. a map computed per block, or a downscaled copy of a large
+        image), its top-left pixel on theirs. ``jpeg_quality`` (1-100) stores the
+        image JPEG-compressed (grey or BGR only): lossy, several times smaller.
         """
 
     def points(
@@ -122,8 +128,10 @@ class Observer:
         radii: np.ndarray | float | None = None,
         colors: Any = None,
         class_ids: np.ndarray | None = None,
+        labels: Sequence[str] | None = None,
     ) -> None:
-        """2-D points ``(N, 2)`` (x, y) with optional radii in pixels, RGB(A) colours and class ids."""
+        """2-D points ``(N, 2)`` (x, y) with optional radii in pixels, RGB(A) colours, class ids
+        and one label per point."""
 
     def lines(
         self,
@@ -132,8 +140,10 @@ class Observer:
         *,
         colors: Any = None,
         radii: float | None = None,
+        labels: Sequence[str] | None = None,
     ) -> None:
-        """2-D line strips: ``(M, K, 2)`` or a sequence of ``(K_i, 2)`` (x, y) polylines."""
+        """2-D line strips: ``(M, K, 2)`` or a sequence of ``(K_i, 2)`` (x, y) polylines, with
+        optional colours (one per strip or one for all) and one label per strip."""
 
     def boxes(
         self,
@@ -149,8 +159,22 @@ class Observer:
     def scalar(self, path: str, value: float) -> None:
         """One number, plotted against the current timeline."""
 
+    def series(self, path: str, timeline: str, steps: Sequence[int], values: Sequence[float]) -> None:
+        """Numbers at the given steps of the sequence timeline ``timeline``, sent at once.
+
+        Unlike :meth:`scalar` this neither uses nor changes the current time of
+        :meth:`step`: ``series("pairs/inliers", "pair", [0, 1, 2], [120, 8, 95])``
+        logs three rows of ``pairs/inliers`` at ``pair`` = 0, 1 and 2.
+        """
+
+    def bars(self, path: str, values: Sequence[float]) -> None:
+        """A bar chart: one bar per value, in order (name them in a text document)."""
+
     def text(self, path: str, text: str, *, markdown: bool = True) -> None:
         """A text document (Markdown unless ``markdown=False``)."""
+
+    def flush(self) -> None:
+        """Wait until everything logged so far has been handed to the sink (encoded and sent)."""
 
     def close(self) -> None:
         """Finish: flush and release the sink. Idempotent."""
@@ -205,6 +229,15 @@ class _Scoped(Observer):
 
     def scalar(self, path: str, value: float) -> None:
         self._parent.scalar(self._join(path), value)
+
+    def series(self, path: str, timeline: str, steps: Sequence[int], values: Sequence[float]) -> None:
+        self._parent.series(self._join(path), timeline, steps, values)
+
+    def bars(self, path: str, values: Sequence[float]) -> None:
+        self._parent.bars(self._join(path), values)
+
+    def flush(self) -> None:
+        self._parent.flush()
 
     def text(self, path: str, text: str, **kw: Any) -> None:
         self._parent.text(self._join(path), text, **kw)
@@ -394,3 +427,74 @@ def log_match(
 
 def _matrix(h: np.ndarray) -> str:
     return "<br>".join("[" + ", ".join(f"{v:.5g}" for v in row) + "]" for row in np.asarray(h).tolist())
+
+
+# --------------------------------------------------------------------------------------
+# A registration.
+# --------------------------------------------------------------------------------------
+
+
+def checkerboard(fixed: np.ndarray, warped: np.ndarray, tiles: int = 8) -> np.ndarray:
+    """Grey tiles of ``fixed`` and ``warped`` alternating, ``tiles`` along the longer side.
+
+    Parameters
+    ----------
+    fixed, warped : ndarray
+        Same height and width, any supported dtype and layout.
+    tiles : int
+
+    Returns
+    -------
+    (H, W) uint8
+    """
+    a, b = gray_u8(fixed), gray_u8(warped)
+    if a.shape != b.shape:
+        raise ValueError(f"checkerboard: fixed is {a.shape}, warped {b.shape}; give images of one size")
+    side = max(1, math.ceil(max(a.shape) / max(1, tiles)))
+    rows = (np.arange(a.shape[0]) // side)[:, None]
+    cols = (np.arange(a.shape[1]) // side)[None, :]
+    return np.where((rows + cols) % 2 == 0, a, b)
+
+
+def log_registration(
+    observer: Observer,
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    warped: np.ndarray,
+    inliers: tuple[np.ndarray, np.ndarray] | None = None,
+    metrics: Mapping[str, tuple[float, float]] | None = None,
+) -> None:
+    """A registration: ``fixed``, ``moving`` and ``warped`` images, a ``checkerboard`` of fixed and
+    warped, the inliers (``fixed/inliers``, ``moving/inliers``) and the ``metrics`` before and after.
+
+    Parameters
+    ----------
+    observer : Observer
+        Scoped by the caller, e.g. ``observer.scoped("register/pair")``.
+    fixed, moving : ndarray
+        The two inputs (grey, BGR or BGRA, any supported dtype).
+    warped : ndarray
+        ``moving`` warped onto ``fixed`` (the fixed image's height and width).
+    inliers : ((N, 2), (N, 2)), optional
+        Matched (x, y) points kept by the fit, in the fixed and in the moving image.
+    metrics : mapping of str to (float, float), optional
+        Each metric's value before and after registration, e.g. ``{"ncc": (0.41, 0.93)}``;
+        logged as ``metrics/<name>/before`` and ``metrics/<name>/after`` and as a table.
+    """
+    if not observer.enabled:
+        return
+    for name, image in (("fixed", fixed), ("moving", moving), ("warped", warped)):
+        observer.image(name, image if image.dtype == np.uint8 else gray_u8(image))
+    observer.image("checkerboard", checkerboard(fixed, warped))
+    if inliers is not None:
+        xy_fixed, xy_moving = (np.asarray(p, np.float32).reshape(-1, 2) for p in inliers)
+        observer.points("fixed/inliers", xy_fixed, radii=2.0, colors=INLIER_RGB)
+        observer.points("moving/inliers", xy_moving, radii=2.0, colors=INLIER_RGB)
+    if metrics:
+        rows = [(name, f"{before:.5g} -> {after:.5g}") for name, (before, after) in metrics.items()]
+        if inliers is not None:
+            rows.insert(0, ("inliers", str(len(xy_fixed))))
+        observer.text("metrics", _table("Registration", rows))
+        for name, (before, after) in metrics.items():
+            observer.scalar(f"metrics/{name}/before", before)
+            observer.scalar(f"metrics/{name}/after", after)

@@ -30,8 +30,11 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ahfd.observe import NULL_OBSERVER, Observer
+
 from . import metrics
 from .methods import METHODS, create, split_known
+from .observe import log_outcome, log_plan, log_skipped
 from .transforms import (
     BUNDLED,
     QUICK_BUNDLED,
@@ -791,7 +794,9 @@ def _environment() -> Environment:
     )
 
 
-def run_bench(config: BenchConfig, progress: Progress | None = None) -> BenchReport:
+def run_bench(
+    config: BenchConfig, progress: Progress | None = None, observer: Observer = NULL_OBSERVER
+) -> BenchReport:
     """Run the benchmark described by ``config``.
 
     Parameters
@@ -799,6 +804,8 @@ def run_bench(config: BenchConfig, progress: Progress | None = None) -> BenchRep
     config : BenchConfig
     progress : callable, optional
         ``progress(done, total)`` after each finished pair (and once with 0 at the start).
+    observer : Observer, optional
+        Receives ``bench/...`` (:mod:`bench.observe`) here, on the client, as results arrive.
 
     Returns
     -------
@@ -852,10 +859,14 @@ def run_bench(config: BenchConfig, progress: Progress | None = None) -> BenchRep
         )
         if progress is not None:
             progress(0, len(tasks))
+        if observer.enabled:
+            log_plan(observer, tasks, methods)
         for done, (task, outcome) in enumerate(results, 1):
             if isinstance(outcome, BaseException):
                 skipped.append(Skipped(task.name, None, f"task failed: {type(outcome).__name__}: {outcome}"))
             else:
+                if observer.enabled:
+                    log_outcome(observer, task, outcome)
                 rows.extend(outcome.rows)
                 skipped.extend(outcome.skipped)
                 threads = outcome.cv_threads if threads == -1 else threads
@@ -866,6 +877,8 @@ def run_bench(config: BenchConfig, progress: Progress | None = None) -> BenchRep
             client.close()
         if cluster is not None:
             cluster.close()
+    if observer.enabled:
+        log_skipped(observer, skipped)
     order = {(t.protocol, t.name): t.index for t in tasks}
     rank = {m: i for i, m in enumerate(methods)}
     rows.sort(key=lambda r: (order[(r.protocol, r.pair)], rank[r.method]))

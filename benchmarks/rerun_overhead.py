@@ -1,34 +1,39 @@
-"""What ``--rerun`` costs: the demo pipeline with logging off, through NULL_OBSERVER, and recorded.
+"""What ``--rerun`` costs: the demo pair and the sample panorama with logging off, through
+NULL_OBSERVER, and recorded.
 
 Two workloads, as the CLI runs them (reading the files is left out):
 
 - ``pair``: extract samples/pair/image1.png and image2.png, match, fit a homography
   (``cli.run_pair`` minus the reading), and log the match;
-- ``panorama``: extract each of samples/panorama/panorama_*.png (detection only:
-  stitching does not exist yet).
+- ``stitch``: stitch samples/panorama/panorama_*.png with the default configuration
+  (``ahfd stitch samples/panorama``: detection, pairs, cameras, warping, seams, blending,
+  and with logging on, every ``detect/`` and ``stitch/`` entity of docs/rerun.md).
 
 Four modes per workload, interleaved within every repetition (rotating which goes
 first) so that the machine's drift hits them alike:
 
-- ``off``: ``ahfd.extract(image, config)``, no observer argument;
-- ``null``: ``observer=NULL_OBSERVER.scoped(...)`` and the match hook, as the CLI
-  calls them with ``--rerun off``;
+- ``off``: no observer argument at all;
+- ``null``: ``observer=NULL_OBSERVER`` (and its scopes), as the CLI passes with ``--rerun off``;
 - ``save``: what one command pays: a fresh ``save:PATH.rrd`` observer per run, opened
-  (with the default blueprint), logged to and closed (flushed, renamed into place)
-  inside the timing;
+  (with the command's default blueprint), logged to and closed (flushed, renamed into
+  place) inside the timing;
 - ``log``: the logging alone: one ``save:`` observer open for the whole benchmark,
   each run logging to fresh entities (``run<k>/...``), so every run encodes and
   writes its own chunks as a command would.
 
 The one-time costs of turning logging on (importing rerun, in a fresh interpreter)
-and the cost of a disabled hook call are reported beside.
+and the cost of a disabled hook call are reported beside; ``--commands N`` also
+times the whole ``ahfd stitch samples/panorama`` command (a fresh interpreter each,
+imports included) N times per mode, interleaved.
 
-    python benchmarks/rerun_overhead.py [--repeat 15]
+    python benchmarks/rerun_overhead.py [--repeat 15] [--commands 0]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import statistics
 import subprocess
 import sys
@@ -36,6 +41,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -44,9 +50,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import cli  # noqa: E402
+import stitch as stitching  # noqa: E402
 from ahfd import AHFDConfig, MatchConfig, extract, match  # noqa: E402
 from ahfd.observe import NULL_OBSERVER, Observer, log_match, log_preprocessed  # noqa: E402
 from ahfd.rerun_observer import make_observer  # noqa: E402
+from stitch.observe import stitch_blueprint  # noqa: E402
 
 MODES = ("off", "null", "save", "log")
 
@@ -71,34 +79,51 @@ def pair_job(images: list[np.ndarray]) -> Callable[[Observer | None], None]:
     return run
 
 
-def panorama_job(images: list[np.ndarray]) -> Callable[[Observer | None], None]:
-    """Detection on every panorama image."""
-    config = AHFDConfig()
+def stitch_job(images: list[np.ndarray], names: list[str]) -> Callable[[Observer | None], None]:
+    """The stitch of the sample panorama, as ``ahfd stitch samples/panorama`` runs it."""
+    stitcher = stitching.Stitcher(stitching.StitchConfig())
 
     def run(observer: Observer | None) -> None:
-        for k, image in enumerate(images, 1):
-            if observer is None:
-                extract(image, config)
-            else:
-                extract(image, config, observer=observer.scoped(f"detect/panorama_{k}"))
+        if observer is None:
+            stitcher.stitch(images, names=names)
+        else:
+            stitcher.stitch(images, names=names, observer=observer)
 
     return run
 
 
 def timed(
-    job: Callable[[Observer | None], None], mode: str, folder: Path, run: int, shared: Observer
+    job: Callable[[Observer | None], None],
+    mode: str,
+    folder: Path,
+    run: int,
+    shared: Observer,
+    layout: dict[str, Any],
 ) -> float:
-    """Seconds of one run of ``job`` in ``mode``; ``save`` includes opening and closing the recording."""
-    start = time.perf_counter()
+    """Seconds of one run of ``job`` in ``mode``; ``save`` includes opening and closing the recording
+    (with the ``layout`` options of :func:`ahfd.rerun_observer.open_observer`)."""
+    start, cpu = time.perf_counter(), time.process_time()
     if mode == "off":
         job(None)
     elif mode == "null":
         job(NULL_OBSERVER)
     elif mode == "log":
         job(shared.scoped(f"run{run}"))
+        shared.flush()  # the run's data encoded and written, as closing a recording waits for it
     else:
-        with make_observer(f"save:{folder / f'run{run}.rrd'}") as observer:
+        with make_observer(f"save:{folder / f'run{run}.rrd'}", **layout) as observer:
             job(observer)
+    return time.perf_counter() - start, time.process_time() - cpu
+
+
+def command_seconds(mode: str, folder: Path, run: int) -> float:
+    """Wall time of one ``ahfd stitch samples/panorama`` in a fresh interpreter (``save`` or off)."""
+    argv = [str(Path(sys.executable).parent / "ahfd"), "stitch", str(cli.SAMPLES / "panorama")]
+    argv += ["-o", str(folder / f"cmd{run}.png"), "--force"]
+    if mode == "save":
+        argv += ["--rerun", f"save:{folder / f'cmd{run}.rrd'}"]
+    start = time.perf_counter()
+    subprocess.run(argv, check=True, capture_output=True)
     return time.perf_counter() - start
 
 
@@ -124,41 +149,68 @@ def hook_seconds(image: np.ndarray, n: int = 200_000) -> float:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=15, help="interleaved repetitions per workload")
+    ap.add_argument("--commands", type=int, default=0, help="whole `ahfd stitch` commands per mode")
     args = ap.parse_args(argv)
     pair = [cli.read_image(cli.SAMPLES / "pair" / f"image{k}.png") for k in (1, 2)]
-    panorama = [cli.read_image(p) for p in sorted((cli.SAMPLES / "panorama").glob("panorama_*.png"))]
-    jobs = {"pair": pair_job(pair), "panorama": panorama_job(panorama)}
+    crops = sorted((cli.SAMPLES / "panorama").glob("panorama_*.png"))
+    names = [p.name for p in crops]
+    jobs = {"pair": pair_job(pair), "stitch": stitch_job([cli.read_image(p) for p in crops], names)}
+    layouts: dict[str, dict[str, Any]] = {
+        "pair": {"images": ("image1", "image2"), "pairs": ("pair",)},
+        "stitch": {"images": names, "blueprint": functools.partial(stitch_blueprint, names)},
+    }
     rerun_import = import_seconds()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         shared = make_observer(f"save:{folder / 'shared.rrd'}")
         for w, job in jobs.items():  # warm up: imports, thread pools, first allocations, rerun
             for mode in MODES:
-                timed(job, mode, folder, -1, shared.scoped(f"warm-{w}"))
-        times = {(w, m): [] for w in jobs for m in MODES}
+                timed(job, mode, folder, -1, shared.scoped(f"warm-{w}"), layouts[w])
+        times: dict[tuple[str, str], list[tuple[float, float]]] = {(w, m): [] for w in jobs for m in MODES}
         sizes = {}
         for r in range(args.repeat):
             for w, job in jobs.items():
                 k = r % len(MODES)
                 for m in MODES[k:] + MODES[:k]:
-                    times[w, m].append(timed(job, m, folder, r, shared.scoped(w)))
+                    times[w, m].append(timed(job, m, folder, r, shared.scoped(w), layouts[w]))
                 sizes[w] = (folder / f"run{r}.rrd").stat().st_size
                 (folder / f"run{r}.rrd").unlink()
         shared.close()
+        commands: dict[str, list[float]] = {"off": [], "save": []}
+        for r in range(args.commands):
+            for m in ("off", "save") if r % 2 == 0 else ("save", "off"):
+                commands[m].append(command_seconds(m, folder, r))
     print(
         f"rerun overhead, {args.repeat} interleaved repetitions, cv2 threads {cv2.getNumThreads()}, "
-        f"python {sys.version.split()[0]}"
+        f"python {sys.version.split()[0]}, load average {os.getloadavg()[0]:.1f}"
     )
     print(
-        f"{'workload':10s} {'mode':5s} {'median ms':>10s} {'min ms':>8s} {'median/off':>11s} {'min/off':>8s}"
+        f"{'workload':9s} {'mode':5s} {'median ms':>9s} {'min ms':>7s} {'median/off':>10s} {'min/off':>7s}"
+        f" {'cpu ms':>7s} {'cpu/off':>7s} {'run/off':>7s}"
     )
     for w in jobs:
-        off_med, off_min = statistics.median(times[w, "off"]), min(times[w, "off"])
+        wall = {m: [t for t, _ in times[w, m]] for m in MODES}
+        cpu = {m: [c for _, c in times[w, m]] for m in MODES}
+        off_med, off_min, off_cpu = (
+            statistics.median(wall["off"]),
+            min(wall["off"]),
+            statistics.median(cpu["off"]),
+        )
         for m in MODES:
-            med, low = statistics.median(times[w, m]), min(times[w, m])
-            ratios = f"{med / off_med:11.3f} {low / off_min:8.3f}"
-            print(f"{w:10s} {m:5s} {med * 1e3:10.1f} {low * 1e3:8.1f} {ratios}")
-        print(f"{'':10s} recording size {sizes[w] / 1e6:.2f} MB")
+            med, low, work = statistics.median(wall[m]), min(wall[m]), statistics.median(cpu[m])
+            # the median of the per-repetition ratios: each against the off run beside it
+            paired = statistics.median(t / o for t, o in zip(wall[m], wall["off"], strict=True))
+            print(
+                f"{w:9s} {m:5s} {med * 1e3:9.1f} {low * 1e3:7.1f} {med / off_med:10.3f} {low / off_min:7.3f}"
+                f" {work * 1e3:7.1f} {work / off_cpu:7.3f} {paired:7.3f}"
+            )
+        print(f"{'':9s} recording size {sizes[w] / 1e6:.2f} MB")
+    if args.commands:
+        off, on = statistics.median(commands["off"]), statistics.median(commands["save"])
+        print(
+            f"`ahfd stitch samples/panorama`, {args.commands} runs per mode: off {off * 1e3:.0f} ms, "
+            f"--rerun save: {on * 1e3:.0f} ms (x{on / off:.3f}, imports included)"
+        )
     per_call = hook_seconds(pair[0])
     print(f"disabled hook call: {per_call * 1e9:.0f} ns (3 per extract)")
     print(f"one-time cost of logging on: import rerun {rerun_import * 1e3:.0f} ms (fresh interpreter)")

@@ -16,13 +16,16 @@ import pytest
 import ahfd
 from ahfd import BLOB, CORNER, InvalidParameterError
 from ahfd import rerun_observer as ro
-from ahfd.observe import NULL_OBSERVER, Observer, log_match
+from ahfd.observe import NULL_OBSERVER, Observer, checkerboard, log_match, log_registration
 from ahfd.rerun_observer import (
+    QueuedObserver,
+    RerunObserver,
     RerunSink,
     RerunUnavailableWarning,
     make_observer,
     parse_rerun_spec,
     recording_contents,
+    recording_rows,
 )
 
 FIELDS = ("xy", "scale", "angle", "response", "branch", "descriptors")
@@ -89,7 +92,7 @@ class Exploding(Observer):
     def _boom(self, *args: Any, **kw: Any) -> None:
         raise AssertionError("a hook logged through a disabled observer")
 
-    image = points = lines = boxes = scalar = text = step = _boom
+    image = points = lines = boxes = scalar = series = bars = text = step = flush = _boom
 
 
 def free_port() -> int:
@@ -130,6 +133,7 @@ def test_disabled_observers_are_never_called(camera, pair):
     assert not observer.enabled and observer.scoped("a/b") is observer
     ahfd.extract(camera, observer=observer)
     log_match(observer, images, features, matches, h, inliers)
+    log_registration(observer, camera, camera, camera, (np.zeros((3, 2)), np.zeros((3, 2))), {"ncc": (0, 1)})
     with NULL_OBSERVER as null:
         assert null is NULL_OBSERVER and not null.enabled
 
@@ -223,6 +227,32 @@ def test_log_match_without_a_homography_has_no_outline(pair):
     assert len(logged["outliers"][1]) == len(matches)
 
 
+def test_log_registration_logs_images_checkerboard_inliers_and_metrics(camera):
+    warped = np.roll(camera, 3, axis=1)
+    observer = ListObserver()
+    fixed_xy, moving_xy = np.float32([[10, 20], [30, 40]]), np.float32([[11, 21], [31, 41]])
+    log_registration(observer, camera, warped, warped, (fixed_xy, moving_xy), {"ncc": (0.4, 0.9)})
+    logged = observer.by_path()
+    assert set(logged) == {
+        "fixed",
+        "moving",
+        "warped",
+        "checkerboard",
+        "fixed/inliers",
+        "moving/inliers",
+        "metrics",
+        "metrics/ncc/before",
+        "metrics/ncc/after",
+    }
+    np.testing.assert_array_equal(logged["moving/inliers"][1], moving_xy)
+    assert logged["metrics/ncc/after"][1] == 0.9 and "0.4 -> 0.9" in logged["metrics"][1]
+    board = logged["checkerboard"][1]
+    np.testing.assert_array_equal(board[:32, :32], camera[:32, :32])  # 8 tiles of 32 px a side
+    np.testing.assert_array_equal(board[:32, 32:64], warped[:32, 32:64])
+    with pytest.raises(ValueError, match="one size"):
+        checkerboard(camera, camera[:100])
+
+
 # ------------------------------------------------------------------ specs
 
 
@@ -296,6 +326,60 @@ def test_a_saved_recording_holds_what_extract_returned(tmp_path, camera, pair):
     from rerun.chunk import RrdReader
 
     assert RrdReader(str(path)).blueprints(), "the default blueprint is in the recording"
+
+
+def test_series_bars_labels_and_jpeg_read_back(tmp_path):
+    path = tmp_path / "verbs.rrd"
+    photo = np.random.default_rng(0).integers(0, 255, (40, 60, 3), np.uint8)
+    with make_observer(f"save:{path}") as observer:
+        assert isinstance(observer, QueuedObserver)
+        observer.step("frame", 5)
+        observer.series("short", "pair", [0, 1, 2], [3.0, 4.0, 5.0])
+        observer.series("long", "pair", list(range(20)), list(range(20)))
+        observer.scalar("after", 1.0)  # still at frame 5, and on no pair
+        observer.bars("bars", [0.1, 0.2, 0.3])
+        observer.lines("labelled", [np.zeros((2, 2)), np.ones((3, 2))], labels=["a", "b"])
+        observer.image("jpeg", photo, jpeg_quality=80, pixel_size=2.5)
+        photo[:] = 0  # the observer copied it
+        observer.flush()
+    rows = recording_rows(path, timeline="pair")
+    assert rows["short"] == {"Scalars": 3} and rows["long"] == {"Scalars": 20} and "after" not in rows
+    assert recording_rows(path, timeline="frame")["after"] == {"Scalars": 1}
+    contents = recording_contents(path)
+    assert contents["labelled"] == {"LineStrips2D": 2} and contents["bars"] == {"BarChart": 1}
+    assert contents["jpeg"] == {"Transform3D": 1, "EncodedImage": 1}
+    from rerun.chunk import RrdReader
+
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if (
+            chunk.entity_path.strip("/") == "jpeg"
+            and "EncodedImage:blob" in chunk.to_record_batch().schema.names
+        ):
+            blob = bytes(chunk.to_record_batch().column("EncodedImage:blob")[0].as_py()[0])
+            decoded = cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_COLOR)
+            assert decoded.shape == photo.shape and decoded.mean() > 50  # the photo, not the zeros
+
+
+def test_the_recording_opens_in_the_background_or_in_the_caller(tmp_path):
+    for background, kind in ((True, QueuedObserver), (False, RerunObserver)):
+        path = tmp_path / f"{kind.__name__}.rrd"
+        with make_observer(f"save:{path}", background=background) as observer:
+            assert type(observer) is kind and observer.recording is not None
+            observer.text("note", "hello")
+        assert recording_contents(path) == {"note": {"TextDocument": 1}}
+
+
+def test_a_recording_that_cannot_open_warns_and_the_work_goes_on():
+    def broken() -> Observer:
+        raise RuntimeError("no rerun here")
+
+    messages: list[str] = []
+    observer = QueuedObserver(broken, messages.append)
+    observer.image("x", np.zeros((4, 4), np.uint8))
+    observer.flush()
+    observer.close()
+    assert observer.recording is None
+    assert len(messages) == 1 and "no rerun here" in messages[0] and "continuing" in messages[0]
 
 
 def test_empty_results_are_recorded_as_empty(tmp_path):

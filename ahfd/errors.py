@@ -6,7 +6,7 @@ what was wrong and what to change.
 
 from __future__ import annotations
 
-__all__ = ["AHFDError", "InvalidImageError", "InvalidMaskError", "InvalidParameterError"]
+__all__ = ["AHFDError", "InvalidImageError", "InvalidMaskError", "InvalidParameterError", "OutputError"]
 
 
 class AHFDError(Exception):
@@ -23,3 +23,7 @@ class InvalidMaskError(AHFDError, ValueError):
 
 class InvalidParameterError(AHFDError, ValueError):
     """A configuration field is outside its valid range."""
+
+
+class OutputError(AHFDError):
+    """An output path cannot be written (exists, is an input, a folder, or I/O failed)."""

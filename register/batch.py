@@ -1,0 +1,300 @@
+"""Many registrations from a manifest, on Dask: :func:`run_batch`.
+
+Layout of ``out``: ``<pair name>/`` holds ``warped.png`` (``.tif`` for float images),
+``transform.json`` and ``report.json``; ``summary.json`` and ``summary.md`` list every
+pair. A pair whose ``report.json`` exists with a status other than ``error`` is
+finished and not redone, so an interrupted run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ahfd.errors import AHFDError
+from ahfd.io import read_image
+from ahfd.output import write_atomic, write_json
+
+from .config import RegisterConfig
+from .errors import RegisterError
+from .io import read_points, write_registration
+from .pipeline import register
+
+__all__ = ["PairSpec", "read_manifest", "run_batch", "run_pair"]
+
+#: Columns of a manifest entry; the ``points_*`` pair is optional, ``kind`` defaults to "pairs".
+REQUIRED = ("name", "fixed", "moving")
+OPTIONAL = ("kind", "points_fixed", "points_moving")
+
+
+@dataclass(frozen=True)
+class PairSpec:
+    """One manifest entry, paths resolved against the manifest's folder."""
+
+    name: str
+    kind: str
+    fixed: Path
+    moving: Path
+    points_fixed: Path | None = None
+    points_moving: Path | None = None
+
+
+def read_manifest(path: str | Path) -> list[PairSpec]:
+    """Entries of a JSON list (``registration/pairs.json`` format) or a CSV file with the same columns.
+
+    Raises
+    ------
+    RegisterError
+        When the file is missing or unreadable, an entry lacks a column, names repeat, or a
+        name would leave the output folder.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RegisterError(f"{path}: manifest not found; give a JSON list or CSV file of pairs")
+    try:
+        if path.suffix.lower() == ".csv":
+            with path.open(newline="") as fh:
+                raw: list[Any] = list(csv.DictReader(fh))
+        else:
+            raw = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise RegisterError(f"{path}: cannot be read as a manifest ({exc}); give JSON or CSV") from None
+    if not isinstance(raw, list):
+        raise RegisterError(f"{path}: expected a list of pairs, got {type(raw).__name__}")
+    specs, seen = [], set()
+    for i, entry in enumerate(raw):
+        if not isinstance(entry, dict) or any(not entry.get(k) for k in REQUIRED):
+            raise RegisterError(f"{path}: entry {i} needs the columns {', '.join(REQUIRED)}; got {entry!r}")
+        name = str(entry["name"])
+        if name in seen:
+            raise RegisterError(f"{path}: entry {i}: the name {name!r} is used twice; names must be unique")
+        if Path(name).is_absolute() or ".." in Path(name).parts:
+            raise RegisterError(f"{path}: entry {i}: the name {name!r} must be a relative path without '..'")
+        seen.add(name)
+        pf, pm = entry.get("points_fixed") or None, entry.get("points_moving") or None
+        if (pf is None) != (pm is None):
+            raise RegisterError(
+                f"{path}: entry {name!r}: give both points_fixed and points_moving, or neither"
+            )
+        root = path.parent
+        specs.append(
+            PairSpec(
+                name,
+                str(entry.get("kind") or "pairs"),
+                root / entry["fixed"],
+                root / entry["moving"],
+                None if pf is None else root / pf,
+                None if pm is None else root / pm,
+            )
+        )
+    return specs
+
+
+def _warped_name(moving: np.ndarray) -> str:
+    return "warped.tif" if moving.dtype.kind == "f" else "warped.png"
+
+
+def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any]:
+    """Register one pair and write its folder; returns its summary row (status ``error`` on bad input)."""
+    folder = out / spec.name
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"name": spec.name, "kind": spec.kind}
+    try:
+        fixed, moving = read_image(spec.fixed), read_image(spec.moving)
+        points = None
+        if spec.points_fixed is not None and spec.points_moving is not None:
+            points = (read_points(spec.points_fixed), read_points(spec.points_moving))
+        result = register(fixed, moving, config, points=points)
+        write_registration(
+            result,
+            moving,
+            fixed,
+            warped=folder / _warped_name(moving),
+            transform=folder / "transform.json",
+            report=folder / "report.json",
+            extra={
+                "name": spec.name,
+                "kind": spec.kind,
+                "fixed": str(spec.fixed),
+                "moving": str(spec.moving),
+            },
+        )
+        row.update(
+            status=result.status, model=result.model, inliers=result.inliers, reasons=list(result.reasons)
+        )
+        if result.tre is not None:
+            row.update(median_tre_px=result.tre.median, median_rtre=result.tre.rtre)
+    except (AHFDError, OSError) as exc:
+        row.update(status="error", reasons=[str(exc)])
+        write_json(folder / "report.json", {"name": spec.name, "status": "error", "reasons": [str(exc)]})
+    row["time_s"] = round(time.perf_counter() - t0, 4)
+    return row
+
+
+def finished(spec: PairSpec, out: Path) -> dict[str, Any] | None:
+    """The summary row of a pair already done in ``out`` (None: to do)."""
+    report = out / spec.name / "report.json"
+    try:
+        payload = json.loads(report.read_text())
+    except (OSError, ValueError):
+        return None
+    if payload.get("status") in (None, "error"):
+        return None
+    row = {
+        "name": spec.name,
+        "kind": spec.kind,
+        "status": payload["status"],
+        "model": payload.get("model"),
+        "inliers": payload.get("inliers"),
+        "reasons": payload.get("reasons", []),
+        "resumed": True,
+    }
+    if payload.get("tre"):
+        row.update(median_tre_px=payload["tre"]["median_px"], median_rtre=payload["tre"]["median_rtre"])
+    row["time_s"] = payload.get("timings_s", {}).get("total")
+    return row
+
+
+def _on_dask(
+    specs: Sequence[PairSpec], out: Path, config: RegisterConfig, client: Any
+) -> Iterator[dict[str, Any]]:
+    from distributed import as_completed
+
+    futures = client.map(run_pair, list(specs), out=out, config=config, pure=False)
+    spec_of = {f.key: s for f, s in zip(futures, specs, strict=True)}
+    for future in as_completed(futures):
+        try:
+            yield future.result()
+        except Exception as exc:  # a worker died: report the pair, go on
+            s = spec_of[future.key]
+            yield {
+                "name": s.name,
+                "kind": s.kind,
+                "status": "error",
+                "reasons": [f"{type(exc).__name__}: {exc}"],
+            }
+
+
+def run_batch(
+    specs: Sequence[PairSpec],
+    out: Path,
+    config: RegisterConfig | None = None,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Register every pair not finished yet, write the summary, return every pair's row (manifest order).
+
+    Parameters
+    ----------
+    workers : int
+        Local worker processes, one thread each; 1 runs in this process without Dask.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (overrides ``workers``).
+    progress : callable(done, total), optional
+    """
+    config = config or RegisterConfig()
+    rows = {s.name: r for s in specs if (r := finished(s, out)) is not None}
+    todo = [s for s in specs if s.name not in rows]
+    done = len(rows)
+    if progress is not None:
+        progress(done, len(specs))
+    client = cluster = None
+    if todo and (scheduler is not None or workers > 1):
+        from distributed import Client, LocalCluster
+
+        if scheduler is not None:
+            client = Client(scheduler, timeout="30s")
+        else:
+            cluster = LocalCluster(
+                n_workers=min(workers, len(todo)),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            client = Client(cluster)
+    try:
+        results = (
+            (run_pair(s, out, config) for s in todo)
+            if client is None
+            else _on_dask(todo, out, config, client)
+        )
+        for row in results:
+            rows[row["name"]] = row
+            done += 1
+            if progress is not None:
+                progress(done, len(specs))
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    ordered = [rows[s.name] for s in specs]
+    write_summary(ordered, out)
+    return ordered
+
+
+def success(row: dict[str, Any]) -> bool | None:
+    """The evaluation's success criterion (None without points).
+
+    Median rTRE <= 1.5 % for histology (tissue deforms), median TRE <= 5 px otherwise.
+    """
+    if row.get("median_tre_px") is None:
+        return None
+    if row["kind"].startswith("histology"):
+        return bool(row["median_rtre"] <= 0.015)
+    return bool(row["median_tre_px"] <= 5.0)
+
+
+def write_summary(rows: Sequence[dict[str, Any]], out: Path) -> None:
+    """``summary.json`` (every row) and ``summary.md`` (a table by kind, then every pair)."""
+    write_json(out / "summary.json", {"pairs": list(rows)})
+    lines = [
+        "# Registration summary",
+        "",
+        "| kind | pairs | ok | low_confidence | failed | error | success (points) "
+        "| median TRE (px) | median rTRE | median time (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for kind in sorted({r["kind"] for r in rows}):
+        rs = [r for r in rows if r["kind"] == kind]
+        count = {s: sum(r["status"] == s for r in rs) for s in ("ok", "low_confidence", "failed", "error")}
+        judged = [s for r in rs if (s := success(r)) is not None]
+        tres = [r["median_tre_px"] for r in rs if r.get("median_tre_px") is not None]
+        rtres = [r["median_rtre"] for r in rs if r.get("median_rtre") is not None]
+        times = [r["time_s"] for r in rs if r.get("time_s") is not None]
+
+        def med(v: list[float], fmt: str) -> str:
+            return format(float(np.median(v)), fmt) if v else "-"
+
+        lines.append(
+            f"| {kind} | {len(rs)} | {count['ok']} | {count['low_confidence']} | {count['failed']} "
+            f"| {count['error']} | {f'{sum(judged)}/{len(judged)}' if judged else '-'} "
+            f"| {med(tres, '.2f')} | {med(rtres, '.2%')} "
+            f"| {med(times, '.2f')} |"
+        )
+    lines += [
+        "",
+        "| pair | status | model | inliers | median TRE (px) | rTRE | time (s) | reasons |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        tre_px = "-" if r.get("median_tre_px") is None else f"{r['median_tre_px']:.2f}"
+        rtre = "-" if r.get("median_rtre") is None else f"{r['median_rtre']:.2%}"
+        t = "-" if r.get("time_s") is None else f"{r['time_s']:.2f}"
+        reasons = "; ".join(r.get("reasons") or []).replace("|", "/")
+        lines.append(
+            f"| {r['name']} | {r['status']} | {r.get('model') or '-'} | {r.get('inliers') or 0} "
+            f"| {tre_px} | {rtre} | {t} | {reasons} |"
+        )
+    write_atomic(out / "summary.md", ("\n".join(lines) + "\n").encode())

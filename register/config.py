@@ -1,0 +1,167 @@
+"""Frozen configuration of the registration: the one home of each default.
+
+:data:`MODELS` lists the motion models from the simplest to the most general with
+their degrees of freedom; :data:`MODALITIES` and :data:`REFINEMENTS` the named
+alternatives of the two other choices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from ahfd.config import AHFDConfig, EntropyConfig, MatchConfig
+from ahfd.errors import InvalidParameterError
+
+__all__ = ["MODALITIES", "MODELS", "REFINEMENTS", "RegisterConfig"]
+
+#: Motion models, simplest first, with their degrees of freedom.
+MODELS: dict[str, int] = {
+    "translation": 2,
+    "rigid": 3,
+    "similarity": 4,
+    "affine": 6,
+    "homography": 8,
+}
+#: ``same``: grey levels match; ``multi``: contrast may invert or change (fundus vs angiography,
+#: stains, sensors); ``auto``: try both and keep what the evidence supports.
+MODALITIES = ("auto", "same", "multi")
+#: Intensity refinement after the feature fit: ECC on the grey images (same modality only),
+#: or none. ``auto`` runs ECC when the modality is ``same`` and keeps it only if it raises NCC.
+REFINEMENTS = ("auto", "ecc", "none")
+
+
+def _check(ok: bool, name: str, value: object, hint: str) -> None:
+    if not ok:
+        raise InvalidParameterError(f"{name}={value!r} is invalid: {hint}")
+
+
+def _registration_features() -> AHFDConfig:
+    # Registration pairs are small and the evidence is thin (multi-modal pairs keep a few
+    # dozen true matches), so allow more keypoints than the detector's default budget.
+    return AHFDConfig(entropy=EntropyConfig(max_keypoints=5000))
+
+
+@dataclass(frozen=True)
+class RegisterConfig:
+    """Options of :func:`register.register`.
+
+    Attributes
+    ----------
+    model : str
+        auto (the simplest model the inliers support) or translation, rigid, similarity,
+        affine, homography. ``auto`` fits every model to the final
+        inliers and keeps the one with the lowest BIC, n log(RSS / n) + k log(n)
+        (n residual coordinates, k degrees of freedom): a more general model must
+        lower the residual by more than its extra parameters cost.
+    modality : str
+        same (grey levels correspond), multi (contrast inverts or changes: fundus vs
+        angiography, stains, sensors) or auto (grey levels first, the multi-modal
+        representations when their evidence is weak).
+    channel : int or None
+        Channel used for matching (0 = first, B in BGR; ignored for grey images); None: luminance.
+    match_megapix : float
+        Images above this size are matched on a pyramid level of about this many
+        megapixels; the transform is scaled back to full resolution.
+    ransac_threshold : float
+        Inlier threshold of the robust fits, in matching-resolution pixels.
+    guided_radii : tuple of float
+        Search radii (matching-resolution px) of the guided-matching rounds that
+        refine each hypothesis, widest first.
+    min_inliers : int
+        Fewer inliers than this and the result is ``failed``.
+    confident_inliers : int
+        Fewer than this (but at least ``min_inliers``) gives ``low_confidence``.
+    refine : str
+        ECC intensity refinement: auto (same-modality results only, kept when it raises
+        NCC), ecc (always tried) or none.
+    seed : int
+        Seed of the robust estimators (OpenCV's RNG), so results repeat.
+    features : AHFDConfig
+        Detector and descriptor options.
+    match : MatchConfig
+        Ratio-test options of the putative matches.
+    """
+
+    model: str = "auto"
+    modality: str = "auto"
+    channel: int | None = None
+    match_megapix: float = 1.0
+    ransac_threshold: float = 3.0
+    guided_radii: tuple[float, ...] = (30.0, 10.0, 6.0)
+    min_inliers: int = 12
+    confident_inliers: int = 40
+    refine: str = "auto"
+    seed: int = 0
+    features: AHFDConfig = field(default_factory=_registration_features)
+    match: MatchConfig = field(default_factory=MatchConfig)
+
+    def __post_init__(self) -> None:
+        _check(
+            self.model == "auto" or self.model in MODELS,
+            "model",
+            self.model,
+            f"choose auto or one of {', '.join(MODELS)}",
+        )
+        _check(
+            self.modality in MODALITIES, "modality", self.modality, f"choose one of {', '.join(MODALITIES)}"
+        )
+        _check(self.refine in REFINEMENTS, "refine", self.refine, f"choose one of {', '.join(REFINEMENTS)}")
+        _check(
+            self.channel is None or (isinstance(self.channel, int) and 0 <= self.channel < 4),
+            "channel",
+            self.channel,
+            "give 0-3 (0 = first channel; B of a BGR image) or None for luminance",
+        )
+        _check(
+            isinstance(self.match_megapix, (int, float))
+            and math.isfinite(self.match_megapix)
+            and self.match_megapix > 0.01,
+            "match_megapix",
+            self.match_megapix,
+            "give a size above 0.01 megapixels",
+        )
+        _check(
+            isinstance(self.ransac_threshold, (int, float)) and 0 < self.ransac_threshold <= 50,
+            "ransac_threshold",
+            self.ransac_threshold,
+            "give a pixel distance in (0, 50]",
+        )
+        radii = tuple(self.guided_radii)
+        _check(
+            all(isinstance(r, (int, float)) and r > 0 for r in radii),
+            "guided_radii",
+            self.guided_radii,
+            "give positive pixel radii, widest first, e.g. (30, 10, 6); () turns guided matching off",
+        )
+        object.__setattr__(self, "guided_radii", tuple(float(r) for r in radii))
+        _check(
+            isinstance(self.min_inliers, int) and self.min_inliers >= 4,
+            "min_inliers",
+            self.min_inliers,
+            "give at least 4 (a homography needs 4 points)",
+        )
+        _check(
+            isinstance(self.confident_inliers, int) and self.confident_inliers >= self.min_inliers,
+            "confident_inliers",
+            self.confident_inliers,
+            f"give at least min_inliers={self.min_inliers}",
+        )
+        _check(isinstance(self.seed, int), "seed", self.seed, "give an integer")
+        _check(
+            isinstance(self.features, AHFDConfig),
+            "features",
+            type(self.features).__name__,
+            "give an ahfd.AHFDConfig",
+        )
+        _check(
+            isinstance(self.match, MatchConfig),
+            "match",
+            type(self.match).__name__,
+            "give an ahfd.MatchConfig",
+        )
+
+    def replace(self, **changes: object) -> RegisterConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,93 @@
+"""Similarity and error measures of a registration, each computed in one place."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .types import TRE, Overlap
+
+__all__ = ["mutual_information", "ncc", "overlap", "transform_points", "tre"]
+
+#: Histogram bins per axis of the mutual information.
+MI_BINS = 32
+
+
+def transform_points(matrix: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Apply a 3x3 transform to (N, 2) points; returns (N, 2) float64."""
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    if xy.shape[0] == 0:
+        return xy
+    return cv2.perspectiveTransform(xy[None], np.asarray(matrix, np.float64))[0]
+
+
+def ncc(a: np.ndarray, b: np.ndarray) -> float:
+    """Normalised cross-correlation of two equally long samples; 0 when either is constant."""
+    a = a.astype(np.float64) - a.mean() if a.size else a
+    b = b.astype(np.float64) - b.mean() if b.size else b
+    den = np.sqrt(float(a @ a) * float(b @ b))
+    return float(a @ b / den) if den > 0 else 0.0
+
+
+def mutual_information(a: np.ndarray, b: np.ndarray, bins: int = MI_BINS) -> float:
+    """Mutual information (nats) of two equally long uint8 samples, ``bins`` x ``bins`` histogram."""
+    if a.size == 0:
+        return 0.0
+    shift = 8 - int(np.log2(bins))
+    joint = np.bincount(
+        (a.astype(np.int32) >> shift) * bins + (b.astype(np.int32) >> shift), minlength=bins * bins
+    )
+    p = joint.reshape(bins, bins) / a.size
+    pa, pb = p.sum(1, keepdims=True), p.sum(0, keepdims=True)
+    nz = p > 0
+    return float(np.sum(p[nz] * np.log(p[nz] / (pa @ pb)[nz])))
+
+
+def overlap(
+    fixed: np.ndarray, moving: np.ndarray, fixed_mask: np.ndarray, moving_mask: np.ndarray, matrix: np.ndarray
+) -> Overlap:
+    """NCC and MI of ``fixed`` and ``moving`` warped by ``matrix`` (moving -> fixed) where both have content.
+
+    Parameters
+    ----------
+    fixed, moving : (H, W) uint8
+    fixed_mask, moving_mask : (H, W) uint8
+        Non-zero where each image has content.
+    matrix : (3, 3)
+    """
+    h, w = fixed.shape
+    m = np.asarray(matrix, np.float64)
+    warped = cv2.warpPerspective(moving, m, (w, h), flags=cv2.INTER_LINEAR)
+    valid = cv2.warpPerspective(moving_mask, m, (w, h), flags=cv2.INTER_NEAREST)
+    both = (valid > 0) & (fixed_mask > 0)
+    area = max(1, int(np.count_nonzero(fixed_mask)))
+    a, b = fixed[both], warped[both]
+    return Overlap(float(np.count_nonzero(both) / area), ncc(a, b), mutual_information(a, b))
+
+
+def tre(
+    matrix: np.ndarray, points_fixed: np.ndarray, points_moving: np.ndarray, fixed_size: tuple[int, int]
+) -> TRE:
+    """Target registration error of corresponding points (moving points mapped by ``matrix``).
+
+    Parameters
+    ----------
+    matrix : (3, 3)
+        Moving -> fixed.
+    points_fixed, points_moving : (N, 2)
+        Row i of both is the same physical point.
+    fixed_size : (int, int)
+        (height, width) of the fixed image, for the relative TRE.
+    """
+    err = np.linalg.norm(
+        transform_points(matrix, points_moving) - np.asarray(points_fixed, np.float64), axis=1
+    )
+    med = float(np.median(err)) if err.size else float("nan")
+    diag = float(np.hypot(*fixed_size))
+    return TRE(
+        err,
+        med,
+        float(err.mean()) if err.size else float("nan"),
+        float(err.max()) if err.size else float("nan"),
+        med / diag,
+    )

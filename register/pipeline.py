@@ -1,0 +1,615 @@
+"""Registration of a moving image onto a fixed one: :func:`register`, one stage per function.
+
+Stages: prepare (grey levels at matching resolution, content masks) -> features
+(AHFD on each representation, ratio-test matches) -> hypotheses (a robust fit per
+representation, phase correlation, mask moments) -> guided refinement of each
+hypothesis (matches searched near where it puts them, pooled over representations)
+-> choice of the hypothesis that the most independent matches agree with -> model
+choice (BIC) -> optional ECC refinement -> evaluation (NCC and MI before and after,
+status). ``docs/register.md`` gives the reasons and the measured numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+import ahfd
+from ahfd.image import validate_mask
+from ahfd.observe import NULL_OBSERVER, Observer
+from ahfd.types import Features, Matches
+
+from .config import RegisterConfig
+from .errors import RegisterError
+from .metrics import overlap, transform_points, tre
+from .models import fit_lsq, fit_robust, residuals, select_model
+from .represent import BY_MODALITY, REPRESENTATIONS, content_mask, luminance
+from .types import Overlap, Registration
+
+__all__ = ["register"]
+
+#: Hypotheses whose inliers reach this many, from the grey levels alone, end an ``auto`` search early.
+_STRONG_SAME = 3
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """One image at matching resolution.
+
+    Attributes
+    ----------
+    gray : (h, w) uint8
+    mask : (h, w) uint8
+        Content (255) where the image may be matched: the user's mask and the automatic one.
+    scale : float
+        Matching resolution over full resolution.
+    size : (int, int)
+        Full-resolution (height, width).
+    """
+
+    gray: np.ndarray
+    mask: np.ndarray
+    scale: float
+    size: tuple[int, int]
+
+
+@dataclass(frozen=True, eq=False)
+class View:
+    """Features of both images in one representation and their ratio-test matches."""
+
+    name: str
+    fixed: Features
+    moving: Features
+    matches: Matches
+
+    def putative(self) -> tuple[np.ndarray, np.ndarray]:
+        """(src moving, dst fixed) points of the ratio-test matches."""
+        return self.moving.xy[self.matches.query], self.fixed.xy[self.matches.train]
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """A refined hypothesis: its transform, its correspondences and how much agrees with it."""
+
+    name: str
+    matrix: np.ndarray
+    src: np.ndarray
+    dst: np.ndarray
+    inliers: np.ndarray
+    agreeing: int
+
+    @property
+    def score(self) -> tuple[int, int]:
+        return self.agreeing, int(np.count_nonzero(self.inliers))
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.times: dict[str, float] = {}
+        self.start = time.perf_counter()
+
+    @contextmanager
+    def __call__(self, stage: str) -> Iterator[None]:
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.times[stage] = self.times.get(stage, 0.0) + time.perf_counter() - t
+
+    def total(self) -> dict[str, float]:
+        return {
+            **{k: round(v, 4) for k, v in self.times.items()},
+            "total": round(time.perf_counter() - self.start, 4),
+        }
+
+
+def _scale_matrix(s: float) -> np.ndarray:
+    return np.diag([s, s, 1.0])
+
+
+def prepare(image: np.ndarray, mask: np.ndarray | None, config: RegisterConfig, name: str) -> Prepared:
+    """Grey levels (luminance or ``config.channel``) at matching resolution and the content mask."""
+    if config.channel is not None and image.ndim == 3 and config.channel >= image.shape[2]:
+        raise RegisterError(
+            f"{name}: channel={config.channel} but the image has {image.shape[2]} channels; "
+            f"choose 0-{image.shape[2] - 1} or leave the channel unset for luminance"
+        )
+    gray = luminance(image, config.channel, name)
+    size = gray.shape[:2]
+    user = validate_mask(mask, size, f"{name} mask")
+    if user is not None and not np.any(user):
+        raise RegisterError(
+            f"{name} mask covers nothing; give a mask that is non-zero where the image may be matched"
+        )
+    scale = min(1.0, math.sqrt(config.match_megapix * 1e6 / (size[0] * size[1])))
+    if scale < 1.0:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    auto = content_mask(gray)
+    if user is not None:
+        user = cv2.resize(user.astype(np.uint8), gray.shape[::-1], interpolation=cv2.INTER_NEAREST)
+        auto = np.where(user > 0, auto, 0).astype(np.uint8)
+    return Prepared(gray, auto, scale, size)
+
+
+def find_views(fixed: Prepared, moving: Prepared, names: Sequence[str], config: RegisterConfig) -> list[View]:
+    """AHFD features and ratio-test matches in each named representation (:data:`REPRESENTATIONS`)."""
+    views = []
+    for name in names:
+        a, b = REPRESENTATIONS[name](fixed.gray, moving.gray, fixed.mask, moving.mask)
+        ff = ahfd.extract(a, config.features, fixed.mask)
+        fm = ahfd.extract(b, config.features, moving.mask)
+        views.append(View(name, ff, fm, ahfd.match(fm, ff, config.match)))
+    return views
+
+
+def phase_hypothesis(view_fixed: np.ndarray, view_moving: np.ndarray) -> np.ndarray:
+    """A translation from phase correlation of two images (padded to a common size)."""
+    h, w = max(view_fixed.shape[0], view_moving.shape[0]), max(view_fixed.shape[1], view_moving.shape[1])
+    a = np.zeros((h, w), np.float32)
+    b = np.zeros((h, w), np.float32)
+    a[: view_fixed.shape[0], : view_fixed.shape[1]] = cv2.GaussianBlur(
+        view_fixed.astype(np.float32), (0, 0), 2.0
+    )
+    b[: view_moving.shape[0], : view_moving.shape[1]] = cv2.GaussianBlur(
+        view_moving.astype(np.float32), (0, 0), 2.0
+    )
+    (dx, dy), _ = cv2.phaseCorrelate(b, a, cv2.createHanningWindow((w, h), cv2.CV_32F))
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def moment_hypotheses(fixed_mask: np.ndarray, moving_mask: np.ndarray) -> list[np.ndarray]:
+    """Similarity transforms that align the content masks' centroids, principal axes and areas.
+
+    Empty when either mask covers the whole image (no shape to align). The principal
+    axis has a 180 degree ambiguity, so two transforms are returned.
+    """
+    if fixed_mask.all() or moving_mask.all():
+        return []
+    mf, mm = cv2.moments(fixed_mask, True), cv2.moments(moving_mask, True)
+    if mf["m00"] < 10 or mm["m00"] < 10:
+        return []
+
+    def axis(m: dict[str, float]) -> float:
+        return 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
+
+    cf = np.array([mf["m10"] / mf["m00"], mf["m01"] / mf["m00"]])
+    cm = np.array([mm["m10"] / mm["m00"], mm["m01"] / mm["m00"]])
+    s = math.sqrt(mf["m00"] / mm["m00"])
+    out = []
+    for flip in (0.0, math.pi):
+        t = axis(mf) - axis(mm) + flip
+        r = s * np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+        m = np.eye(3)
+        m[:2, :2] = r
+        m[:2, 2] = cf - r @ cm
+        out.append(m)
+    return out
+
+
+def hypotheses(
+    views: Sequence[View], fixed: Prepared, moving: Prepared, config: RegisterConfig
+) -> list[tuple[str, np.ndarray]]:
+    """Initial transforms (moving -> fixed, matching resolution), named by where they came from."""
+    out: list[tuple[str, np.ndarray]] = []
+    for v in views:
+        src, dst = v.putative()
+        for model in ("homography", "affine"):
+            m, inl = fit_robust(src, dst, model, 2 * config.ransac_threshold)
+            if m is not None and np.count_nonzero(inl) >= 4:
+                out.append((v.name, m))
+    ridge = [v for v in views if v.name == "ridge"]
+    if ridge:
+        a, b = REPRESENTATIONS["ridge"](fixed.gray, moving.gray, fixed.mask, moving.mask)
+        out.append(("phase", phase_hypothesis(a, b)))
+    out += [("moments", m) for m in moment_hypotheses(fixed.mask, moving.mask)]
+    tol = 0.5 * config.guided_radii[0] if config.guided_radii else config.ransac_threshold
+    return distinct(out, moving.gray.shape, tol)
+
+
+#: Nearest fixed keypoints considered per moving keypoint in guided matching.
+GUIDED_CANDIDATES = 32
+
+
+def _descriptor_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    if a.dtype == np.uint8:
+        return np.unpackbits(a ^ b, axis=1).sum(1).astype(np.float32)
+    diff = a - b
+    return np.sqrt(np.einsum("ij,ij->i", diff, diff))
+
+
+def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Rows with the smallest last column for each value of ``key`` (columns re-ordered alike)."""
+    order = np.lexsort((columns[-1], key))
+    key = key[order]
+    first = np.r_[True, key[1:] != key[:-1]]
+    return tuple(c[order][first] for c in columns)
+
+
+def guided_pairs(view: View, matrix: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mutually best descriptor matches among keypoints that ``matrix`` brings within ``radius``.
+
+    Each moving keypoint is compared with its :data:`GUIDED_CANDIDATES` nearest fixed
+    keypoints inside ``radius`` of where ``matrix`` puts it.
+
+    Returns
+    -------
+    src, dst : (K, 2) float32
+        Moving and fixed points; the worst quarter by descriptor distance is dropped.
+    """
+    fm, ff = view.moving, view.fixed
+    empty = np.zeros((0, 2), np.float32)
+    if len(fm) == 0 or len(ff) == 0:
+        return empty, empty
+    q = transform_points(matrix, fm.xy)
+    if not np.all(np.isfinite(q)):
+        return empty, empty
+    k = min(GUIDED_CANDIDATES, len(ff))
+    _, idx = cKDTree(ff.xy).query(q, k=k, distance_upper_bound=radius)
+    idx = idx.reshape(len(fm), k)
+    im, slot = np.nonzero(idx < len(ff))
+    if im.size == 0:
+        return empty, empty
+    i_f = idx[im, slot]
+    dist = _descriptor_distance(fm.descriptors[im], ff.descriptors[i_f])
+    # Best per moving keypoint, then best per fixed keypoint: a one-to-one set.
+    im, i_f, dist = _best_per(im, im, i_f, dist)
+    i_f, im, dist = _best_per(i_f, i_f, im, dist)
+    if len(dist) > 20:
+        keep = dist < np.percentile(dist, 75)
+        im, i_f = im[keep], i_f[keep]
+    return fm.xy[im], ff.xy[i_f]
+
+
+def distinct(
+    hyps: Sequence[tuple[str, np.ndarray]], shape: tuple[int, int], tol: float
+) -> list[tuple[str, np.ndarray]]:
+    """Hypotheses without near-copies: a later one whose image corners all land within ``tol``
+    px of an earlier one's is dropped (guided refinement would only repeat the work)."""
+    h, w = shape
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+    kept: list[tuple[str, np.ndarray, np.ndarray]] = []
+    for name, m in hyps:
+        c = transform_points(m, corners)
+        if not np.all(np.isfinite(c)):
+            continue
+        if all(np.max(np.linalg.norm(c - other, axis=1)) > tol for _, _, other in kept):
+            kept.append((name, m, c))
+    return [(n, m) for n, m, _ in kept]
+
+
+def agreeing(views: Sequence[View], matrix: np.ndarray, radius: float) -> int:
+    """How many ratio-test matches (every representation) ``matrix`` maps within ``radius``."""
+    return int(sum(np.count_nonzero(residuals(matrix, *v.putative()) <= radius) for v in views))
+
+
+def refine(
+    views: Sequence[View], name: str, matrix: np.ndarray, model: str, config: RegisterConfig
+) -> Candidate | None:
+    """Guided matching rounds around ``matrix`` (widest radius first), pooled over ``views``."""
+    src = dst = np.zeros((0, 2), np.float32)
+    inliers = np.zeros(0, bool)
+    for radius in config.guided_radii:
+        pairs = [guided_pairs(v, matrix, radius) for v in views]
+        src = np.concatenate([p[0] for p in pairs])
+        dst = np.concatenate([p[1] for p in pairs])
+        th = min(config.ransac_threshold, radius / 2)
+        m, inliers = fit_robust(src, dst, model, th)
+        if m is None or np.count_nonzero(inliers) < 4:
+            return None
+        matrix = m
+    if not config.guided_radii:
+        src, dst = (np.concatenate(c) for c in zip(*(v.putative() for v in views), strict=True))
+        inliers = residuals(matrix, src, dst) <= config.ransac_threshold
+    return Candidate(name, matrix, src, dst, inliers, agreeing(views, matrix, 2 * config.ransac_threshold))
+
+
+def choose(candidates: Sequence[Candidate | None]) -> tuple[Candidate | None, Candidate | None]:
+    """The candidate most ratio-test matches agree with (ties: most inliers), and the runner-up."""
+    ranked = sorted((c for c in candidates if c is not None), key=lambda c: c.score, reverse=True)
+    return (ranked[0] if ranked else None), (ranked[1] if len(ranked) > 1 else None)
+
+
+def prefer_gray(best: Candidate, views: Sequence[View], model: str, config: RegisterConfig) -> Candidate:
+    """The winner refitted on the grey levels alone, when they support it on their own.
+
+    Ridge and inverted views find multi-modal transforms but localise less well
+    (their maps are smoothed); when ``confident_inliers`` of the grey levels' own
+    ratio-test matches agree with the winning transform, and guided matching on them
+    gives as many inliers, the final fit and ECC use the grey levels only.
+    """
+    if best.name == "gray" or views[0].name != "gray":
+        return best
+    if agreeing(views[:1], best.matrix, 2 * config.ransac_threshold) < config.confident_inliers:
+        return best
+    radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
+    gray = refine(views[:1], "gray", best.matrix, model, config.replace(guided_radii=(radius,)))
+    if gray is None or np.count_nonzero(gray.inliers) < config.confident_inliers:
+        return best
+    return gray
+
+
+def fit_model(
+    best: Candidate, views: Sequence[View], config: RegisterConfig
+) -> tuple[str, np.ndarray, Candidate]:
+    """The final model (``config.model`` or the BIC choice) fitted to the winner's inliers.
+
+    For ``auto``, a last guided round with the chosen model recovers inliers that the
+    affine working model left out (perspective), and the choice is made once more.
+    """
+    src, dst = best.src[best.inliers], best.dst[best.inliers]
+    if config.model != "auto":
+        m = fit_lsq(src, dst, config.model)
+        return config.model, (best.matrix if m is None else m), best
+    model, m = select_model(src, dst)
+    if model != "affine":
+        radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
+        again = refine(views, best.name, m, model, config.replace(guided_radii=(radius,)))
+        if again is not None and np.count_nonzero(again.inliers) >= np.count_nonzero(best.inliers):
+            best = again
+            model, m = select_model(best.src[best.inliers], best.dst[best.inliers])
+    return model, m, best
+
+
+_ECC_MOTION = {
+    "translation": cv2.MOTION_TRANSLATION,
+    "rigid": cv2.MOTION_EUCLIDEAN,
+    "similarity": cv2.MOTION_AFFINE,
+    "affine": cv2.MOTION_AFFINE,
+    "homography": cv2.MOTION_HOMOGRAPHY,
+}
+
+
+def refine_ecc(fixed: Prepared, moving: Prepared, matrix: np.ndarray, model: str) -> np.ndarray | None:
+    """ECC (Evangelidis & Psarakis 2008) on the grey levels, started from ``matrix``; None if it fails.
+
+    ECC maps template (fixed) coordinates to input (moving) coordinates, the inverse of ``matrix``.
+    """
+    warp = np.linalg.inv(matrix)
+    warp = warp / warp[2, 2]
+    motion = _ECC_MOTION[model]
+    init = warp.astype(np.float32) if motion == cv2.MOTION_HOMOGRAPHY else warp[:2].astype(np.float32)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-5)
+    try:
+        _, out = cv2.findTransformECC(
+            fixed.gray.astype(np.float32),
+            moving.gray.astype(np.float32),
+            init,
+            motion,
+            criteria,
+            fixed.mask,
+            5,
+        )
+    except cv2.error:
+        return None
+    w = out.astype(np.float64) if motion == cv2.MOTION_HOMOGRAPHY else np.vstack([out, [0.0, 0.0, 1.0]])
+    m = np.linalg.inv(w)
+    return m / m[2, 2] if np.all(np.isfinite(m)) else None
+
+
+def plausible(matrix: np.ndarray, moving_shape: tuple[int, int]) -> bool:
+    """Whether the transform keeps the moving image a sensible quadrilateral (no fold, scale 1/8 to 8)."""
+    if not np.all(np.isfinite(matrix)):
+        return False
+    h, w = moving_shape
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+    if np.any((corners @ matrix[2, :2] + matrix[2, 2]) <= 0):
+        return False
+    q = transform_points(matrix, corners).astype(np.float32)
+    if not cv2.isContourConvex(q):
+        return False
+    ratio = abs(cv2.contourArea(q)) / float((w - 1) * (h - 1))
+    return 1 / 64 <= ratio <= 64
+
+
+def evaluate(
+    fixed: Prepared,
+    moving: Prepared,
+    best: Candidate | None,
+    runner_up: Candidate | None,
+    matrix: np.ndarray,
+    after: Overlap,
+    before: Overlap,
+    config: RegisterConfig,
+) -> tuple[str, tuple[str, ...]]:
+    """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`)."""
+    if best is None:
+        return "failed", ("no hypothesis survived guided matching: the images share too little content",)
+    n = int(np.count_nonzero(best.inliers))
+    if n < config.min_inliers:
+        return "failed", (f"{n} inliers, fewer than min_inliers={config.min_inliers}",)
+    if not plausible(matrix, moving.gray.shape):
+        return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
+    if after.fraction < 0.02:
+        return "failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",)
+    reasons = []
+    if n < config.confident_inliers:
+        reasons.append(f"{n} inliers, fewer than confident_inliers={config.confident_inliers}")
+    if best.agreeing < config.min_inliers:
+        reasons.append(f"only {best.agreeing} ratio-test matches agree with the transform")
+    if runner_up is not None and runner_up.score[0] >= 0.8 * best.score[0] and best.score[0] > 0:
+        shift = np.median(residuals(runner_up.matrix, best.src[best.inliers], best.dst[best.inliers]))
+        if shift > 4 * config.ransac_threshold:
+            reasons.append(
+                f"a different transform ({runner_up.name}) is almost as well supported "
+                f"({runner_up.score[0]} vs {best.score[0]} agreeing matches)"
+            )
+    if after.ncc < before.ncc - 0.05 and after.mi < before.mi:
+        reasons.append(
+            f"the overlap is less similar after than before (NCC {before.ncc:.3f} -> {after.ncc:.3f})"
+        )
+    return ("low_confidence" if reasons else "ok"), tuple(reasons)
+
+
+def _check_pair(fixed: object, moving: object) -> None:
+    for name, im in (("fixed", fixed), ("moving", moving)):
+        if not isinstance(im, np.ndarray):
+            raise RegisterError(
+                f"{name}: expected a numpy array, got {type(im).__name__}; load it with ahfd.read_image"
+            )
+    if fixed.ndim != moving.ndim and not (
+        min(fixed.ndim, moving.ndim) == 2 and max(fixed.ndim, moving.ndim) == 3
+    ):
+        raise RegisterError(
+            f"fixed has {fixed.ndim} dimensions and moving {moving.ndim}; both must be 2-D images "
+            "(H, W) or (H, W, C): volumes are not supported"
+        )
+
+
+def register(
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    config: RegisterConfig | None = None,
+    *,
+    fixed_mask: np.ndarray | None = None,
+    moving_mask: np.ndarray | None = None,
+    points: tuple[np.ndarray, np.ndarray] | None = None,
+    observer: Observer = NULL_OBSERVER,
+) -> Registration:
+    """Align ``moving`` onto ``fixed``.
+
+    Parameters
+    ----------
+    fixed, moving : ndarray
+        Grey, BGR or BGRA; uint8, uint16, float32 or float64; sizes may differ.
+    config : RegisterConfig, optional
+    fixed_mask, moving_mask : (H, W) array, optional
+        Non-zero where the image may be matched.
+    points : ((N, 2), (N, 2)), optional
+        Corresponding (fixed, moving) points, full-resolution pixels: the result
+        then carries their target registration error.
+    observer : Observer, optional
+        Shown the inputs, the inliers and the warped result (``docs/rerun.md``).
+
+    Returns
+    -------
+    Registration
+        ``matrix`` maps moving to fixed pixels. A ``failed`` status carries the
+        identity and the reasons; ``low_confidence`` a transform with its doubts.
+
+    Raises
+    ------
+    RegisterError, ahfd.InvalidImageError
+        For inputs that are not images, masks that cover nothing, a bad channel.
+    """
+    config = config or RegisterConfig()
+    _check_pair(fixed, moving)
+    if points is not None:
+        points = _check_points(points)
+    timer = _Timer()
+    cv2.setRNGSeed(config.seed)
+    with timer("prepare"):
+        pf = prepare(fixed, fixed_mask, config, "fixed")
+        pm = prepare(moving, moving_mask, config, "moving")
+    names = BY_MODALITY[config.modality]
+    with timer("features"):
+        views = find_views(pf, pm, names[:1] if config.modality == "auto" else names, config)
+    # ``auto`` refines with the affine model; fit_model then chooses the final one (BIC).
+    working = "affine" if config.model == "auto" else config.model
+    with timer("hypotheses"):
+        hyps = hypotheses(views, pf, pm, config)
+    with timer("refine"):
+        best, runner_up = choose([refine(views, n, m, working, config) for n, m in hyps])
+    if config.modality == "auto" and not _strong(best, config):
+        # The grey levels alone are weak: add the multi-modal representations.
+        with timer("features"):
+            views += find_views(pf, pm, names[1:], config)
+        with timer("hypotheses"):
+            hyps = hypotheses(views, pf, pm, config)
+        with timer("refine"):
+            best, runner_up = choose([refine(views, n, m, working, config) for n, m in hyps])
+    model, matrix = (config.model if config.model != "auto" else "affine"), np.eye(3)
+    if best is not None:
+        with timer("model"):
+            best = prefer_gray(best, views, working, config)
+            model, matrix, best = fit_model(best, views if best.name != "gray" else views[:1], config)
+    modality = config.modality
+    if modality == "auto":
+        modality = "same" if best is None or best.name == "gray" else "multi"
+    with timer("evaluate"):
+        before = overlap(pf.gray, pm.gray, pf.mask, pm.mask, _to_match(np.eye(3), pf, pm))
+        after = overlap(pf.gray, pm.gray, pf.mask, pm.mask, matrix)
+    if best is not None and _wants_ecc(config, modality):
+        with timer("intensity"):
+            m = refine_ecc(pf, pm, matrix, model)
+            if m is not None:
+                inl_src, inl_dst = best.src[best.inliers], best.dst[best.inliers]
+                moved = np.median(
+                    np.abs(residuals(m, inl_src, inl_dst) - residuals(matrix, inl_src, inl_dst))
+                )
+                trial = overlap(pf.gray, pm.gray, pf.mask, pm.mask, m)
+                if trial.ncc > after.ncc + 1e-3 and moved < 2 * config.ransac_threshold:
+                    matrix, after = m, trial
+    status, reasons = evaluate(pf, pm, best, runner_up, matrix, after, before, config)
+    full = np.linalg.inv(_scale_matrix(pf.scale)) @ matrix @ _scale_matrix(pm.scale)
+    full = full / full[2, 2]
+    if status == "failed":
+        full = np.eye(3)
+    src, dst = (
+        (np.zeros((0, 2), np.float32),) * 2
+        if best is None
+        else (best.src[best.inliers], best.dst[best.inliers])
+    )
+    src_full, dst_full = (src / pm.scale).astype(np.float32), (dst / pf.scale).astype(np.float32)
+    rmse = (
+        float(np.sqrt(np.mean(residuals(full, src_full, dst_full) ** 2)))
+        if len(src) and status != "failed"
+        else float("nan")
+    )
+    result = Registration(
+        matrix=full,
+        model=model if status != "failed" else "none",
+        status=status,
+        reasons=reasons,
+        modality=modality,
+        hypothesis=best.name if best is not None else "none",
+        fixed_size=pf.size,
+        moving_size=pm.size,
+        scale=pf.scale,
+        matches=int(sum(len(v.matches.query) for v in views)),
+        inliers=len(src),
+        inlier_rmse=rmse,
+        before=before,
+        after=after if status != "failed" else before,
+        fixed_xy=dst_full,
+        moving_xy=src_full,
+        timings_s=timer.total(),
+        tre=None if points is None else tre(full, points[0], points[1], pf.size),
+    )
+    if observer.enabled:
+        from .observe import log_registration
+
+        log_registration(observer, fixed, moving, result)
+    return result
+
+
+def _strong(best: Candidate | None, config: RegisterConfig) -> bool:
+    return best is not None and best.agreeing >= _STRONG_SAME * config.confident_inliers
+
+
+def _wants_ecc(config: RegisterConfig, modality: str) -> bool:
+    return config.refine == "ecc" or (config.refine == "auto" and modality == "same")
+
+
+def _to_match(matrix: np.ndarray, pf: Prepared, pm: Prepared) -> np.ndarray:
+    """A full-resolution transform at matching resolution."""
+    return _scale_matrix(pf.scale) @ matrix @ np.linalg.inv(_scale_matrix(pm.scale))
+
+
+def _check_points(points: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    pf, pm = (np.asarray(p, np.float64) for p in points)
+    if pf.ndim != 2 or pm.ndim != 2 or pf.shape[1] != 2 or pm.shape[1] != 2:
+        raise RegisterError(f"points must be two (N, 2) arrays of x, y; got shapes {pf.shape} and {pm.shape}")
+    if len(pf) != len(pm):
+        raise RegisterError(
+            f"{len(pf)} fixed points but {len(pm)} moving points; row i of both files must be the same point"
+        )
+    if not (np.all(np.isfinite(pf)) and np.all(np.isfinite(pm))):
+        raise RegisterError("points contain non-finite values (NaN or inf); remove or fix those rows")
+    return pf, pm

@@ -1,0 +1,161 @@
+"""Typed results of the registration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["STATUSES", "TRE", "Overlap", "Registration"]
+
+#: ``ok``: the transform is supported by the evidence; ``low_confidence``: a transform was found
+#: but the evidence is thin (see ``reasons``); ``failed``: no transform could be supported.
+STATUSES = ("ok", "low_confidence", "failed")
+
+
+@dataclass(frozen=True)
+class Overlap:
+    """Similarity of the fixed image and the (warped) moving image where both have content.
+
+    Attributes
+    ----------
+    fraction : float
+        Overlap area over the fixed image's content area.
+    ncc : float
+        Normalised cross-correlation of the grey levels in the overlap, in [-1, 1].
+    mi : float
+        Mutual information (nats, 32 x 32 bins) of the grey levels in the overlap.
+    """
+
+    fraction: float
+    ncc: float
+    mi: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {"fraction": self.fraction, "ncc": self.ncc, "mi": self.mi}
+
+
+@dataclass(frozen=True, eq=False)
+class TRE:
+    """Target registration error of corresponding points.
+
+    Attributes
+    ----------
+    errors : (N,) float64
+        Distance, fixed-image pixels, between each transformed moving point and its fixed point.
+    median, mean, max : float
+    rtre : float
+        ``median`` over the fixed image's diagonal (relative TRE, as ANHIR reports it).
+    """
+
+    errors: np.ndarray
+    median: float
+    mean: float
+    max: float
+    rtre: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "points": int(self.errors.size),
+            "median_px": self.median,
+            "mean_px": self.mean,
+            "max_px": self.max,
+            "median_rtre": self.rtre,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Registration:
+    """The result of :func:`register.register`.
+
+    Attributes
+    ----------
+    matrix : (3, 3) float64
+        Moving -> fixed, full-resolution pixel coordinates (OpenCV convention),
+        ``matrix[2, 2] == 1``. The identity when the status is ``failed``.
+    model : str
+        Motion model of ``matrix`` (one of :data:`register.config.MODELS`).
+    status : str
+        One of :data:`STATUSES`.
+    reasons : tuple of str
+        Why the status is not ``ok`` (empty when it is).
+    modality : str
+        ``same`` or ``multi``: which path produced the transform.
+    hypothesis : str
+        Which initial estimate won (``gray``, ``inverted``, ``ridge``, ``phase``, ``moments``).
+    fixed_size, moving_size : (int, int)
+        Image sizes as (height, width).
+    scale : float
+        Matching resolution over full resolution (1.0 when matched at full size).
+    matches : int
+        Putative matches (ratio test) over every representation tried.
+    inliers : int
+        Correspondences that support ``matrix``.
+    inlier_rmse : float
+        RMS residual of the inliers, full-resolution pixels.
+    before, after : Overlap
+        Similarity with the identity transform and with ``matrix``.
+    fixed_xy, moving_xy : (K, 2) float32
+        The inlier correspondences, full-resolution pixels.
+    timings_s : dict of str to float
+        Seconds per stage and ``total``.
+    tre : TRE or None
+        When corresponding points were given.
+    """
+
+    matrix: np.ndarray
+    model: str
+    status: str
+    reasons: tuple[str, ...]
+    modality: str
+    hypothesis: str
+    fixed_size: tuple[int, int]
+    moving_size: tuple[int, int]
+    scale: float
+    matches: int
+    inliers: int
+    inlier_rmse: float
+    before: Overlap
+    after: Overlap
+    fixed_xy: np.ndarray = field(repr=False)
+    moving_xy: np.ndarray = field(repr=False)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    tre: TRE | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def transform_dict(self) -> dict[str, Any]:
+        """The ``transform.json`` payload (schema in ``docs/register.md``)."""
+        return {
+            "model": self.model,
+            "matrix": self.matrix.tolist(),
+            "direction": "moving_to_fixed",
+            "fixed_size": list(self.fixed_size),
+            "moving_size": list(self.moving_size),
+            "inliers": self.inliers,
+            "status": self.status,
+        }
+
+    def report_dict(self) -> dict[str, Any]:
+        """The ``report.json`` payload (schema in ``docs/register.md``)."""
+        return {
+            "status": self.status,
+            "reasons": list(self.reasons),
+            "model": self.model,
+            "modality": self.modality,
+            "hypothesis": self.hypothesis,
+            "matrix": self.matrix.tolist(),
+            "fixed_size": list(self.fixed_size),
+            "moving_size": list(self.moving_size),
+            "match_scale": self.scale,
+            "matches": self.matches,
+            "inliers": self.inliers,
+            "inlier_rmse_px": self.inlier_rmse,
+            "before": self.before.to_dict(),
+            "after": self.after.to_dict(),
+            "tre": None if self.tre is None else self.tre.to_dict(),
+            "timings_s": dict(self.timings_s),
+        }

@@ -1,0 +1,78 @@
+"""register-batch: manifest reading, layout, bad pairs reported, resume."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from conftest import KNOWN, make_moving
+
+import register
+from register.batch import read_manifest, run_batch
+
+
+@pytest.fixture
+def manifest(tmp_path, camera):
+    cv2.imwrite(str(tmp_path / "f.png"), camera)
+    cv2.imwrite(str(tmp_path / "m.png"), make_moving(camera, KNOWN))
+    pm = np.array([[100.0, 120.0], [300.0, 200.0], [250.0, 400.0]])
+    pf = (KNOWN @ np.c_[pm, np.ones(3)].T).T[:, :2]
+    for name, pts in (("pf.csv", pf), ("pm.csv", pm)):
+        (tmp_path / name).write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in pts) + "\n")
+    entries = [
+        {
+            "name": "good/1",
+            "kind": "synthetic",
+            "fixed": "f.png",
+            "moving": "m.png",
+            "points_fixed": "pf.csv",
+            "points_moving": "pm.csv",
+        },
+        {"name": "missing", "kind": "synthetic", "fixed": "f.png", "moving": "nope.png"},
+    ]
+    path = tmp_path / "pairs.json"
+    path.write_text(json.dumps(entries))
+    return path
+
+
+def test_batch_layout_errors_and_resume(manifest, tmp_path):
+    out = tmp_path / "out"
+    rows = run_batch(read_manifest(manifest), out, workers=1)
+    assert [r["name"] for r in rows] == ["good/1", "missing"]
+    good, bad = rows
+    assert good["status"] == "ok" and good["median_tre_px"] < 1.0
+    assert bad["status"] == "error" and "nope.png" in bad["reasons"][0]
+    t = json.loads((out / "good/1/transform.json").read_text())
+    assert set(t) >= {"model", "matrix", "fixed_size", "moving_size"} and t["fixed_size"] == [512, 512]
+    assert cv2.imread(str(out / "good/1/warped.png"), cv2.IMREAD_UNCHANGED).shape == (512, 512)
+    assert json.loads((out / "summary.json").read_text())["pairs"][0]["name"] == "good/1"
+    assert "| synthetic | 2 | 1 | 0 | 0 | 1 | 1/1 |" in (out / "summary.md").read_text()
+    again = run_batch(read_manifest(manifest), out, workers=1)
+    assert again[0].get("resumed") and not again[1].get("resumed")  # errors are retried
+
+
+def test_csv_manifest(tmp_path, camera):
+    cv2.imwrite(str(tmp_path / "f.png"), camera)
+    (tmp_path / "pairs.csv").write_text("name,kind,fixed,moving\na,k,f.png,f.png\n")
+    (spec,) = read_manifest(tmp_path / "pairs.csv")
+    assert spec.name == "a" and spec.fixed == tmp_path / "f.png" and spec.points_fixed is None
+
+
+@pytest.mark.parametrize(
+    ("entries", "message"),
+    [
+        ([{"name": "a", "fixed": "f"}], "needs the columns"),
+        ([{"name": "a", "fixed": "f", "moving": "m"}] * 2, "used twice"),
+        ([{"name": "../x", "fixed": "f", "moving": "m"}], "without '..'"),
+        ([{"name": "a", "fixed": "f", "moving": "m", "points_fixed": "p"}], "both points_fixed"),
+    ],
+)
+def test_bad_manifests(tmp_path, entries, message):
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(entries))
+    with pytest.raises(register.RegisterError, match=message):
+        read_manifest(path)
+    with pytest.raises(register.RegisterError, match="not found"):
+        read_manifest(tmp_path / "none.json")

@@ -1,0 +1,60 @@
+"""Model fits recover exact transforms; BIC chooses the simplest model that fits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from register.models import fit_lsq, fit_robust, residuals, select_model
+
+TRUTH = {
+    "translation": np.array([[1, 0, 5.0], [0, 1, -3.0], [0, 0, 1]]),
+    "rigid": np.array([[np.cos(0.3), -np.sin(0.3), 5.0], [np.sin(0.3), np.cos(0.3), -3.0], [0, 0, 1]]),
+    "similarity": np.array(
+        [[1.2 * np.cos(0.3), -1.2 * np.sin(0.3), 5.0], [1.2 * np.sin(0.3), 1.2 * np.cos(0.3), 2], [0, 0, 1]]
+    ),
+    "affine": np.array([[1.1, 0.2, 5.0], [-0.1, 0.9, -3.0], [0, 0, 1]]),
+    "homography": np.array([[1.1, 0.2, 5.0], [-0.1, 0.9, -3.0], [4e-4, -3e-4, 1]]),
+}
+
+
+def _points(
+    matrix: np.ndarray, n: int = 60, noise: float = 0.0, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    src = rng.uniform(0, 500, (n, 2))
+    p = np.c_[src, np.ones(n)] @ matrix.T
+    dst = p[:, :2] / p[:, 2:] + rng.normal(0, noise, (n, 2))
+    return src.astype(np.float32), dst.astype(np.float32)
+
+
+@pytest.mark.parametrize("model", list(TRUTH))
+def test_fit_lsq_is_exact(model):
+    src, dst = _points(TRUTH[model])
+    m = fit_lsq(src, dst, model)
+    assert np.abs(residuals(m, src, dst)).max() < 1e-2
+
+
+@pytest.mark.parametrize("model", list(TRUTH))
+def test_fit_robust_ignores_outliers(model):
+    src, dst = _points(TRUTH[model], n=100)
+    dst[:30] += np.random.default_rng(1).uniform(-80, 80, (30, 2)).astype(np.float32)
+    m, inl = fit_robust(src, dst, model, 2.0)
+    assert inl[30:].all() and inl[:30].sum() <= 2
+    assert np.median(residuals(m, src[30:], dst[30:])) < 0.1
+
+
+@pytest.mark.parametrize("model", list(TRUTH))
+def test_bic_picks_the_generating_model(model):
+    src, dst = _points(TRUTH[model], n=200, noise=0.5)
+    chosen, _ = select_model(src, dst)
+    assert chosen == model
+
+
+def test_too_few_points_and_empty_input():
+    empty = np.zeros((0, 2), np.float32)
+    assert fit_lsq(empty, empty, "affine") is None
+    m, inl = fit_robust(empty, empty, "homography", 3.0)
+    assert m is None and inl.shape == (0,)
+    assert select_model(empty, empty)[0] == "translation"
+    assert residuals(np.eye(3), empty, empty).shape == (0,)

@@ -4,17 +4,28 @@ with ``cv2.Stitcher`` in one run; print images used, times, time ratio and repro
 Usage::
 
     python benchmarks/stitch_vs_opencv.py [--data DIR] [--previews out/stitch_previews] [--sets boat,barcode]
+                                          [--repeat 3]
+    python benchmarks/stitch_vs_opencv.py --large 12000 [--previews ...]
 
 Each set is stitched in the mode its manifest gives (panorama or scans; cv2.Stitcher in
-PANORAMA or SCANS mode), both at full compositing resolution. Downscaled previews
-(longest side 1200 px) of every result are written to the previews folder.
+PANORAMA or SCANS mode), both at full compositing resolution, with the manifest's masks
+(barcode). Downscaled previews (longest side 1200 px) of every result are written to the
+previews folder. ``--repeat N`` stitches each set N times with each, alternating, and keeps
+the fastest time of each (the machine is shared: timings are noisy, the ratio less so).
+
+``--large SIDE`` instead writes two synthetic SIDE x SIDE/2 scans (JPEG, overlapping by a
+quarter of their height) to a temporary folder and stitches them with both, each in its own
+process, printing time, peak resident memory and the output size.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -72,12 +83,76 @@ def run_opencv(paths: list[Path], masks: list[Path] | None, mode: str) -> tuple[
     return pano, {"used": used, "time": elapsed, "reproj": float("nan")}
 
 
+def texture(h: int, w: int) -> np.ndarray:
+    """Deterministic grey blobs at four scales, as BGR."""
+    rng = np.random.default_rng(0)
+    out = np.zeros((h, w), np.float32)
+    for cell in (211, 97, 23, 6):
+        small = rng.random((h // cell + 2, w // cell + 2)).astype(np.float32)
+        out += cv2.resize(small, None, fx=cell, fy=cell, interpolation=cv2.INTER_CUBIC)[:h, :w] * cell**0.5
+    out = (out - out.min()) * (255.0 / (out.max() - out.min()))
+    return cv2.cvtColor(out.astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+
+#: Child process of ``--large``: stitch the files with one method, print a JSON line.
+CHILD = """
+import json, sys, time
+sys.path.insert(0, {root!r})
+import cv2
+from stitch import StitchConfig, Stitcher
+paths = sys.argv[2:]
+t0 = time.perf_counter()
+if sys.argv[1] == "ours":
+    pano, report = Stitcher(StitchConfig(mode="scans")).stitch(paths)
+    ok, used = report.status, len(report.images_used)
+else:
+    st = cv2.Stitcher.create(cv2.Stitcher_SCANS)
+    status, pano = st.stitch([cv2.imread(p) for p in paths])
+    ok = "ok" if status == cv2.Stitcher_OK else f"status {{status}}"
+    used = len(st.component()) if status == cv2.Stitcher_OK else 0
+shape = None if pano is None else list(pano.shape[:2])
+print(json.dumps({{"status": ok, "used": used, "time": time.perf_counter() - t0, "size": shape}}))
+"""
+
+
+def run_large(side: int) -> int:
+    """Stitch two synthetic ``side``-wide scans with both methods, one process each."""
+    with tempfile.TemporaryDirectory() as tmp:
+        height = side // 2
+        source = texture(height + height // 2, side)
+        paths = [Path(tmp) / "top.jpg", Path(tmp) / "bottom.jpg"]
+        cv2.imwrite(str(paths[0]), source[:height])
+        cv2.imwrite(str(paths[1]), source[height // 2 :])
+        del source
+        print(f"two {side} x {height} scans, overlap {height // 2} rows")
+        for method in ("ours", "cv2"):
+            code = CHILD.format(root=str(ROOT))
+            proc = subprocess.Popen(
+                [sys.executable, "-c", code, method, *map(str, paths)], stdout=subprocess.PIPE, text=True
+            )
+            out = proc.stdout.read() if proc.stdout else ""
+            _, status, usage = os.wait4(proc.pid, 0)
+            peak_gb = usage.ru_maxrss / 2**20  # kilobytes on Linux
+            line = out.strip().splitlines()[-1] if out.strip() else f'{{"status": "exit {status}"}}'
+            print(f"  {method:<5} peak RSS {peak_gb:5.2f} GB  {line}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--previews", type=Path, default=Path("out/stitch_previews"))
     parser.add_argument("--sets", default="", help="Comma-separated set names (default: all).")
+    parser.add_argument("--large", type=int, default=0, help="Side of the synthetic large scans instead.")
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="Stitch each set this many times, alternating; keep the fastest.",
+    )
     args = parser.parse_args(argv)
+    if args.large:
+        return run_large(args.large)
     sets = json.loads((args.data / "sets.json").read_text())
     wanted = {s for s in args.sets.split(",") if s}
     args.previews.mkdir(parents=True, exist_ok=True)
@@ -87,14 +162,23 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(header)
     print("-" * len(header))
+    totals = [0.0, 0.0]
     for entry in sets:
         if wanted and entry["name"] not in wanted:
             continue
         paths = [args.data / p for p in entry["images"]]
         masks = [args.data / p for p in entry["masks"]] if entry.get("masks") else None
         mode = entry["mode"]
-        ours_pano, ours = run_ours(paths, masks, mode)
-        cv_pano, cv = run_opencv(paths, masks, mode)
+        ours = cv = {"time": float("inf")}
+        for _ in range(max(1, args.repeat)):  # alternating, so that both see the same machine load
+            pano, res = run_ours(paths, masks, mode)
+            if res["time"] < ours["time"]:
+                ours_pano, ours = pano, res
+            pano, res = run_opencv(paths, masks, mode)
+            if res["time"] < cv["time"]:
+                cv_pano, cv = pano, res
+        totals[0] += ours["time"]
+        totals[1] += cv["time"]
         for tag, pano in (("ahfd", ours_pano), ("opencv", cv_pano)):
             if pano is not None:
                 cv2.imwrite(str(args.previews / f"{entry['name']}_{tag}.png"), preview(pano))
@@ -108,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {tag}: {res['error']}")
             elif res.get("dropped"):
                 print(f"  {tag} dropped: {', '.join(res['dropped'])}")
+    print("-" * len(header))
+    print(f"{'total':<27} {totals[0]:>7.2f} {totals[1]:>7.2f} {totals[0] / totals[1]:>6.2f}")
     print(f"previews in {args.previews}")
     return 0
 

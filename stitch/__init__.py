@@ -6,7 +6,7 @@ for the stages and ``docs/stitch.md`` for the user's view.
 
 from .config import MODES, WARPERS, Mode, StitchConfig
 from .errors import StitchError
-from .pipeline import Stitcher, stitch
+from .pipeline import Stitcher, stitch, to_bgr8
 from .types import Dropped, PairInfo, StitchReport
 
 __all__ = [
@@ -20,4 +20,5 @@ __all__ = [
     "StitchReport",
     "Stitcher",
     "stitch",
+    "to_bgr8",
 ]

@@ -76,6 +76,10 @@ class StitchConfig:
         Image area, in megapixels, at which exposure and seams are computed.
     compose_megapix : float or None
         Image area, in megapixels, of the composed images; full resolution when None.
+    keep_megapix : float
+        Decoded inputs stay in memory from loading to compositing while their total area (the
+        first image's times their number) is at most this many megapixels; larger sets are read
+        again, one image at a time, when composed (bounded memory; arrays are always kept).
     range_width : int or None
         Match each image only with the next ``range_width`` images in input order; all pairs when None.
     estimator : {"magsac", "ransac"}
@@ -109,6 +113,7 @@ class StitchConfig:
     work_megapix: float = 0.6
     seam_megapix: float = 0.1
     compose_megapix: float | None = None
+    keep_megapix: float = 100.0
     range_width: int | None = None
     estimator: str = "magsac"
     reproj_threshold: float = 3.0
@@ -137,6 +142,9 @@ class StitchConfig:
             "compose_megapix",
             self.compose_megapix,
             "use > 0, or omit it for full resolution",
+        )
+        _check(
+            self.keep_megapix >= 0, "keep_megapix", self.keep_megapix, "use >= 0 (0 reads every file twice)"
         )
         _check(
             self.range_width is None or self.range_width >= 1,

@@ -69,6 +69,10 @@ class StitchReport:
     reprojection_error_px : float
         RMS distance, in full-resolution pixels, between inlier matches mapped through
         the final cameras.
+    entropy_coverage : dict
+        ``{image: share}`` for every input, in input order: the share of the work image's
+        block entropy (AHFD's blocks) held by blocks with at least one AHFD keypoint
+        (:func:`bench.metrics.entropy_coverage`), inside the feature mask if one is given.
     output : str or None
         Where the panorama was written (filled in by the caller that writes it).
     size : (int, int)
@@ -84,6 +88,7 @@ class StitchReport:
     images_dropped: tuple[Dropped, ...]
     pairs: tuple[PairInfo, ...]
     reprojection_error_px: float
+    entropy_coverage: dict[str, float]
     size: tuple[int, int]
     timings_s: dict[str, float] = field(default_factory=dict)
     output: str | None = None

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 from typer.testing import CliRunner
 
 import cli
@@ -63,3 +64,47 @@ def test_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:
     assert not (tmp_path / "p.png").exists()
     result = invoke("stitch", FOLDER, "-o", tmp_path / "p.png", "--work-megapix", "0")
     assert result.exit_code == 2 and "work_megapix" in result.output
+
+
+def test_masks_by_order_and_by_name(tmp_path: Path) -> None:
+    """An empty mask for panorama_3.png leaves it without features: dropped, exit 1."""
+    images = sorted(FOLDER.glob("panorama_*.png"))
+    shape = cv2.imread(str(images[2])).shape[:2]
+    full, empty = tmp_path / "full.png", tmp_path / "empty.png"
+    cv2.imwrite(str(full), np.full(shape, 255, np.uint8))
+    cv2.imwrite(str(empty), np.zeros(shape, np.uint8))
+    out = tmp_path / "p.png"
+    result = invoke("stitch", *images, "-o", out, "--mask", "panorama_3.png=" + str(empty))
+    assert result.exit_code == 1 and "dropped panorama_3.png" in result.output
+    report = tmp_path / "r.json"
+    masks = [a for m in (full, full, full) for a in ("--mask", m)]
+    result = invoke("stitch", *images, "-o", tmp_path / "q.png", "--report", report, *masks)
+    assert result.exit_code == 0, result.output
+    assert set(json.loads(report.read_text())["entropy_coverage"]) == {p.name for p in images}
+
+
+def test_mask_errors(tmp_path: Path) -> None:
+    images = sorted(FOLDER.glob("panorama_*.png"))
+    out = tmp_path / "p.png"
+    result = invoke("stitch", *images, "-o", out, "--mask", images[0])
+    assert result.exit_code == 2 and "1 --mask files for 3 images" in result.output
+    result = invoke("stitch", *images, "-o", out, "--mask", "nope.png=x.png")
+    assert result.exit_code == 2 and "nope.png is not one of the images" in result.output
+    result = invoke("stitch", *images, "-o", out, "--mask", "panorama_1.png=missing.png")
+    assert result.exit_code == 2 and "missing.png" in result.output and "Traceback" not in result.output
+    result = invoke("stitch", *images, "-o", images[0], "--mask", "panorama_1.png=" + str(images[0]))
+    assert result.exit_code == 2 and "is an input" in result.output
+    assert not out.exists()
+
+
+def test_16_bit_images_give_a_16_bit_png_and_an_8_bit_jpeg(tmp_path: Path) -> None:
+    paths = []
+    for p in sorted(FOLDER.glob("panorama_*.png")):
+        paths.append(tmp_path / p.name)
+        cv2.imwrite(str(paths[-1]), cv2.imread(str(p)).astype(np.uint16) * np.uint16(257))
+    result = invoke("stitch", *paths, "-o", tmp_path / "p16.png")
+    assert result.exit_code == 0, result.output
+    assert cv2.imread(str(tmp_path / "p16.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16
+    result = invoke("stitch", *paths, "-o", tmp_path / "p8.jpg")
+    assert result.exit_code == 0 and "written as 8-bit" in result.output
+    assert cv2.imread(str(tmp_path / "p8.jpg"), cv2.IMREAD_UNCHANGED).dtype == np.uint8

@@ -150,3 +150,41 @@ def test_crop_rectangle_is_inside_mask() -> None:
     cv2.fillConvexPoly(mask, np.array([[10, 20], [190, 5], [195, 90], [5, 95]], np.int32), 255)
     x, y, w, h = crop_rectangle(mask)
     assert (mask[y : y + h, x : x + w] == 255).all() and w * h > 0.7 * 180 * 70
+
+
+def test_entropy_coverage_is_bench_metric_on_work_images(crops: list[np.ndarray], scans) -> None:
+    """Known answer: the crops are their own work images (under 0.6 megapixel)."""
+    import ahfd
+    from bench.metrics import entropy_coverage
+
+    _, report = scans
+    config = StitchConfig()
+    assert list(report.entropy_coverage) == ["a.png", "b.png", "c.png"]
+    for crop, value in zip(crops, report.entropy_coverage.values(), strict=True):
+        gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
+        expected = entropy_coverage(gray, ahfd.extract(crop, config.features).xy, 32)
+        assert value == pytest.approx(expected, abs=1e-4) and 0.5 < value <= 1.0
+    assert report.to_dict()["entropy_coverage"] == report.entropy_coverage
+
+
+def test_masks_restrict_features_and_coverage(crops: list[np.ndarray]) -> None:
+    """A mask hiding all but the left 40 px of the middle crop: its coverage is taken inside
+    the mask; hiding it all leaves the middle crop without features, so it is dropped."""
+    left = np.zeros((CROP_H, CROP_W), np.uint8)
+    left[:, :40] = 255
+    config = StitchConfig(mode="scans")
+    _, free = Stitcher(config).stitch(crops)
+    _, masked = Stitcher(config).stitch(crops, masks=[None, left, None])
+    with_mask = [p.matches for p in masked.pairs if "image2" in p.images]
+    without = [p.matches for p in free.pairs if "image2" in p.images]
+    assert all(m < n for m, n in zip(with_mask, without, strict=True))
+    assert masked.entropy_coverage["image2"] > 0.5
+    with pytest.raises(StitchError, match="overlap"):
+        Stitcher(config).stitch(crops[:2], masks=[None, np.zeros((CROP_H, CROP_W), np.uint8)])
+
+
+@pytest.mark.parametrize("seam_finder", ["dp_color", "voronoi"])
+def test_other_seam_finders(crops: list[np.ndarray], seam_finder: str) -> None:
+    """Every seam finder places every crop (voronoi used to crash OpenCV's binding)."""
+    pano, report = Stitcher(StitchConfig(mode="scans", seam_finder=seam_finder)).stitch(crops)
+    assert report.status == "ok" and abs(pano.shape[1] - 560) <= 3

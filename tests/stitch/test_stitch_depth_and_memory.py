@@ -1,0 +1,143 @@
+"""16-bit compositing, inputs read again when composed, and inputs above 10000 px a side."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+from stitch import StitchConfig, Stitcher
+from stitch.pipeline import Claims, apply_gains, blender_for, from_blender, load
+
+OFFSETS = [(0, 10), (150, 0), (300, 14)]
+CROP_W, CROP_H = 260, 300
+
+
+@pytest.fixture(scope="module")
+def source() -> np.ndarray:
+    return cv2.cvtColor(skimage.data.coffee(), cv2.COLOR_RGB2BGR)
+
+
+@pytest.fixture(scope="module")
+def crops(source: np.ndarray) -> list[np.ndarray]:
+    return [np.ascontiguousarray(source[y : y + CROP_H, x : x + CROP_W]) for x, y in OFFSETS]
+
+
+@pytest.mark.parametrize("strength", [0.0, 5.0])
+def test_blender_keeps_16_bits(strength: float) -> None:
+    """A 16-bit ramp up to 60000 cut in two overlapping images comes back within 8 levels
+    (at 8 bits: up to 128), the overlap given to one image (:class:`Claims`)."""
+    y, x = np.mgrid[0:200, 0:500]
+    ramp = (5000 + 100 * x + 20 * y).astype(np.uint16)
+    ramp = cv2.merge([ramp, ramp + np.uint16(1), ramp + np.uint16(3)])
+    canvas = (0, 0, 500, 200)
+    blender, claims = blender_for(canvas, StitchConfig(blend_strength=strength)), Claims(canvas)
+    for x0, width in ((0, 250), (200, 300)):  # a seam at x = 250, inside both images
+        image = np.ascontiguousarray(ramp[:, x0 : x0 + 300])
+        fed = apply_gains(image, np.ones((1, 1), np.float32))
+        assert fed.dtype == np.int16
+        mask = np.zeros((200, 300), np.uint8)
+        mask[:, :width] = 255
+        mask = claims.claim((x0, 0), mask)
+        assert (mask == 0).sum() == 50 * 200  # A: beyond its seam; B: what A claimed
+        blender.feed(fed, mask, (x0, 0))
+    result, mask = blender.blend(None, None)
+    out = from_blender(result, np.uint16)
+    assert out.dtype == np.uint16 and (mask > 0).all()
+    assert np.abs(out.astype(np.int64) - ramp)[4:-4, 4:-4].max() <= 8  # fixed-point pyramid levels
+
+
+def test_from_blender_spans_the_16_bit_range() -> None:
+    half = np.array([[[-5, 0, 1], [16384, 32767, 32767]]], np.int16)
+    assert from_blender(half, np.uint16).tolist() == [[[0, 0, 2], [32769, 65535, 65535]]]
+    assert from_blender(np.array([[[-3, 128, 300]]], np.int16), np.uint8).tolist() == [[[0, 128, 255]]]
+
+
+def test_16_bit_inputs_give_a_16_bit_panorama(source: np.ndarray, crops: list[np.ndarray]) -> None:
+    """The crops as 16 bit: a 16-bit panorama, at least as close to the source as the 8-bit one."""
+    config = StitchConfig(mode="scans")
+    pano8, report8 = Stitcher(config).stitch(crops)
+    pano16, report16 = Stitcher(config).stitch([c.astype(np.uint16) * np.uint16(257) for c in crops])
+    assert pano16.dtype == np.uint16 and pano16.shape == pano8.shape
+    assert report16.images_used == report8.images_used
+    assert (pano16 % 257 != 0).mean() > 0.5  # values between the 8-bit levels: 16 bits are used
+    # Where the source sits in the panorama (the same registration for both).
+    truth = source[0 : CROP_H + 14, 0 : 300 + CROP_W]
+    scores = cv2.matchTemplate(pano8, truth[4:-4, 4:-4], cv2.TM_CCOEFF_NORMED)
+    _, best, _, (dx, dy) = cv2.minMaxLoc(scores)
+    assert best > 0.9
+    inner = np.s_[dy + 16 : dy + CROP_H - 24, dx + 16 : dx + 300 + CROP_W - 24]
+    expected = truth[20 : CROP_H - 20, 20 : 300 + CROP_W - 20].astype(np.float64)
+    error8 = np.abs(pano8[inner] - expected).mean()
+    error16 = np.abs(pano16[inner] / 257.0 - expected).mean()
+    assert error16 <= error8 + 0.05 and abs(pano16[inner] / 257.0 - pano8[inner]).mean() < 2.5
+
+
+def test_mixed_depths_compose_at_16_bits(crops: list[np.ndarray]) -> None:
+    pano, report = Stitcher(StitchConfig(mode="scans")).stitch(
+        [crops[0].astype(np.uint16) * np.uint16(257), crops[1]]
+    )
+    assert report.status == "ok" and pano.dtype == np.uint16
+
+
+def test_files_read_again_when_composed_give_the_same_panorama(
+    tmp_path: Path, crops: list[np.ndarray]
+) -> None:
+    paths = []
+    for k, crop in enumerate(crops):
+        paths.append(tmp_path / f"crop{k}.png")
+        cv2.imwrite(str(paths[-1]), crop)
+    streamed = StitchConfig(mode="scans", keep_megapix=0)
+    assert all(f is None for f in load(paths, None, None, streamed).full)
+    assert all(f is not None for f in load(paths, None, None, StitchConfig()).full)
+    assert all(f is not None for f in load(crops, None, None, streamed).full)  # arrays: kept
+    kept, _ = Stitcher(StitchConfig(mode="scans")).stitch(paths)
+    again, _ = Stitcher(streamed).stitch(paths)
+    assert np.array_equal(kept, again)
+
+
+def texture(h: int, w: int) -> np.ndarray:
+    """Deterministic blobs at three scales, grey as BGR."""
+    rng = np.random.default_rng(0)
+    out = np.zeros((h, w), np.float32)
+    for cell in (97, 23, 6):
+        small = rng.random((h // cell + 2, w // cell + 2)).astype(np.float32)
+        out += cv2.resize(small, None, fx=cell, fy=cell, interpolation=cv2.INTER_CUBIC)[:h, :w] * cell**0.5
+    out = (out - out.min()) * (255.0 / (out.max() - out.min()))
+    return cv2.cvtColor(out.astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+
+def test_inputs_above_10000_px_a_side() -> None:
+    """Two 10400 x 900 scans overlapping by 400 rows: the known 10400 x 1400 mosaic."""
+    source = texture(1400, 10400)
+    top, bottom = source[:900], source[500:]
+    pano, report = Stitcher(StitchConfig(mode="scans")).stitch([top, bottom])
+    assert report.status == "ok" and report.reprojection_error_px < 1.5
+    assert abs(pano.shape[0] - 1400) <= 3 and abs(pano.shape[1] - 10400) <= 3
+    h, w = min(pano.shape[0], 1400) - 8, min(pano.shape[1], 10400) - 8
+    core = cv2.cvtColor(source[4 : 4 + h, 4 : 4 + w], cv2.COLOR_BGR2GRAY)
+    scores = cv2.matchTemplate(cv2.cvtColor(pano, cv2.COLOR_BGR2GRAY), core, cv2.TM_CCOEFF_NORMED)
+    _, best, _, (dx, dy) = cv2.minMaxLoc(scores)
+    assert best > 0.95 and abs(dx - 4) <= 3 and abs(dy - 4) <= 3
+
+
+def test_apply_gains_matches_opencv_block_compensation(crops: list[np.ndarray]) -> None:
+    """The gains stretched in strips give OpenCV's ``BlocksGainCompensator.apply`` result."""
+    from stitch.pipeline import GAIN_STRIP, gain_maps
+
+    images = [crops[0], np.ascontiguousarray(cv2.convertScaleAbs(crops[1], alpha=0.8))]
+    masks = [cv2.UMat(np.full((CROP_H, CROP_W), 255, np.uint8)) for _ in images]
+    compensator = cv2.detail.BlocksGainCompensator()
+    compensator.feed([(0, 0), (150, 0)], images, masks)
+    tall = np.ascontiguousarray(np.vstack([images[1]] * 2))  # more rows than one strip
+    assert tall.shape[0] > GAIN_STRIP
+    for image, gains in zip([images[1], tall], [gain_maps(compensator)[1]] * 2, strict=True):
+        expected = compensator.apply(1, (150, 0), image.copy(), None)
+        expected = expected.get() if isinstance(expected, cv2.UMat) else expected
+        ours = apply_gains(image, gains)
+        assert np.abs(ours.astype(int) - expected).max() <= 1
+        assert (ours != expected).mean() < 1e-4
+        assert np.mean(ours) > np.mean(image)  # the darker crop is brightened

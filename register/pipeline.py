@@ -28,6 +28,7 @@ from ahfd.types import Features, Matches
 
 from .config import RegisterConfig
 from .errors import RegisterError
+from .intensity import refine_mi
 from .metrics import overlap, transform_points, tre
 from .models import fit_lsq, fit_robust, residuals, select_model
 from .represent import BY_MODALITY, REPRESENTATIONS, content_mask, luminance
@@ -35,6 +36,14 @@ from .types import Overlap, Registration
 
 __all__ = ["register"]
 
+#: A mutual-information result must raise MI by this factor over the identity.
+MI_GAIN = 1.1
+#: Below this mutual information (nats) the overlap carries no shared structure.
+MI_FLOOR = 0.02
+#: Share of the feature result's overlap that a mutual-information result must keep to replace it.
+MI_KEEP_OVERLAP = 0.9
+#: Most starting points of the mutual-information search.
+MI_STARTS = 6
 #: Hypotheses whose inliers reach this many, from the grey levels alone, end an ``auto`` search early.
 _STRONG_SAME = 3
 
@@ -421,6 +430,8 @@ def evaluate(
     """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`)."""
     if best is None:
         return "failed", ("no hypothesis survived guided matching: the images share too little content",)
+    if best.name.startswith("mi:"):
+        return _evaluate_mi(moving, best, matrix, after, before)
     n = int(np.count_nonzero(best.inliers))
     if n < config.min_inliers:
         return "failed", (f"{n} inliers, fewer than min_inliers={config.min_inliers}",)
@@ -445,6 +456,23 @@ def evaluate(
             f"the overlap is less similar after than before (NCC {before.ncc:.3f} -> {after.ncc:.3f})"
         )
     return ("low_confidence" if reasons else "ok"), tuple(reasons)
+
+
+def _evaluate_mi(
+    moving: Prepared, best: Candidate, matrix: np.ndarray, after: Overlap, before: Overlap
+) -> tuple[str, tuple[str, ...]]:
+    """Status of a transform found by mutual information alone: never ``ok`` (no feature evidence)."""
+    if not plausible(matrix, moving.gray.shape):
+        return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
+    if after.fraction < 0.02 or after.mi <= max(before.mi * MI_GAIN, MI_FLOOR):
+        return "failed", (
+            f"no feature evidence, and mutual information does not rise enough "
+            f"({before.mi:.3f} -> {after.mi:.3f}, overlap {after.fraction:.0%})",
+        )
+    return "low_confidence", (
+        f"no feature evidence ({best.agreeing} ratio-test matches agree): the transform rests on "
+        f"mutual information alone ({before.mi:.3f} -> {after.mi:.3f})",
+    )
 
 
 def _check_pair(fixed: object, moving: object) -> None:
@@ -508,24 +536,25 @@ def register(
         pf = prepare(fixed, fixed_mask, config, "fixed")
         pm = prepare(moving, moving_mask, config, "moving")
     names = BY_MODALITY[config.modality]
-    with timer("features"):
-        views = find_views(pf, pm, names[:1] if config.modality == "auto" else names, config)
     # ``auto`` refines with the affine model; fit_model then chooses the final one (BIC).
     working = "affine" if config.model == "auto" else config.model
-    with timer("hypotheses"):
-        hyps = hypotheses(views, pf, pm, config)
-    with timer("refine"):
-        best, runner_up = choose([refine(views, n, m, working, config) for n, m in hyps])
+    with timer("features"):
+        views = find_views(pf, pm, names[:1] if config.modality == "auto" else names, config)
+    best, runner_up, hyps = search(views, pf, pm, working, config, timer)
     if config.modality == "auto" and not _strong(best, config):
         # The grey levels alone are weak: add the multi-modal representations.
         with timer("features"):
             views += find_views(pf, pm, names[1:], config)
-        with timer("hypotheses"):
-            hyps = hypotheses(views, pf, pm, config)
-        with timer("refine"):
-            best, runner_up = choose([refine(views, n, m, working, config) for n, m in hyps])
+        best, runner_up, hyps = search(views, pf, pm, working, config, timer)
     model, matrix = (config.model if config.model != "auto" else "affine"), np.eye(3)
-    if best is not None:
+    if config.modality != "same" and (best is None or best.agreeing < config.min_inliers):
+        # Thin feature evidence (stain change, sensors without shared texture): mutual information.
+        with timer("intensity"):
+            by_mi, mi_runner_up = search_mi(views, pf, pm, hyps, config)
+        if best is None or mi_wins(by_mi, best, pf, pm, config):
+            best, runner_up = by_mi, mi_runner_up
+            model, matrix = "affine", best.matrix
+    if best is not None and not best.name.startswith("mi:"):
         with timer("model"):
             best = prefer_gray(best, views, working, config)
             model, matrix, best = fit_model(best, views if best.name != "gray" else views[:1], config)
@@ -587,6 +616,74 @@ def register(
 
         log_registration(observer, fixed, moving, result)
     return result
+
+
+def search(
+    views: Sequence[View], pf: Prepared, pm: Prepared, working: str, config: RegisterConfig, timer: _Timer
+) -> tuple[Candidate | None, Candidate | None, list[tuple[str, np.ndarray]]]:
+    """Hypotheses from ``views``, each refined by guided matching; the best two and the hypotheses."""
+    with timer("hypotheses"):
+        hyps = hypotheses(views, pf, pm, config)
+    with timer("refine"):
+        best, runner_up = choose([refine(views, n, m, working, config) for n, m in hyps])
+    return best, runner_up, hyps
+
+
+def search_mi(
+    views: Sequence[View],
+    pf: Prepared,
+    pm: Prepared,
+    hyps: Sequence[tuple[str, np.ndarray]],
+    config: RegisterConfig,
+) -> tuple[Candidate, Candidate | None]:
+    """Mutual-information refinement (:func:`register.intensity.refine_mi`) from each hypothesis
+    and the identity, feature-free ones first; the one with the highest MI wins."""
+    order = sorted([*hyps, ("identity", np.eye(3))], key=lambda h: h[0] in ("gray", "ridge", "inverted"))
+    starts = distinct(order, pm.gray.shape, 0.5 * config.guided_radii[0] if config.guided_radii else 10.0)
+    empty, none = np.zeros((0, 2), np.float32), np.zeros(0, bool)
+    found = []
+    for name, m in starts[:MI_STARTS]:
+        matrix, mi = refine_mi(pf.gray, pm.gray, pf.mask, pm.mask, m)
+        found.append(
+            (
+                mi,
+                Candidate(
+                    f"mi:{name}",
+                    matrix,
+                    empty,
+                    empty,
+                    none,
+                    agreeing(views, matrix, 2 * config.ransac_threshold),
+                ),
+            )
+        )
+    found.sort(key=lambda c: c[0], reverse=True)
+    return found[0][1], (found[1][1] if len(found) > 1 else None)
+
+
+def mi_wins(
+    by_mi: Candidate, by_features: Candidate, pf: Prepared, pm: Prepared, config: RegisterConfig
+) -> bool:
+    """Whether the mutual-information result replaces a thinly supported feature result.
+
+    Not when both put the moving image in the same place (features localise better),
+    nor unless it raises the overlap's MI by :data:`MI_GAIN` over the feature result's
+    while keeping :data:`MI_KEEP_OVERLAP` of its overlap.
+    """
+    h, w = pm.gray.shape
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+    apart = np.max(
+        np.linalg.norm(
+            transform_points(by_mi.matrix, corners) - transform_points(by_features.matrix, corners), axis=1
+        )
+    )
+    if apart <= (config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold):
+        return False
+    features = overlap(pf.gray, pm.gray, pf.mask, pm.mask, by_features.matrix)
+    mi = overlap(pf.gray, pm.gray, pf.mask, pm.mask, by_mi.matrix)
+    # MI grows as the overlap shrinks (fewer, less varied samples; Studholme et al. 1999):
+    # a candidate that gives up overlap to gain MI is not trusted.
+    return mi.mi > MI_GAIN * features.mi and mi.fraction >= MI_KEEP_OVERLAP * features.fraction
 
 
 def _strong(best: Candidate | None, config: RegisterConfig) -> bool:

@@ -1,0 +1,120 @@
+"""Intensity-based refinement by mutual information (Viola & Wells 1997; Maes et al. 1997).
+
+Used where features give no evidence (stain changes, sensors that share no local
+texture): an affine transform is optimised for the mutual information of the grey
+levels, coarse to fine, from each feature-free hypothesis.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from scipy.optimize import minimize
+
+from .metrics import mutual_information
+
+__all__ = ["refine_mi"]
+
+#: Longer side (px) of the images at each pyramid level, coarse first.
+MI_LEVELS = (160, 320)
+#: Minimum overlap (share of the fixed image's content) an MI candidate must keep.
+MIN_OVERLAP = 0.3
+
+
+def _affine(p: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """3x3 from parameters (tx, ty px; rotation, log sx, log sy, shear in units of 1/radius)."""
+    tx, ty, rot, lsx, lsy, sh = p
+    a = np.array([[math.exp(lsx / radius), sh / radius], [0.0, math.exp(lsy / radius)]])
+    c, s = math.cos(rot / radius), math.sin(rot / radius)
+    m = np.eye(3)
+    m[:2, :2] = np.array([[c, -s], [s, c]]) @ a
+    m[:2, 2] = centre + np.array([tx, ty]) - m[:2, :2] @ centre
+    return m
+
+
+def _params(m: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Inverse of :func:`_affine` for the affine part of ``m`` (QR: rotation times upper triangle)."""
+    q, r = np.linalg.qr(m[:2, :2])
+    d = np.diag(np.sign(np.diag(r)))
+    q, r = q @ d, d @ r
+    rot = math.atan2(q[1, 0], q[0, 0])
+    t = m[:2, :2] @ centre + m[:2, 2] - centre
+    lsx, lsy = math.log(abs(r[0, 0])), math.log(abs(r[1, 1]))
+    return np.array([t[0], t[1], rot * radius, lsx * radius, lsy * radius, r[0, 1] * radius])
+
+
+def _cost(
+    p: np.ndarray,
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    fixed_valid: np.ndarray,
+    moving_mask: np.ndarray,
+    centre: np.ndarray,
+    radius: float,
+    min_area: float,
+) -> float:
+    """Negative MI of the overlap under parameters ``p``; 0 when the overlap is below ``min_area``."""
+    a = _affine(p, centre, radius)[:2]
+    size = fixed.shape[::-1]
+    warped = cv2.warpAffine(moving, a, size, flags=cv2.INTER_LINEAR)
+    valid = (cv2.warpAffine(moving_mask, a, size, flags=cv2.INTER_NEAREST) > 0) & fixed_valid
+    if valid.sum() < min_area:
+        return 0.0
+    return -mutual_information(fixed[valid], warped[valid])
+
+
+def refine_mi(
+    fixed: np.ndarray, moving: np.ndarray, fixed_mask: np.ndarray, moving_mask: np.ndarray, matrix: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Affine transform (moving -> fixed) maximising mutual information, started from ``matrix``.
+
+    Parameters
+    ----------
+    fixed, moving : (H, W) uint8
+    fixed_mask, moving_mask : (H, W) uint8
+    matrix : (3, 3)
+        Start; only its affine part is used.
+
+    Returns
+    -------
+    matrix : (3, 3) float64
+    mi : float
+        Mutual information at the finest level (0 when the overlap fell below :data:`MIN_OVERLAP`).
+    """
+    m = np.asarray(matrix, np.float64) / matrix[2, 2]
+    m = m.copy()
+    m[2] = (0.0, 0.0, 1.0)
+    if abs(np.linalg.det(m[:2, :2])) < 1e-6 or np.linalg.det(m[:2, :2]) < 0:
+        return m, 0.0  # a fold or a collapse: nothing to start from
+    best = 0.0
+    for side in MI_LEVELS:
+        s_f = min(1.0, side / max(fixed.shape))
+        s_m = min(1.0, side / max(moving.shape))
+        f = cv2.GaussianBlur(
+            cv2.resize(fixed, None, fx=s_f, fy=s_f, interpolation=cv2.INTER_AREA), (0, 0), 1.0
+        )
+        mv = cv2.GaussianBlur(
+            cv2.resize(moving, None, fx=s_m, fy=s_m, interpolation=cv2.INTER_AREA), (0, 0), 1.0
+        )
+        fm = cv2.resize(fixed_mask, f.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
+        mm = cv2.resize(moving_mask, mv.shape[::-1], interpolation=cv2.INTER_NEAREST)
+        area = max(1, int(fm.sum()))
+        sf, sm = np.diag([s_f, s_f, 1.0]), np.diag([s_m, s_m, 1.0])
+        level = sf @ m @ np.linalg.inv(sm)
+        centre = np.array([f.shape[1] / 2, f.shape[0] / 2])
+        radius = 0.5 * math.hypot(*f.shape)
+
+        p0 = _params(level, centre, radius)
+        res = minimize(
+            _cost,
+            p0,
+            args=(f, mv, fm, mm, centre, radius, MIN_OVERLAP * area),
+            method="Powell",
+            options={"xtol": 0.05, "ftol": 1e-4, "maxfev": 600},
+        )
+        level = _affine(res.x, centre, radius)
+        best = -float(res.fun)
+        m = np.linalg.inv(sf) @ level @ sm
+    return m, best

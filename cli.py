@@ -6,6 +6,8 @@ Commands (``ahfd COMMAND --help`` for each)::
     ahfd detect IMAGE -o keypoints.json --draw keypoints.png
     ahfd match IMAGE1 IMAGE2 -o match.json --draw matches.png
     ahfd stitch IMAGES_OR_FOLDER... -o panorama.png [--mode scans] --report report.json
+    ahfd register FIXED MOVING -o warped.png --transform t.json --report r.json
+    ahfd register-batch MANIFEST --out DIR
 
 Every AHFD flag takes its default and its choices from :mod:`ahfd.config` and its
 help from the config's docstring, so each default has one home. Inputs are never
@@ -16,19 +18,17 @@ input, option or output path (one-line message on stderr, no traceback).
 
 Every command takes ``--rerun spawn|save:PATH.rrd|connect:URL`` (:data:`RERUN_OPTIONS`,
 off by default) and passes the observer it opens to the pipeline; see docs/rerun.md.
-Later commands (``register``) are added with :func:`command`
-like the ones below, with ``RERUN_OPTIONS`` among their groups.
+New commands are added with :func:`command` like the ones below, with
+``RERUN_OPTIONS`` among their groups.
 """
 
 import dataclasses
 import functools
 import inspect
-import io
 import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -43,6 +43,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn
 
 import ahfd
 import bench.cli
+import register as registration
 import stitch as stitching
 from ahfd.config import (
     CONTRAST_METHODS,
@@ -59,10 +60,14 @@ from ahfd.errors import AHFDError, InvalidParameterError
 from ahfd.image import to_gray_float
 from ahfd.io import read_image
 from ahfd.observe import NULL_OBSERVER, Observer, log_match
+from ahfd.output import OutputError, write_image, write_json, write_npy
 from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
 from ahfd.types import BLOB, CORNER, Features, Matches
 from bench.metrics import corner_error
+from register.batch import read_manifest, run_batch
+from register.io import read_points, write_registration
 from stitch.config import SEAM_FINDERS
+from stitch.observe import stitch_blueprint
 
 __all__ = ["HomographyConfig", "app", "main"]
 
@@ -83,10 +88,6 @@ MATCH_COLOR = (60, 220, 60)
 
 #: Robust estimators of ``cv2.findHomography``, by flag value.
 ESTIMATORS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC}
-
-
-class OutputError(AHFDError):
-    """An output path cannot be written (exists, is an input, a folder, or I/O failed)."""
 
 
 @dataclass(frozen=True)
@@ -391,7 +392,6 @@ def load_homography(path: Path, key: str = "H_1to2") -> np.ndarray:
 #: rerun recordings (``.rrd``, enforced by :func:`ahfd.rerun_observer.parse_rerun_spec`).
 _JSON, _NPY, _IMAGE, _RRD = "json", "npy", "image", "rrd"
 #: A JSON list of numbers only, as ``json.dumps(indent=...)`` spreads it over lines.
-_NUMBER_LIST = re.compile(r"\[\s+(-?[0-9][-+.0-9eE]*(?:,\s+-?[0-9][-+.0-9eE]*)*)\s+\]")
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -433,69 +433,6 @@ def check_outputs(outputs: Sequence[tuple[Path | None, str]], inputs: Sequence[P
             )
         if kind == _NPY and path.suffix != ".npy":
             raise OutputError(f"{path}: descriptors are saved as NumPy arrays; use a .npy file name")
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, then rename it into place.
-
-    Readers never see a partial file, and a failure leaves no temporary file behind.
-
-    Raises
-    ------
-    OutputError
-        When the folder cannot be created or the file cannot be written.
-    """
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except OSError as exc:
-        if tmp is not None and os.path.exists(tmp):
-            os.unlink(tmp)
-        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
-
-
-def jsonable(value: Any) -> Any:
-    """``value`` with tuples as lists, NumPy scalars as Python numbers and NaN as None."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def write_json(path: Path, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` atomically as indented JSON, each list of numbers on one line."""
-    text = json.dumps(jsonable(payload), indent=1, allow_nan=False)
-    text = _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text)
-    write_atomic(path, (text + "\n").encode("utf-8"))
-
-
-def write_npy(path: Path, array: np.ndarray) -> None:
-    """Write ``array`` atomically in NumPy's ``.npy`` format."""
-    buf = io.BytesIO()
-    np.save(buf, array, allow_pickle=False)
-    write_atomic(path, buf.getvalue())
-
-
-def write_image(path: Path, image: np.ndarray) -> None:
-    """Encode ``image`` by the suffix of ``path`` and write it atomically."""
-    ok, encoded = cv2.imencode(path.suffix, image)
-    if not ok:
-        raise OutputError(f"{path}: OpenCV could not encode the drawing as {path.suffix}")
-    write_atomic(path, encoded.tobytes())
 
 
 # --------------------------------------------------------------------------------------
@@ -773,9 +710,12 @@ def warn(message: str) -> None:
     typer.echo(f"ahfd: warning: {message}", err=True)
 
 
-def observing(rerun: RerunSink | None, images: Sequence[str], pairs: Sequence[str] = ()) -> Observer:
-    """The ``--rerun`` observer (a context manager), laid out for ``detect/<image>``, ``match/<pair>``."""
-    return open_observer(rerun, images=images, pairs=pairs, warn=warn)
+def observing(
+    rerun: RerunSink | None, images: Sequence[str], pairs: Sequence[str] = (), blueprint: Any = None
+) -> Observer:
+    """The ``--rerun`` observer (a context manager), laid out for ``detect/<image>``, ``match/<pair>``
+    (or by ``blueprint``, a callable returning a rerun blueprint, called only when logging is on)."""
+    return open_observer(rerun, images=images, pairs=pairs, blueprint=blueprint, warn=warn)
 
 
 # --------------------------------------------------------------------------------------
@@ -951,7 +891,9 @@ app.command("bench", help="Compare AHFD with SIFT, SURF, ORB, ... on synthetic a
 #: Suffixes of the files a folder argument of ``ahfd stitch`` contributes.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pgm", ".ppm")
 #: Stages reported by :class:`stitching.Stitcher` (for the progress counter).
-STITCH_STAGES = 13
+STITCH_STAGES = 12
+#: Output suffixes OpenCV writes with 16 bits per channel (a 16-bit panorama is kept 16-bit).
+SIXTEEN_BIT_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".ppm", ".pnm", ".jp2")
 
 #: Flags of ``ahfd stitch`` and their types; defaults and help come from StitchConfig.
 STITCH_FLAGS: dict[str, Any] = {
@@ -995,6 +937,51 @@ def stitch_inputs(items: Sequence[Path]) -> list[Path]:
     return paths
 
 
+def stitch_masks(specs: Sequence[str], paths: Sequence[Path]) -> list[Path | None] | None:
+    """Feature masks of ``ahfd stitch --mask``, one entry per image (None: no mask).
+
+    Either every ``--mask`` is a file, the k-th for the k-th image (as many masks as
+    images), or every one is ``IMAGE=MASK``, IMAGE being an input's file name or its path
+    as given (images not named get no mask).
+
+    Raises
+    ------
+    StitchError
+        Naming the spec: mixed forms, a count that does not match, an unknown or
+        ambiguous image, an image given twice.
+    """
+    if not specs:
+        return None
+    paired = ["=" in spec and not Path(spec).is_file() for spec in specs]
+    if not any(paired):
+        if len(specs) != len(paths):
+            raise stitching.StitchError(
+                f"{len(specs)} --mask files for {len(paths)} images; give one per image, in the images' "
+                "order, or pair them as --mask IMAGE=MASK"
+            )
+        return [Path(spec) for spec in specs]
+    if not all(paired):
+        raise stitching.StitchError(
+            f"--mask {specs[paired.index(False)]}: give every mask as IMAGE=MASK, or every mask as a "
+            "plain file (one per image, in order), not both"
+        )
+    masks: list[Path | None] = [None] * len(paths)
+    for spec in specs:
+        image, _, mask = spec.partition("=")
+        hits = [k for k, p in enumerate(paths) if str(p) == image] or [
+            k for k, p in enumerate(paths) if p.name == image
+        ]
+        if not hits:
+            known = ", ".join(p.name for p in paths)
+            raise stitching.StitchError(f"--mask {spec}: {image} is not one of the images ({known})")
+        if len(hits) > 1:
+            raise stitching.StitchError(f"--mask {spec}: several images are named {image}; give its path")
+        if masks[hits[0]] is not None:
+            raise stitching.StitchError(f"--mask {spec}: {image} already has a mask; give one per image")
+        masks[hits[0]] = Path(mask)
+    return masks
+
+
 def stitch_summary(report: stitching.StitchReport) -> list[str]:
     """Summary lines of a stitching."""
     lines = [
@@ -1015,6 +1002,15 @@ def stitch(
     report: Annotated[
         Path | None, typer.Option("--report", help="Write the stitch report as JSON here.")
     ] = None,
+    mask: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--mask",
+            metavar="MASK|IMAGE=MASK",
+            help="Feature mask (non-zero where features may be found): once per image in the images' "
+            "order, or IMAGE=MASK for some images (IMAGE: file name or path as given). Repeatable.",
+        ),
+    ] = None,
     force: ForceOpt = False,
     *,
     stitch_config: stitching.StitchConfig,
@@ -1022,18 +1018,28 @@ def stitch(
 ) -> None:
     """Stitch overlapping photos (--mode panorama) or scans (--mode scans) into one image.
 
-    Exit 1 when some images could not be placed (the panorama of the others is still
-    written and the report says why each was dropped).
+    16-bit inputs give a 16-bit panorama (PNG, TIFF, PPM, JPEG 2000; other formats are
+    written 8-bit, with a warning). Exit 1 when some images could not be placed (the
+    panorama of the others is still written and the report says why each was dropped).
     """
     paths = stitch_inputs(images)
+    masks = stitch_masks(mask or [], paths)
     recording = rerun and rerun.path
-    check_outputs([(out, _IMAGE), (report, _JSON), (recording, _RRD)], paths, force)
+    inputs = [*paths, *(m for m in masks or [] if m is not None)]
+    check_outputs([(out, _IMAGE), (report, _JSON), (recording, _RRD)], inputs, force)
     names = [p.name for p in paths]
-    with observing(rerun, images=names, pairs=()) as observer, steps(STITCH_STAGES) as step:
+    layout = functools.partial(stitch_blueprint, names)
+    with observing(rerun, images=names, blueprint=layout) as observer, steps(STITCH_STAGES) as step:
         panorama, result = stitching.Stitcher(stitch_config).stitch(
-            paths, observer=observer, progress=lambda stage: step(stage.replace("_", " "))
+            paths, masks, observer=observer, progress=lambda stage: step(stage.replace("_", " "))
         )
         result = dataclasses.replace(result, output=str(out))
+        if panorama.dtype != np.uint8 and out.suffix.lower() not in SIXTEEN_BIT_SUFFIXES:
+            warn(
+                f"{out}: {out.suffix} holds 8 bits per channel; the 16-bit panorama is written as 8-bit "
+                f"(use {' or '.join(SIXTEEN_BIT_SUFFIXES[:2])} to keep 16 bits)"
+            )
+            panorama = stitching.to_bgr8(panorama)
         write_image(out, panorama)
         if report:
             write_json(report, result.to_dict())
@@ -1042,8 +1048,181 @@ def stitch(
         raise fail("not every image is in the panorama; see the reasons above", 1)
 
 
-# Later: `register` (issue 5) is added here with
-# @command(..., RERUN_OPTIONS), logging through the observer as run_pair does.
+# --------------------------------------------------------------------------------------
+# register and register-batch (issue 5).
+# --------------------------------------------------------------------------------------
+
+_REG_DEFAULTS = {f.name: f.default for f in dataclasses.fields(registration.RegisterConfig)}
+REGISTER_OPTIONS = OptionGroup(
+    keyword="reg_config",
+    panel="Registration",
+    types={
+        "model": Literal[("auto", *registration.MODELS)],
+        "modality": Literal[registration.MODALITIES],
+        "channel": int | None,
+        "match_megapix": float,
+        "ransac_threshold": float,
+        "min_inliers": int,
+        "confident_inliers": int,
+        "refine": Literal[registration.REFINEMENTS],
+        "seed": int,
+    },
+    defaults={
+        k: _REG_DEFAULTS[k]
+        for k in (
+            "model",
+            "modality",
+            "channel",
+            "match_megapix",
+            "ransac_threshold",
+            "min_inliers",
+            "confident_inliers",
+            "refine",
+            "seed",
+        )
+    },
+    build=registration.RegisterConfig,
+    helps=attribute_help(registration.RegisterConfig),
+    when_omitted={"channel": "Luminance when omitted."},
+)
+
+
+def read_mask(path: Path | None, name: str) -> np.ndarray | None:
+    """A mask image (non-zero = use), or None."""
+    if path is None:
+        return None
+    mask = read_image(path)
+    return mask if mask.ndim == 2 else mask[:, :, 0]
+
+
+def registration_summary(name: str, result: registration.Registration) -> list[str]:
+    lines = [
+        f"{name}: {result.status} ({result.modality} modality, from {result.hypothesis}): {result.model}, "
+        f"{result.inliers} inliers, {result.matches} ratio-test matches, "
+        f"inlier RMSE {result.inlier_rmse:.2f} px",
+        f"  overlap NCC {result.before.ncc:.3f} -> {result.after.ncc:.3f}, "
+        f"MI {result.before.mi:.3f} -> {result.after.mi:.3f}; {result.timings_s['total']:.2f} s",
+        *(f"  doubt: {r}" for r in result.reasons),
+    ]
+    if result.tre is not None:
+        lines.append(
+            f"  TRE over {result.tre.errors.size} points: median {result.tre.median:.2f} px, "
+            f"rTRE {result.tre.rtre:.2%}, max {result.tre.max:.2f} px"
+        )
+    return lines
+
+
+@command(REGISTER_OPTIONS, RERUN_OPTIONS)
+def register(
+    fixed: Annotated[Path, typer.Argument(help="Fixed image (the frame to align onto); never modified.")],
+    moving: Annotated[Path, typer.Argument(help="Moving image (the one to warp); never modified.")],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Warped moving image (PNG/TIFF keep 16 bits; .tif for float)."),
+    ] = None,
+    transform: Annotated[
+        Path | None, typer.Option(help="transform.json: 3x3 moving->fixed, model, sizes.")
+    ] = None,
+    report: Annotated[
+        Path | None, typer.Option(help="report.json: status, inliers, NCC/MI, TRE, times.")
+    ] = None,
+    preview: Annotated[
+        Path | None, typer.Option(help="Checkerboard of fixed and warped moving (PNG).")
+    ] = None,
+    fixed_mask: Annotated[
+        Path | None, typer.Option(help="Mask image of the fixed image (non-zero = use).")
+    ] = None,
+    moving_mask: Annotated[Path | None, typer.Option(help="Mask image of the moving image.")] = None,
+    points_fixed: Annotated[
+        Path | None, typer.Option(help="CSV of fixed points (x,y header), for TRE.")
+    ] = None,
+    points_moving: Annotated[
+        Path | None, typer.Option(help="CSV of the same points in the moving image.")
+    ] = None,
+    force: ForceOpt = False,
+    *,
+    reg_config: registration.RegisterConfig,
+    rerun: RerunSink | None,
+) -> None:
+    """Align MOVING onto FIXED; exit 1 when the result is low_confidence or failed (see the report)."""
+    recording = rerun and rerun.path
+    inputs = [p for p in (fixed, moving, fixed_mask, moving_mask, points_fixed, points_moving) if p]
+    check_outputs(
+        [(out, _IMAGE), (transform, _JSON), (report, _JSON), (preview, _IMAGE), (recording, _RRD)],
+        inputs,
+        force,
+    )
+    if (points_fixed is None) != (points_moving is None):
+        raise fail("give both --points-fixed and --points-moving, or neither")
+    fixed_image, moving_image = read_image(fixed), read_image(moving)
+    points = None
+    if points_fixed is not None and points_moving is not None:
+        points = (read_points(points_fixed), read_points(points_moving))
+    with observing(rerun, images=(), pairs=()) as observer:
+        result = registration.register(
+            fixed_image,
+            moving_image,
+            reg_config,
+            fixed_mask=read_mask(fixed_mask, "fixed mask"),
+            moving_mask=read_mask(moving_mask, "moving mask"),
+            points=points,
+            observer=observer,
+        )
+    write_registration(
+        result, moving_image, fixed_image, warped=out, transform=transform, report=report, preview=preview
+    )
+    skipped = result.status == "failed"
+    written = [p for p in (transform, report) if p] + ([] if skipped else [p for p in (out, preview) if p])
+    echo([*registration_summary(moving.name, result), *(f"wrote {p}" for p in (*written, recording) if p)])
+    if result.status != "ok":
+        raise fail(f"registration {result.status}: {'; '.join(result.reasons)}", 1)
+
+
+@command(REGISTER_OPTIONS)
+def register_batch(
+    manifest: Annotated[
+        Path, typer.Argument(help="JSON list or CSV of pairs (registration/pairs.json format).")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder: one sub-folder per pair and summary.*.")],
+    workers: Annotated[int, typer.Option(min=1, help="Local worker processes (1: in-process, no Dask).")] = 2,
+    scheduler: Annotated[str | None, typer.Option(help="Address of an existing Dask scheduler.")] = None,
+    *,
+    reg_config: registration.RegisterConfig,
+) -> None:
+    """Register every pair of MANIFEST into OUT (resumes: finished pairs are not redone)."""
+    if out.exists() and not out.is_dir():
+        raise fail(f"{out}: exists and is not a folder; give a folder for --out")
+    specs = read_manifest(manifest)
+    console = Console(stderr=True)
+    with Progress(
+        SpinnerColumn(),
+        TextColumn("registering"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        console=console,
+        transient=True,
+        disable=not console.is_terminal,
+    ) as bar:
+        task = bar.add_task("pairs", total=len(specs))
+        rows = run_batch(
+            specs,
+            out,
+            reg_config,
+            workers=workers,
+            scheduler=scheduler,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "low_confidence", "failed", "error")}
+    resumed = sum(bool(r.get("resumed")) for r in rows)
+    echo(
+        [
+            f"{len(rows)} pairs ({resumed} already done): "
+            + ", ".join(f"{v} {k}" for k, v in counts.items()),
+            f"wrote {out / 'summary.md'} and {out / 'summary.json'}",
+        ]
+    )
+    if counts["error"]:
+        raise fail(f"{counts['error']} pairs could not be read; see {out / 'summary.md'}", 1)
 
 
 def main() -> None:

@@ -62,10 +62,16 @@ def match_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, 
     return result, json.loads(out.read_text()), rrd
 
 
+def scoped(expected: dict[str, str], *prefixes: str) -> dict[str, str]:
+    """The entities of ``expected`` under one of ``prefixes``."""
+    return {e: a for e, a in expected.items() if e.startswith(prefixes)}
+
+
 def test_every_command_offers_rerun() -> None:
-    for command in ("demo", "detect", "match"):
+    for command in ("demo", "detect", "match", "stitch", "bench"):
         result = invoke(command, "--help")
-        assert result.exit_code == 0 and "--rerun" in result.output and "save:PATH.rrd" in result.output
+        text = re.sub(r"\s+", " ", re.sub(r"[│╭╮╰╯─]", " ", result.output))
+        assert result.exit_code == 0 and "--rerun" in text and "save:PATH.rrd" in text, command
 
 
 def test_detect_records_the_documented_entities_with_its_counts(tmp_path: Path) -> None:
@@ -87,7 +93,7 @@ def test_match_records_both_images_and_the_pair(match_run: tuple[Any, dict[str, 
     assert result.exit_code == 0, result.output
     contents = recording_contents(rrd)
     expected = documented(image="image1", pair="pair") | documented(image="image2", pair="pair")
-    assert same_entities(contents, expected), sorted(contents)
+    assert same_entities(contents, scoped(expected, "detect/", "match/")), sorted(contents)
     for n in ("1", "2"):
         counts = doc["features"][f"image{n}"]["counts"]
         assert contents[f"detect/image{n}/keypoints/corner"]["Points2D"] == counts["corner"]
@@ -123,6 +129,92 @@ def test_demo_records_the_sample_pair(tmp_path: Path) -> None:
     assert {"detect/image1/input", "detect/image2/keypoints/blob", "match/pair/outline"} <= set(
         recording_contents(rrd)
     )
+
+
+def test_stitch_records_the_documented_entities_with_its_counts(tmp_path: Path) -> None:
+    rrd, out, report = tmp_path / "pano.rrd", tmp_path / "pano.png", tmp_path / "report.json"
+    result = invoke(
+        "stitch", cli.SAMPLES / "panorama", "-o", out, "--report", report, "--rerun", f"save:{rrd}"
+    )
+    assert result.exit_code == 0, result.output
+    assert f"wrote {rrd}" in result.stdout
+    doc = json.loads(report.read_text())
+    stages = [k for k in doc["timings_s"] if k != "total"]
+    expected: dict[str, str] = {}
+    for image in doc["images_used"]:
+        expected |= scoped(documented(image=image), "detect/")
+    for stage in stages:
+        expected |= scoped(documented(stage=stage), "stitch/")
+    assert same_entities(recording_contents(rrd), expected), sorted(recording_contents(rrd))
+    contents, rows = recording_contents(rrd), rerun_observer.recording_rows(rrd, timeline="pair")
+    assert contents["stitch/panorama/footprints"]["LineStrips2D"] == len(doc["images_used"]) == 3
+    assert contents["stitch/panorama/graph/nodes"]["Points2D"] == len(doc["images_used"])
+    with_inliers = [p for p in doc["pairs"] if p["inliers"] > 0]
+    assert contents["stitch/panorama/graph/edges"]["LineStrips2D"] == len(with_inliers)
+    for name in ("matches", "inliers", "confidence"):
+        assert rows[f"stitch/pairs/{name}"] == {"Scalars": len(doc["pairs"])}
+    assert {e for e in rerun_observer.recording_rows(rrd, timeline="stage")} == {
+        f"stitch/timings/{k}" for k in stages
+    }
+    for image in doc["images_used"]:
+        assert contents[f"detect/{image}/keypoints/corner"]["Points2D"] > 0
+    from rerun.chunk import RrdReader
+
+    assert RrdReader(str(rrd)).blueprints(), "the stitch layout is in the recording"
+
+
+@pytest.fixture
+def small_bench(monkeypatch: pytest.MonkeyPatch) -> tuple[str, ...]:
+    """``ahfd bench`` on three synthetic pairs of one source (the CLI has no flags for that)."""
+    import functools
+
+    import bench.cli
+    from bench.run import BenchConfig
+    from bench.transforms import TRANSFORMS
+
+    transforms = tuple(TRANSFORMS)[:3]
+    small = functools.partial(
+        BenchConfig, sources=("camera",), transforms=transforms, protocols=("synthetic",)
+    )
+    monkeypatch.setattr(bench.cli, "BenchConfig", small)
+    return transforms
+
+
+def test_bench_records_a_scalar_per_pair_method_and_metric(
+    tmp_path: Path, small_bench: tuple[str, ...]
+) -> None:
+    rrd, out = tmp_path / "rec" / "bench.rrd", tmp_path / "out"
+    methods = ("orb", "sift")
+    result = invoke(
+        "bench", "--workers", "1", "--methods", ",".join(methods), "--out", out, "--rerun", f"save:{rrd}"
+    )
+    assert result.exit_code == 0, result.output
+    assert f"wrote {rrd}" in result.stdout
+    report = json.loads((out / "report.json").read_text())
+    pairs = {r["pair"] for r in report["rows"]}
+    assert len(pairs) == len(small_bench)
+    rows = rerun_observer.recording_rows(rrd, timeline="pair")
+    for metric in ("keypoints1", "matches", "inliers", "repeatability", "seconds", "cpu_seconds"):
+        for method in methods:
+            assert rows[f"bench/{metric}/{method}"] == {"Scalars": len(pairs)}, (metric, method)
+    contents = recording_contents(rrd)
+    documented_bench = scoped(documented(), "bench/")
+    assert {"bench/pairs"} <= set(contents) and set(documented_bench) >= {"bench/pairs", "bench/skipped"}
+    assert all(e == "bench/pairs" or e.count("/") == 2 for e in contents)
+
+
+@pytest.mark.parametrize(
+    ("spec", "says"),
+    [("bogus", "rerun='bogus' is invalid"), ("save:{out}/in.rrd", "inside --out"), ("save:{old}", "exists")],
+)
+def test_bench_refuses_a_bad_recording_before_any_work(tmp_path: Path, spec: str, says: str) -> None:
+    out, old = tmp_path / "out", tmp_path / "old.rrd"
+    old.write_bytes(b"old")
+    result = invoke(
+        "bench", "--quick", "--workers", "1", "--out", out, "--rerun", spec.format(out=out, old=old)
+    )
+    assert result.exit_code == 2 and says in result.stderr
+    assert not out.exists() and old.read_bytes() == b"old"
 
 
 @pytest.mark.parametrize("spec", ["bogus", "save:run.txt", "connect:http://127.0.0.1:9876/proxy", "spawn:1"])

@@ -1,0 +1,76 @@
+"""``ahfd register`` and ``ahfd register-batch`` through typer's runner."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+from conftest import KNOWN, make_moving
+from typer.testing import CliRunner
+
+from cli import app
+
+runner = CliRunner()
+
+
+def test_register_writes_outputs_and_refuses_overwrite(tmp_path, camera):
+    cv2.imwrite(str(tmp_path / "f.png"), camera)
+    cv2.imwrite(str(tmp_path / "m.png"), make_moving(camera, KNOWN))
+    args = [
+        "register",
+        str(tmp_path / "f.png"),
+        str(tmp_path / "m.png"),
+        "-o",
+        str(tmp_path / "w.png"),
+        "--transform",
+        str(tmp_path / "t.json"),
+        "--report",
+        str(tmp_path / "r.json"),
+        "--preview",
+        str(tmp_path / "p.png"),
+    ]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "ok" in result.output
+    assert json.loads((tmp_path / "t.json").read_text())["model"] in ("affine", "similarity", "homography")
+    assert json.loads((tmp_path / "r.json").read_text())["status"] == "ok"
+    assert cv2.imread(str(tmp_path / "w.png")).shape[:2] == camera.shape
+    again = runner.invoke(app, args)
+    assert again.exit_code == 2 and "--force" in again.output
+    assert runner.invoke(app, [*args, "--force"]).exit_code == 0
+
+
+def test_register_bad_input(tmp_path, camera):
+    cv2.imwrite(str(tmp_path / "f.png"), camera)
+    r = runner.invoke(app, ["register", str(tmp_path / "f.png"), str(tmp_path / "none.png")])
+    assert r.exit_code == 2 and "none.png" in r.output
+    r = runner.invoke(
+        app,
+        [
+            "register",
+            str(tmp_path / "f.png"),
+            str(tmp_path / "f.png"),
+            "--points-fixed",
+            str(tmp_path / "p.csv"),
+        ],
+    )
+    assert r.exit_code == 2 and "both" in r.output
+    r = runner.invoke(
+        app, ["register", str(tmp_path / "f.png"), str(tmp_path / "f.png"), "--model", "spline"]
+    )
+    assert r.exit_code == 2
+
+
+def test_register_batch_cli(tmp_path, camera):
+    cv2.imwrite(str(tmp_path / "f.png"), camera)
+    cv2.imwrite(str(tmp_path / "m.png"), make_moving(camera, KNOWN))
+    (tmp_path / "pairs.csv").write_text("name,kind,fixed,moving\np1,synthetic,f.png,m.png\n")
+    r = runner.invoke(
+        app, ["register-batch", str(tmp_path / "pairs.csv"), "--out", str(tmp_path / "out"), "--workers", "1"]
+    )
+    assert r.exit_code == 0, r.output
+    assert "1 ok" in r.output and (tmp_path / "out/summary.md").is_file()
+    r = runner.invoke(
+        app, ["register-batch", str(tmp_path / "pairs.csv"), "--out", str(tmp_path / "out"), "--workers", "1"]
+    )
+    assert "(1 already done)" in r.output

@@ -50,11 +50,11 @@ class RegisterConfig:
     Attributes
     ----------
     model : str
-        auto (the simplest model the inliers support) or translation, rigid, similarity,
-        affine, homography. ``auto`` fits every model to the final
-        inliers and keeps the one with the lowest BIC, n log(RSS / n) + k log(n)
-        (n residual coordinates, k degrees of freedom): a more general model must
-        lower the residual by more than its extra parameters cost.
+        auto (the simplest model the correspondences support) or translation, rigid,
+        similarity, affine, homography. ``auto`` refines with the affine model, then
+        chooses by GRIC (Torr 1998: capped squared residuals of all correspondences plus
+        k log(4 n) for k degrees of freedom): a more general model must explain more than
+        its extra parameters cost. Mutual-information results are affine.
     modality : str
         same (grey levels correspond), multi (contrast inverts or changes: fundus vs
         angiography, stains, sensors) or auto (grey levels first, the multi-modal

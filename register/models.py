@@ -11,7 +11,7 @@ import numpy as np
 
 from .config import MODELS
 
-__all__ = ["fit_lsq", "fit_robust", "residuals", "select_model"]
+__all__ = ["fit_lsq", "fit_robust", "residuals", "select_model", "select_model_gric"]
 
 
 def _h(affine: np.ndarray | None) -> np.ndarray | None:
@@ -131,3 +131,46 @@ def select_model(
     if best is None:
         return "translation", np.eye(3)
     return best[1], best[2]
+
+
+def select_model_gric(
+    src: np.ndarray, dst: np.ndarray, threshold: float, candidates: tuple[str, ...] = tuple(MODELS)
+) -> tuple[str, np.ndarray, np.ndarray]:
+    """The model with the lowest GRIC (Torr 1998) on all correspondences, outliers included.
+
+    GRIC = sum_i min(e_i^2 / sigma^2, 2 (r - d)) + k log(r n), with r = 4 (two image points
+    per correspondence), d = 2 (every model here maps the plane to the plane), k the
+    model's degrees of freedom and n the number of correspondences. The capped residual
+    term makes the choice robust: a model is not rewarded for the points it leaves out
+    nor punished without bound for outliers. sigma comes from the homography's inliers
+    (median residual / 1.177, the median of a Rayleigh distribution).
+
+    Returns
+    -------
+    model : str
+    matrix : (3, 3) float64
+        Least-squares fit on the model's own inliers.
+    inliers : (N,) bool
+    """
+    n = len(src)
+    none = np.zeros(n, bool)
+    general, inl = fit_robust(src, dst, "homography", threshold)
+    if general is None or inl.sum() < 8:
+        return "translation", np.eye(3), none
+    sigma = max(0.1, float(np.median(residuals(general, src[inl], dst[inl]))) / 1.177)
+    cap = 2.0 * (4 - 2)
+    best: tuple[float, str, np.ndarray, np.ndarray] | None = None
+    for name in candidates:
+        m, keep = (general, inl) if name == "homography" else fit_robust(src, dst, name, threshold)
+        if m is None or keep.sum() <= MODELS[name]:
+            continue
+        m = fit_lsq(src[keep], dst[keep], name) if name != "homography" else fit_lsq(src[inl], dst[inl], name)
+        if m is None:
+            continue
+        e2 = (residuals(m, src, dst) / sigma) ** 2
+        gric = float(np.sum(np.minimum(e2, cap))) + MODELS[name] * np.log(4 * n)
+        if best is None or gric < best[0]:
+            best = (gric, name, m, residuals(m, src, dst) <= threshold)
+    if best is None:
+        return "translation", np.eye(3), none
+    return best[1], best[2], best[3]

@@ -5,7 +5,7 @@ Stages: prepare (grey levels at matching resolution, content masks) -> features
 representation, phase correlation, mask moments) -> guided refinement of each
 hypothesis (matches searched near where it puts them, pooled over representations)
 -> choice of the hypothesis that the most independent matches agree with -> model
-choice (BIC) -> optional ECC refinement -> evaluation (NCC and MI before and after,
+choice (GRIC) -> optional ECC refinement -> evaluation (NCC and MI before and after,
 status). ``docs/register.md`` gives the reasons and the measured numbers.
 """
 
@@ -30,7 +30,7 @@ from .config import RegisterConfig
 from .errors import RegisterError
 from .intensity import refine_mi
 from .metrics import overlap, transform_points, tre
-from .models import fit_lsq, fit_robust, residuals, select_model
+from .models import fit_lsq, fit_robust, residuals, select_model, select_model_gric
 from .represent import BY_MODALITY, REPRESENTATIONS, content_mask, luminance
 from .types import Overlap, Registration
 
@@ -347,23 +347,25 @@ def prefer_gray(best: Candidate, views: Sequence[View], model: str, config: Regi
 def fit_model(
     best: Candidate, views: Sequence[View], config: RegisterConfig
 ) -> tuple[str, np.ndarray, Candidate]:
-    """The final model (``config.model`` or the BIC choice) fitted to the winner's inliers.
+    """The final model (``config.model`` or the GRIC choice) fitted to the winner's inliers.
 
-    For ``auto``, a last guided round with the chosen model recovers inliers that the
-    affine working model left out (perspective), and the choice is made once more.
+    For ``auto``, a last guided round with the most general model (homography) collects
+    the correspondences, inliers and outliers alike, and GRIC (:func:`select_model_gric`)
+    chooses among all models on them, so the choice is not biased by the affine working
+    model's inliers. BIC on the winner's inliers is the fallback when that round fails.
     """
     src, dst = best.src[best.inliers], best.dst[best.inliers]
     if config.model != "auto":
         m = fit_lsq(src, dst, config.model)
         return config.model, (best.matrix if m is None else m), best
-    model, m = select_model(src, dst)
-    if model != "affine":
-        radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
-        again = refine(views, best.name, m, model, config.replace(guided_radii=(radius,)))
-        if again is not None and np.count_nonzero(again.inliers) >= np.count_nonzero(best.inliers):
-            best = again
-            model, m = select_model(best.src[best.inliers], best.dst[best.inliers])
-    return model, m, best
+    radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
+    general = refine(views, best.name, best.matrix, "homography", config.replace(guided_radii=(radius,)))
+    pool = best if general is None else general
+    model, m, inliers = select_model_gric(pool.src, pool.dst, config.ransac_threshold)
+    if np.count_nonzero(inliers) < 4:
+        model, m = select_model(best.src[best.inliers], best.dst[best.inliers])
+        return model, m, best
+    return model, m, Candidate(best.name, m, pool.src, pool.dst, inliers, best.agreeing)
 
 
 _ECC_MOTION = {
@@ -536,7 +538,7 @@ def register(
         pf = prepare(fixed, fixed_mask, config, "fixed")
         pm = prepare(moving, moving_mask, config, "moving")
     names = BY_MODALITY[config.modality]
-    # ``auto`` refines with the affine model; fit_model then chooses the final one (BIC).
+    # ``auto`` refines with the affine model; fit_model then chooses the final one (GRIC).
     working = "affine" if config.model == "auto" else config.model
     with timer("features"):
         views = find_views(pf, pm, names[:1] if config.modality == "auto" else names, config)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from register.models import fit_lsq, fit_robust, residuals, select_model
+from register.models import fit_lsq, fit_robust, residuals, select_model, select_model_gric
 
 TRUTH = {
     "translation": np.array([[1, 0, 5.0], [0, 1, -3.0], [0, 0, 1]]),
@@ -58,3 +58,18 @@ def test_too_few_points_and_empty_input():
     assert m is None and inl.shape == (0,)
     assert select_model(empty, empty)[0] == "translation"
     assert residuals(np.eye(3), empty, empty).shape == (0,)
+
+
+@pytest.mark.parametrize("model", list(TRUTH))
+def test_gric_picks_the_generating_model_despite_outliers(model):
+    src, dst = _points(TRUTH[model], n=300, noise=0.5, seed=2)
+    dst[:60] += np.random.default_rng(3).uniform(-60, 60, (60, 2)).astype(np.float32)
+    chosen, _, inliers = select_model_gric(src, dst, 3.0)
+    assert chosen == model
+    assert inliers[60:].mean() > 0.97 and inliers[:60].mean() < 0.1
+
+
+def test_gric_on_too_few_points():
+    empty = np.zeros((0, 2), np.float32)
+    chosen, _, inliers = select_model_gric(empty, empty, 3.0)
+    assert chosen == "translation" and inliers.shape == (0,)

@@ -66,6 +66,7 @@ from ahfd.types import BLOB, CORNER, Features, Matches
 from bench.metrics import corner_error
 from register.batch import read_manifest, run_batch
 from register.io import read_points, write_registration
+from register.observe import batch_blueprint, register_blueprint
 from stitch.config import SEAM_FINDERS
 from stitch.observe import stitch_blueprint
 
@@ -1158,7 +1159,7 @@ def register(
     points = None
     if points_fixed is not None and points_moving is not None:
         points = (read_points(points_fixed), read_points(points_moving))
-    with observing(rerun, images=(), pairs=()) as observer:
+    with observing(rerun, images=(), blueprint=register_blueprint) as observer:
         result = registration.register(
             fixed_image,
             moving_image,
@@ -1178,7 +1179,7 @@ def register(
         raise fail(f"registration {result.status}: {'; '.join(result.reasons)}", 1)
 
 
-@command(REGISTER_OPTIONS)
+@command(REGISTER_OPTIONS, RERUN_OPTIONS)
 def register_batch(
     manifest: Annotated[
         Path, typer.Argument(help="JSON list or CSV of pairs (registration/pairs.json format).")
@@ -1186,23 +1187,30 @@ def register_batch(
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder: one sub-folder per pair and summary.*.")],
     workers: Annotated[int, typer.Option(min=1, help="Local worker processes (1: in-process, no Dask).")] = 2,
     scheduler: Annotated[str | None, typer.Option(help="Address of an existing Dask scheduler.")] = None,
+    force: ForceOpt = False,
     *,
     reg_config: registration.RegisterConfig,
+    rerun: RerunSink | None,
 ) -> None:
     """Register every pair of MANIFEST into OUT (resumes: finished pairs are not redone)."""
     if out.exists() and not out.is_dir():
         raise fail(f"{out}: exists and is not a folder; give a folder for --out")
+    recording = rerun and rerun.path
+    check_outputs([(recording, _RRD)], [manifest], force)
     specs = read_manifest(manifest)
     console = Console(stderr=True)
-    with Progress(
-        SpinnerColumn(),
-        TextColumn("registering"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        console=console,
-        transient=True,
-        disable=not console.is_terminal,
-    ) as bar:
+    with (
+        Progress(
+            SpinnerColumn(),
+            TextColumn("registering"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            console=console,
+            transient=True,
+            disable=not console.is_terminal,
+        ) as bar,
+        observing(rerun, images=(), blueprint=batch_blueprint) as observer,
+    ):
         task = bar.add_task("pairs", total=len(specs))
         rows = run_batch(
             specs,
@@ -1211,6 +1219,7 @@ def register_batch(
             workers=workers,
             scheduler=scheduler,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
+            observer=observer,
         )
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "low_confidence", "failed", "error")}
     resumed = sum(bool(r.get("resumed")) for r in rows)
@@ -1219,6 +1228,7 @@ def register_batch(
             f"{len(rows)} pairs ({resumed} already done): "
             + ", ".join(f"{v} {k}" for k, v in counts.items()),
             f"wrote {out / 'summary.md'} and {out / 'summary.json'}",
+            *([f"wrote {recording}"] if recording else []),
         ]
     )
     if counts["error"]:

@@ -21,11 +21,13 @@ import numpy as np
 
 from ahfd.errors import AHFDError
 from ahfd.io import read_image
+from ahfd.observe import NULL_OBSERVER, Observer
 from ahfd.output import write_atomic, write_json
 
 from .config import RegisterConfig
 from .errors import RegisterError
 from .io import read_points, write_registration
+from .observe import log_batch_row, log_batch_summary
 from .pipeline import register
 
 __all__ = ["PairSpec", "read_manifest", "run_batch", "run_pair"]
@@ -191,6 +193,7 @@ def run_batch(
     workers: int = 2,
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    observer: Observer = NULL_OBSERVER,
 ) -> list[dict[str, Any]]:
     """Register every pair not finished yet, write the summary, return every pair's row (manifest order).
 
@@ -201,6 +204,8 @@ def run_batch(
     scheduler : str, optional
         Address of an existing Dask scheduler (overrides ``workers``).
     progress : callable(done, total), optional
+    observer : Observer, optional
+        Shown each pair's numbers as it finishes and the summary table (``docs/rerun.md``).
     """
     config = config or RegisterConfig()
     rows = {s.name: r for s in specs if (r := finished(s, out)) is not None}
@@ -229,8 +234,10 @@ def run_batch(
             if client is None
             else _on_dask(todo, out, config, client)
         )
+        index = {s.name: i for i, s in enumerate(specs)}
         for row in results:
             rows[row["name"]] = row
+            log_batch_row(observer, index[row["name"]], row)
             done += 1
             if progress is not None:
                 progress(done, len(specs))
@@ -240,6 +247,7 @@ def run_batch(
         if cluster is not None:
             cluster.close()
     ordered = [rows[s.name] for s in specs]
+    log_batch_summary(observer, ordered)
     write_summary(ordered, out)
     return ordered
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from ahfd.observe import OUTLINE_RGB, Observer
@@ -11,7 +14,7 @@ from .io import warp_moving
 from .metrics import transform_points
 from .types import Registration
 
-__all__ = ["log_registration"]
+__all__ = ["batch_blueprint", "log_batch_row", "log_batch_summary", "log_registration", "register_blueprint"]
 
 
 def log_registration(observer: Observer, fixed: np.ndarray, moving: np.ndarray, result: Registration) -> None:
@@ -45,3 +48,80 @@ def log_registration(observer: Observer, fixed: np.ndarray, moving: np.ndarray, 
     if result.tre is not None:
         lines.append(f"median TRE {result.tre.median:.2f} px (rTRE {result.tre.rtre:.2%})")
     obs.text("summary", "\n\n".join(lines))
+
+
+def register_blueprint() -> Any:
+    """The default viewer layout of ``ahfd register``.
+
+    Fixed (with its inliers and the moving image's outline), warped and checkerboard on
+    top, moving (with its inliers) below; a side column with the summary and metric
+    texts (tabs) above a plot of the metrics before and after.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
+    import rerun.blueprint as rrb
+
+    top = rrb.Horizontal(
+        rrb.Spatial2DView(name="fixed", origin="register/fixed"),
+        rrb.Spatial2DView(name="warped", origin="register/warped"),
+        rrb.Spatial2DView(name="checkerboard", origin="register/checkerboard"),
+    )
+    main = rrb.Vertical(top, rrb.Spatial2DView(name="moving", origin="register/moving"), row_shares=[3, 2])
+    side = rrb.Vertical(
+        rrb.Tabs(
+            rrb.TextDocumentView(name="summary", origin="register/summary"),
+            rrb.TextDocumentView(name="metrics", origin="register/metrics"),
+        ),
+        rrb.TimeSeriesView(name="metrics before/after", origin="register/metrics"),
+        row_shares=[2, 1],
+    )
+    return rrb.Blueprint(rrb.Horizontal(main, side, column_shares=[3, 1]), collapse_panels=False)
+
+
+#: Per-pair numbers of ``ahfd register-batch`` logged as scalars (``register_batch/{metric}/{kind}``).
+BATCH_METRICS = ("median_tre_px", "inliers", "time_s")
+
+
+def _kind_path(kind: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in kind.lower()).strip("_") or "pairs"
+
+
+def log_batch_row(observer: Observer, index: int, row: dict[str, Any]) -> None:
+    """One finished pair of a batch: its numbers at step ``index`` of the ``pair`` timeline, per kind."""
+    if not observer.enabled:
+        return
+    for metric in BATCH_METRICS:
+        value = row.get(metric)
+        if isinstance(value, (int, float)) and np.isfinite(value):
+            observer.series(
+                f"register_batch/{metric}/{_kind_path(row['kind'])}", "pair", [index], [float(value)]
+            )
+
+
+def log_batch_summary(observer: Observer, rows: Sequence[dict[str, Any]]) -> None:
+    """``register_batch/summary``: every pair's status, TRE and time as a Markdown table."""
+    if not observer.enabled:
+        return
+    lines = ["| pair | kind | status | median TRE (px) | time (s) |", "|---|---|---|---|---|"]
+    for r in rows:
+        tre = "-" if r.get("median_tre_px") is None else f"{r['median_tre_px']:.2f}"
+        t = "-" if r.get("time_s") is None else f"{r['time_s']:.2f}"
+        lines.append(f"| {r['name']} | {r['kind']} | {r['status']} | {tre} | {t} |")
+    observer.text("register_batch/summary", "\n".join(lines) + "\n")
+
+
+def batch_blueprint() -> Any:
+    """The default viewer layout of ``ahfd register-batch``: one plot per metric (a curve per
+    kind on the ``pair`` timeline) beside the summary table."""
+    import rerun.blueprint as rrb
+
+    plots = [rrb.TimeSeriesView(name=m, origin=f"register_batch/{m}") for m in BATCH_METRICS]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(*plots), rrb.TextDocumentView(name="summary", origin="register_batch/summary")
+        ),
+        rrb.TimePanel(timeline="pair"),
+        collapse_panels=False,
+    )

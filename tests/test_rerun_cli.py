@@ -68,7 +68,7 @@ def scoped(expected: dict[str, str], *prefixes: str) -> dict[str, str]:
 
 
 def test_every_command_offers_rerun() -> None:
-    for command in ("demo", "detect", "match", "stitch", "bench"):
+    for command in ("demo", "detect", "match", "stitch", "bench", "register", "register-batch"):
         result = invoke(command, "--help")
         text = re.sub(r"\s+", " ", re.sub(r"[│╭╮╰╯─]", " ", result.output))
         assert result.exit_code == 0 and "--rerun" in text and "save:PATH.rrd" in text, command
@@ -296,3 +296,58 @@ def test_connect_streams_to_a_running_server(tmp_path: Path) -> None:
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=10)
+
+
+def test_register_records_the_documented_entities_with_its_counts(tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+    from skimage import data
+
+    fixed = data.camera()
+    known = np.array([[0.97, -0.1, 20.0], [0.09, 0.99, -10.0], [0.0, 0.0, 1.0]])
+    moving = cv2.warpPerspective(
+        fixed, known, fixed.shape[::-1], flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    )
+    cv2.imwrite(str(tmp_path / "f.png"), fixed)
+    cv2.imwrite(str(tmp_path / "m.png"), moving)
+    rrd, report = tmp_path / "reg.rrd", tmp_path / "r.json"
+    result = invoke(
+        "register", tmp_path / "f.png", tmp_path / "m.png", "--report", report, "--rerun", f"save:{rrd}"
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(report.read_text())
+    expected = scoped(documented(), "register/")
+    contents = recording_contents(rrd)
+    assert same_entities(contents, expected), sorted(contents)
+    assert contents["register/fixed/inliers"]["Points2D"] == doc["inliers"] > 0
+    assert contents["register/moving/inliers"]["Points2D"] == doc["inliers"]
+    from rerun.chunk import RrdReader
+
+    assert RrdReader(str(rrd)).blueprints(), "the register layout is in the recording"
+
+
+def test_register_batch_records_a_scalar_per_pair(tmp_path: Path) -> None:
+    import cv2
+    from skimage import data
+
+    cv2.imwrite(str(tmp_path / "f.png"), data.camera())
+    (tmp_path / "m.csv").write_text(
+        "name,kind,fixed,moving\na,same image,f.png,f.png\nb,same image,f.png,f.png\n"
+    )
+    rrd = tmp_path / "batch.rrd"
+    result = invoke(
+        "register-batch",
+        tmp_path / "m.csv",
+        "--out",
+        tmp_path / "out",
+        "--workers",
+        1,
+        "--rerun",
+        f"save:{rrd}",
+    )
+    assert result.exit_code == 0, result.output
+    expected = scoped(documented(kind="same_image"), "register_batch/")
+    del expected["register_batch/median_tre_px/same_image"]  # no points in this manifest
+    contents, rows = recording_contents(rrd), rerun_observer.recording_rows(rrd, timeline="pair")
+    assert same_entities(contents, expected), sorted(contents)
+    assert rows["register_batch/time_s/same_image"] == {"Scalars": 2}

@@ -65,7 +65,7 @@ from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
 from ahfd.types import BLOB, CORNER, Features, Matches
 from bench.metrics import corner_error
 from register.batch import read_manifest, run_batch
-from register.io import read_points, write_registration
+from register.io import checkerboard, read_points, warp_moving, write_registration
 from register.observe import batch_blueprint, register_blueprint
 from stitch.config import SEAM_FINDERS
 from stitch.observe import stitch_blueprint
@@ -78,6 +78,8 @@ SAMPLES = Path(__file__).resolve().parent / "samples"
 DEMO_OUT = Path("out/demo_matches.png")
 #: Where ``ahfd demo`` writes the stitched sample panorama (regenerated each run).
 DEMO_PANORAMA = Path("out/demo_panorama.png")
+#: Checkerboard of the demo's multi-modal registration (rewritten on every run).
+DEMO_REGISTERED = Path("out/demo_registered.png")
 #: A homography is correct when its mean corner error is at most this (the benchmark's criterion).
 CORRECT_PX = 3.0
 #: Longest side of a match drawing, and most inlier lines drawn (the most distinctive).
@@ -808,13 +810,14 @@ def demo(
     homography: HomographyConfig,
     rerun: RerunSink | None,
 ) -> None:
-    """Run the main jobs on the embedded samples: match a pair, stitch a panorama.
+    """Run the main jobs on the embedded samples: match a pair, stitch a panorama, register.
 
     Detects and matches samples/pair/image1.png and image2.png, fits a homography and
     reports its mean corner error against samples/pair/H_1to2.json, then stitches the
-    overlapping crops of samples/panorama into out/demo_panorama.png. Exit 1 when the
-    error exceeds 3 px or an image is left out of the panorama. The default outputs
-    are rewritten on every run.
+    overlapping crops of samples/panorama into out/demo_panorama.png, then registers
+    image2 onto image1, as it is and with its contrast inverted (out/demo_registered.png).
+    Exit 1 when an error exceeds 3 px or an image is left out of the panorama. The
+    default outputs are rewritten on every run.
     """
     folder = SAMPLES / "pair"
     paths = (folder / "image1.png", folder / "image2.png")
@@ -825,7 +828,7 @@ def demo(
     check_outputs([(out, _IMAGE), (panorama, _IMAGE)], [*paths, *crops], force)
     out = out or DEMO_OUT
     panorama = panorama or DEMO_PANORAMA
-    check_outputs([(out, _IMAGE), (panorama, _IMAGE)], [*paths, *crops], True)
+    check_outputs([(out, _IMAGE), (panorama, _IMAGE), (DEMO_REGISTERED, _IMAGE)], [*paths, *crops], True)
     truth = load_homography(folder / "H_1to2.json")
     with observing(rerun, images=("image1", "image2"), pairs=("pair",)) as observer:
         pair = run_pair(paths, config, match_config, homography, observer)
@@ -852,6 +855,24 @@ def demo(
     echo([f"stitched {shown(SAMPLES / 'panorama')}:", *stitch_summary(report), f"wrote {panorama}"])
     if report.status != "ok":
         raise fail("the demo panorama left an image out; see the reasons above", 1)
+    # Registration: image2 onto image1, and again with image2's contrast inverted (multi-modal).
+    moving = read_image(paths[1])
+    fixed = read_image(paths[0])
+    back = np.linalg.inv(truth)
+    for label, image in (("image2", moving), ("image2 inverted", 255 - moving)):
+        result = registration.register(fixed, image)
+        err = corner_error(result.matrix, back, result.moving_size)
+        echo(
+            [
+                *registration_summary(label, result),
+                f"  corner error {err:.2f} px against the known homography",
+            ]
+        )
+        if not err <= CORRECT_PX:
+            raise fail(f"the demo registration ({label}) is off by {err:.2f} px (> {CORRECT_PX:g} px)", 1)
+        if label == "image2 inverted":
+            write_image(DEMO_REGISTERED, checkerboard(fixed, warp_moving(image, result)))
+            echo([f"wrote {DEMO_REGISTERED} (checkerboard of image1 and the registered, inverted image2)"])
 
 
 def run_pair(

@@ -74,8 +74,8 @@ class RegisterConfig:
     confident_inliers : int
         Fewer than this (but at least ``min_inliers``) gives ``low_confidence``.
     refine : str
-        ECC intensity refinement: auto (same-modality results only, kept when it raises
-        NCC), ecc (always tried) or none.
+        ECC intensity refinement: auto (when the winning representation is the grey levels
+        or the inverted moving image, kept when it raises |NCC|), ecc (always tried) or none.
     seed : int
         Seed of the robust estimators (OpenCV's RNG), so results repeat.
     features : AHFDConfig

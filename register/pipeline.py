@@ -325,23 +325,38 @@ def choose(candidates: Sequence[Candidate | None]) -> tuple[Candidate | None, Ca
     return (ranked[0] if ranked else None), (ranked[1] if len(ranked) > 1 else None)
 
 
-def prefer_gray(best: Candidate, views: Sequence[View], model: str, config: RegisterConfig) -> Candidate:
-    """The winner refitted on the grey levels alone, when they support it on their own.
+#: Representations that keep the image's sharpness (the ridge map is smoothed).
+SHARP = ("gray", "inverted")
 
-    Ridge and inverted views find multi-modal transforms but localise less well
-    (their maps are smoothed); when ``confident_inliers`` of the grey levels' own
-    ratio-test matches agree with the winning transform, and guided matching on them
-    gives as many inliers, the final fit and ECC use the grey levels only.
+
+def prefer_sharp(
+    best: Candidate, views: Sequence[View], model: str, config: RegisterConfig
+) -> tuple[Candidate, list[View]]:
+    """The winner refitted on one sharp representation alone, when it supports it on its own.
+
+    The ridge map finds multi-modal transforms but localises less well (it is smoothed),
+    and pooled correspondences are as good as their worst view. When ``confident_inliers``
+    of a sharp view's own ratio-test matches (grey levels, or the inverted moving image)
+    agree with the winning transform, and guided matching on it gives as many inliers,
+    the final fit (and ECC, for grey levels) use that view only.
+
+    Returns
+    -------
+    best : Candidate
+    views : list of View
+        The views the final fit may use.
     """
-    if best.name == "gray" or views[0].name != "gray":
-        return best
-    if agreeing(views[:1], best.matrix, 2 * config.ransac_threshold) < config.confident_inliers:
-        return best
     radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
-    gray = refine(views[:1], "gray", best.matrix, model, config.replace(guided_radii=(radius,)))
-    if gray is None or np.count_nonzero(gray.inliers) < config.confident_inliers:
-        return best
-    return gray
+    reach = 2 * config.ransac_threshold
+    support = {v.name: agreeing([v], best.matrix, reach) for v in views if v.name in SHARP}
+    for name in sorted(support, key=support.get, reverse=True):
+        if support[name] < config.confident_inliers:
+            break
+        view = next(v for v in views if v.name == name)
+        sharp = refine([view], name, best.matrix, model, config.replace(guided_radii=(radius,)))
+        if sharp is not None and np.count_nonzero(sharp.inliers) >= config.confident_inliers:
+            return sharp, [view]
+    return best, list(views)
 
 
 def fit_model(
@@ -377,10 +392,12 @@ _ECC_MOTION = {
 }
 
 
-def refine_ecc(fixed: Prepared, moving: Prepared, matrix: np.ndarray, model: str) -> np.ndarray | None:
-    """ECC (Evangelidis & Psarakis 2008) on the grey levels, started from ``matrix``; None if it fails.
+def refine_ecc(fixed: Prepared, moving: np.ndarray, matrix: np.ndarray, model: str) -> np.ndarray | None:
+    """ECC (Evangelidis & Psarakis 2008) started from ``matrix``; None if it fails.
 
-    ECC maps template (fixed) coordinates to input (moving) coordinates, the inverse of ``matrix``.
+    ``moving`` is the moving image in the representation that won (grey levels, or
+    inverted: ECC maximises a positive correlation). ECC maps template (fixed)
+    coordinates to input (moving) coordinates, the inverse of ``matrix``.
     """
     warp = np.linalg.inv(matrix)
     warp = warp / warp[2, 2]
@@ -390,7 +407,7 @@ def refine_ecc(fixed: Prepared, moving: Prepared, matrix: np.ndarray, model: str
     try:
         _, out = cv2.findTransformECC(
             fixed.gray.astype(np.float32),
-            moving.gray.astype(np.float32),
+            moving.astype(np.float32),
             init,
             motion,
             criteria,
@@ -558,24 +575,26 @@ def register(
             model, matrix = "affine", best.matrix
     if best is not None and not best.name.startswith("mi:"):
         with timer("model"):
-            best = prefer_gray(best, views, working, config)
-            model, matrix, best = fit_model(best, views if best.name != "gray" else views[:1], config)
+            best, used = prefer_sharp(best, views, working, config)
+            model, matrix, best = fit_model(best, used, config)
     modality = config.modality
     if modality == "auto":
         modality = "same" if best is None or best.name == "gray" else "multi"
     with timer("evaluate"):
         before = overlap(pf.gray, pm.gray, pf.mask, pm.mask, _to_match(np.eye(3), pf, pm))
         after = overlap(pf.gray, pm.gray, pf.mask, pm.mask, matrix)
-    if best is not None and _wants_ecc(config, modality):
+    if best is not None and _wants_ecc(config, best.name):
         with timer("intensity"):
-            m = refine_ecc(pf, pm, matrix, model)
+            # Inverted contrast: ECC on the inverted moving image, judged by |NCC|.
+            sign = -1.0 if best.name == "inverted" else 1.0
+            m = refine_ecc(pf, 255 - pm.gray if sign < 0 else pm.gray, matrix, model)
             if m is not None:
                 inl_src, inl_dst = best.src[best.inliers], best.dst[best.inliers]
                 moved = np.median(
                     np.abs(residuals(m, inl_src, inl_dst) - residuals(matrix, inl_src, inl_dst))
                 )
                 trial = overlap(pf.gray, pm.gray, pf.mask, pm.mask, m)
-                if trial.ncc > after.ncc + 1e-3 and moved < 2 * config.ransac_threshold:
+                if sign * trial.ncc > sign * after.ncc + 1e-3 and moved < 2 * config.ransac_threshold:
                     matrix, after = m, trial
     status, reasons = evaluate(pf, pm, best, runner_up, matrix, after, before, config)
     full = np.linalg.inv(_scale_matrix(pf.scale)) @ matrix @ _scale_matrix(pm.scale)
@@ -692,8 +711,9 @@ def _strong(best: Candidate | None, config: RegisterConfig) -> bool:
     return best is not None and best.agreeing >= _STRONG_SAME * config.confident_inliers
 
 
-def _wants_ecc(config: RegisterConfig, modality: str) -> bool:
-    return config.refine == "ecc" or (config.refine == "auto" and modality == "same")
+def _wants_ecc(config: RegisterConfig, hypothesis: str) -> bool:
+    """ECC needs intensities that correlate: the grey levels, or the inverted moving image."""
+    return config.refine == "ecc" or (config.refine == "auto" and hypothesis in SHARP)
 
 
 def _to_match(matrix: np.ndarray, pf: Prepared, pm: Prepared) -> np.ndarray:

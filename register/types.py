@@ -62,6 +62,7 @@ class TRE:
             "mean_px": self.mean,
             "max_px": self.max,
             "median_rtre": self.rtre,
+            "errors_px": [round(float(e), 4) for e in self.errors],
         }
 
 

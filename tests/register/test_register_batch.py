@@ -47,6 +47,10 @@ def test_batch_layout_errors_and_resume(manifest, tmp_path):
     t = json.loads((out / "good/1/transform.json").read_text())
     assert set(t) >= {"model", "matrix", "fixed_size", "moving_size"} and t["fixed_size"] == [512, 512]
     assert cv2.imread(str(out / "good/1/warped.png"), cv2.IMREAD_UNCHANGED).shape == (512, 512)
+    tre = json.loads((out / "good/1/report.json").read_text())["tre"]
+    assert len(tre["errors_px"]) == tre["points"] == 3 and max(tre["errors_px"]) == pytest.approx(
+        tre["max_px"], abs=1e-3
+    )
     assert json.loads((out / "summary.json").read_text())["pairs"][0]["name"] == "good/1"
     assert "| synthetic | 2 | 1 | 0 | 0 | 1 | 1/1 |" in (out / "summary.md").read_text()
     again = run_batch(read_manifest(manifest), out, workers=1)

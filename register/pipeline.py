@@ -11,6 +11,7 @@ status). ``docs/register.md`` gives the reasons and the measured numbers.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Iterator, Sequence
@@ -22,6 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import ahfd
+from ahfd._parallel import pmap
 from ahfd.image import validate_mask
 from ahfd.observe import NULL_OBSERVER, Observer
 from ahfd.types import Features, Matches
@@ -69,7 +71,7 @@ class Prepared:
     size: tuple[int, int]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class View:
     """Features of both images in one representation and their ratio-test matches."""
 
@@ -77,6 +79,11 @@ class View:
     fixed: Features
     moving: Features
     matches: Matches
+
+    @functools.cached_property
+    def fixed_tree(self) -> cKDTree:
+        """Search tree of the fixed keypoints, built once for every guided round."""
+        return cKDTree(self.fixed.xy)
 
     def putative(self) -> tuple[np.ndarray, np.ndarray]:
         """(src moving, dst fixed) points of the ratio-test matches."""
@@ -259,8 +266,11 @@ def guided_pairs(view: View, matrix: np.ndarray, radius: float) -> tuple[np.ndar
     q = transform_points(matrix, fm.xy)
     if not np.all(np.isfinite(q)):
         return empty, empty
-    k = min(GUIDED_CANDIDATES, len(ff))
-    _, idx = cKDTree(ff.xy).query(q, k=k, distance_upper_bound=radius)
+    # Enough slots for four times the mean number of keypoints within the radius.
+    h, w = ff.image_size
+    expected = 4.0 * len(ff) * math.pi * radius**2 / max(1, h * w)
+    k = int(min(GUIDED_CANDIDATES, len(ff), max(8, math.ceil(expected))))
+    _, idx = view.fixed_tree.query(q, k=k, distance_upper_bound=radius)
     idx = idx.reshape(len(fm), k)
     im, slot = np.nonzero(idx < len(ff))
     if im.size == 0:
@@ -304,6 +314,7 @@ def refine(
     """Guided matching rounds around ``matrix`` (widest radius first), pooled over ``views``."""
     src = dst = np.zeros((0, 2), np.float32)
     inliers = np.zeros(0, bool)
+    cv2.setRNGSeed(config.seed)  # OpenCV's RNG is per thread: seed it where the fits run
     for radius in config.guided_radii:
         pairs = [guided_pairs(v, matrix, radius) for v in views]
         src = np.concatenate([p[0] for p in pairs])
@@ -646,7 +657,8 @@ def search(
     with timer("hypotheses"):
         hyps = hypotheses(views, pf, pm, config)
     with timer("refine"):
-        best, runner_up = choose([refine(views, n, m, working, config) for n, m in hyps])
+        # Hypotheses are independent: refine them on the shared pool (OpenCV and numpy release the GIL).
+        best, runner_up = choose(pmap(lambda h: refine(views, h[0], h[1], working, config), hyps))
     return best, runner_up, hyps
 
 

@@ -60,12 +60,12 @@ from ahfd.errors import AHFDError, InvalidParameterError
 from ahfd.image import to_gray_float
 from ahfd.io import read_image
 from ahfd.observe import NULL_OBSERVER, Observer, log_match
-from ahfd.output import OutputError, write_image, write_json, write_npy
+from ahfd.output import SIXTEEN_BIT_SUFFIXES, OutputError, write_image, write_json, write_npy
 from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
 from ahfd.types import BLOB, CORNER, Features, Matches
 from bench.metrics import corner_error
 from register.batch import read_manifest, run_batch
-from register.io import checkerboard, read_points, warp_moving, write_registration
+from register.io import check_suffix, checkerboard, read_points, warp_moving, write_registration
 from register.observe import batch_blueprint, register_blueprint
 from stitch.config import SEAM_FINDERS
 from stitch.observe import stitch_blueprint
@@ -914,8 +914,6 @@ app.command("bench", help="Compare AHFD with SIFT, SURF, ORB, ... on synthetic a
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pgm", ".ppm")
 #: Stages reported by :class:`stitching.Stitcher` (for the progress counter).
 STITCH_STAGES = 12
-#: Output suffixes OpenCV writes with 16 bits per channel (a 16-bit panorama is kept 16-bit).
-SIXTEEN_BIT_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".ppm", ".pnm", ".jp2")
 
 #: Flags of ``ahfd stitch`` and their types; defaults and help come from StitchConfig.
 STITCH_FLAGS: dict[str, Any] = {
@@ -1177,6 +1175,8 @@ def register(
     if (points_fixed is None) != (points_moving is None):
         raise fail("give both --points-fixed and --points-moving, or neither")
     fixed_image, moving_image = read_image(fixed), read_image(moving)
+    if out is not None:
+        check_suffix(out, moving_image)  # before the work: no silent 16-to-8-bit or float loss
     points = None
     if points_fixed is not None and points_moving is not None:
         points = (read_points(points_fixed), read_points(points_moving))

@@ -21,8 +21,20 @@ import numpy as np
 
 from .errors import OutputError
 
-__all__ = ["OutputError", "jsonable", "write_atomic", "write_image", "write_json", "write_npy"]
+__all__ = [
+    "FLOAT_SUFFIXES",
+    "SIXTEEN_BIT_SUFFIXES",
+    "OutputError",
+    "jsonable",
+    "write_atomic",
+    "write_image",
+    "write_json",
+    "write_npy",
+]
 
+#: Image suffixes OpenCV writes with 16 bits per channel, and those it writes as float.
+SIXTEEN_BIT_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".ppm", ".pnm", ".jp2")
+FLOAT_SUFFIXES = (".tif", ".tiff")
 _NUMBER_LIST = re.compile(r"\[\s+(-?[0-9][-+.0-9eE]*(?:,\s+-?[0-9][-+.0-9eE]*)*)\s+\]")
 
 

@@ -14,7 +14,7 @@ import logging
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -34,6 +34,8 @@ __all__ = ["PairSpec", "read_manifest", "run_batch", "run_pair"]
 
 #: Columns of a manifest entry; the ``points_*`` pair is optional, ``kind`` defaults to "pairs".
 REQUIRED = ("name", "fixed", "moving")
+#: Names a pair folder may not take: the batch's own files.
+RESERVED = ("summary.json", "summary.md")
 OPTIONAL = ("kind", "points_fixed", "points_moving")
 
 
@@ -58,7 +60,8 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
         When the file is missing or unreadable, an entry lacks a column, names repeat, or a
         name would leave the output folder.
     """
-    path = Path(path)
+    # Absolute paths: workers on a Dask cluster do not share this process's working folder.
+    path = Path(path).resolve()
     if not path.is_file():
         raise RegisterError(f"{path}: manifest not found; give a JSON list or CSV file of pairs")
     try:
@@ -71,15 +74,28 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
         raise RegisterError(f"{path}: cannot be read as a manifest ({exc}); give JSON or CSV") from None
     if not isinstance(raw, list):
         raise RegisterError(f"{path}: expected a list of pairs, got {type(raw).__name__}")
+    if not raw:
+        raise RegisterError(f"{path}: no pairs; give at least one entry with {', '.join(REQUIRED)}")
     specs, seen = [], set()
     for i, entry in enumerate(raw):
         if not isinstance(entry, dict) or any(not entry.get(k) for k in REQUIRED):
             raise RegisterError(f"{path}: entry {i} needs the columns {', '.join(REQUIRED)}; got {entry!r}")
-        name = str(entry["name"])
+        raw_name = str(entry["name"])
+        parts = PurePosixPath(raw_name.replace("\\", "/")).parts
+        if not parts or parts[0] == "/" or ".." in parts or parts == (".",):
+            raise RegisterError(
+                f"{path}: entry {i}: the name {raw_name!r} must be a relative path without '..' "
+                "(it names the pair's output folder)"
+            )
+        name = "/".join(p for p in parts if p != ".")
+        if name in RESERVED:
+            raise RegisterError(
+                f"{path}: entry {i}: the name {raw_name!r} is reserved for the summary; rename it"
+            )
         if name in seen:
-            raise RegisterError(f"{path}: entry {i}: the name {name!r} is used twice; names must be unique")
-        if Path(name).is_absolute() or ".." in Path(name).parts:
-            raise RegisterError(f"{path}: entry {i}: the name {name!r} must be a relative path without '..'")
+            raise RegisterError(
+                f"{path}: entry {i}: the name {raw_name!r} is used twice (as {name!r}); names must be unique"
+            )
         seen.add(name)
         pf, pm = entry.get("points_fixed") or None, entry.get("points_moving") or None
         if (pf is None) != (pm is None):
@@ -134,9 +150,12 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
         )
         if result.tre is not None:
             row.update(median_tre_px=result.tre.median, median_rtre=result.tre.rtre)
-    except (AHFDError, OSError) as exc:
-        row.update(status="error", reasons=[str(exc)])
-        write_json(folder / "report.json", {"name": spec.name, "status": "error", "reasons": [str(exc)]})
+    except Exception as exc:  # one bad pair is reported; the batch goes on
+        message = str(exc) if isinstance(exc, (AHFDError, OSError)) else f"{type(exc).__name__}: {exc}"
+        row.update(status="error", reasons=[message.strip()])
+        write_json(
+            folder / "report.json", {"name": spec.name, "status": "error", "reasons": [message.strip()]}
+        )
     row["time_s"] = round(time.perf_counter() - t0, 4)
     return row
 
@@ -148,20 +167,23 @@ def finished(spec: PairSpec, out: Path) -> dict[str, Any] | None:
         payload = json.loads(report.read_text())
     except (OSError, ValueError):
         return None
-    if payload.get("status") in (None, "error"):
+    # Anything but a report this module wrote (a status, a dict of timings) is redone.
+    if not isinstance(payload, dict) or payload.get("status") not in ("ok", "low_confidence", "failed"):
         return None
+    tre = payload.get("tre") if isinstance(payload.get("tre"), dict) else {}
+    timings = payload.get("timings_s") if isinstance(payload.get("timings_s"), dict) else {}
     row = {
         "name": spec.name,
         "kind": spec.kind,
         "status": payload["status"],
         "model": payload.get("model"),
         "inliers": payload.get("inliers"),
-        "reasons": payload.get("reasons", []),
+        "reasons": list(payload.get("reasons") or []),
         "resumed": True,
+        "time_s": timings.get("total"),
     }
-    if payload.get("tre"):
-        row.update(median_tre_px=payload["tre"]["median_px"], median_rtre=payload["tre"]["median_rtre"])
-    row["time_s"] = payload.get("timings_s", {}).get("total")
+    if tre.get("median_px") is not None:
+        row.update(median_tre_px=tre["median_px"], median_rtre=tre.get("median_rtre"))
     return row
 
 
@@ -208,6 +230,7 @@ def run_batch(
         Shown each pair's numbers as it finishes and the summary table (``docs/rerun.md``).
     """
     config = config or RegisterConfig()
+    out = Path(out).resolve()  # workers may run elsewhere: give them absolute paths
     rows = {s.name: r for s in specs if (r := finished(s, out)) is not None}
     todo = [s for s in specs if s.name not in rows]
     done = len(rows)
@@ -300,7 +323,7 @@ def write_summary(rows: Sequence[dict[str, Any]], out: Path) -> None:
         tre_px = "-" if r.get("median_tre_px") is None else f"{r['median_tre_px']:.2f}"
         rtre = "-" if r.get("median_rtre") is None else f"{r['median_rtre']:.2%}"
         t = "-" if r.get("time_s") is None else f"{r['time_s']:.2f}"
-        reasons = "; ".join(r.get("reasons") or []).replace("|", "/")
+        reasons = "; ".join(r.get("reasons") or []).replace("|", "/").replace("\n", " ")
         lines.append(
             f"| {r['name']} | {r['status']} | {r.get('model') or '-'} | {r.get('inliers') or 0} "
             f"| {tre_px} | {rtre} | {t} | {reasons} |"

@@ -27,8 +27,8 @@ MODELS: dict[str, int] = {
 #: ``same``: grey levels match; ``multi``: contrast may invert or change (fundus vs angiography,
 #: stains, sensors); ``auto``: try both and keep what the evidence supports.
 MODALITIES = ("auto", "same", "multi")
-#: Intensity refinement after the feature fit: ECC on the grey images (same modality only),
-#: or none. ``auto`` runs ECC when the modality is ``same`` and keeps it only if it raises NCC.
+#: Intensity refinement after the feature fit: ECC, or none. ``auto`` runs ECC when the grey
+#: levels or the inverted moving image won, and keeps it only if it raises |NCC|.
 REFINEMENTS = ("auto", "ecc", "none")
 
 
@@ -127,6 +127,12 @@ class RegisterConfig:
             "ransac_threshold",
             self.ransac_threshold,
             "give a pixel distance in (0, 50]",
+        )
+        _check(
+            isinstance(self.guided_radii, (tuple, list)),
+            "guided_radii",
+            self.guided_radii,
+            "give a tuple of pixel radii, widest first, e.g. (30, 10, 6)",
         )
         radii = tuple(self.guided_radii)
         _check(

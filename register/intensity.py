@@ -13,12 +13,14 @@ import cv2
 import numpy as np
 from scipy.optimize import minimize
 
-from .metrics import mutual_information
+from .metrics import mutual_information, resize_matrix
 
 __all__ = ["refine_mi"]
 
 #: Longer side (px) of the images at each pyramid level, coarse first.
 MI_LEVELS = (160, 320)
+#: Shortest side (px) an image may have at a level; levels below are skipped.
+MIN_SIDE = 8
 #: Minimum overlap (share of the fixed image's content) an MI candidate must keep.
 MIN_OVERLAP = 0.3
 
@@ -92,6 +94,8 @@ def refine_mi(
     for side in MI_LEVELS:
         s_f = min(1.0, side / max(fixed.shape))
         s_m = min(1.0, side / max(moving.shape))
+        if min(min(fixed.shape) * s_f, min(moving.shape) * s_m) < MIN_SIDE:
+            continue  # an image this elongated has no usable level at this size
         f = cv2.GaussianBlur(
             cv2.resize(fixed, None, fx=s_f, fy=s_f, interpolation=cv2.INTER_AREA), (0, 0), 1.0
         )
@@ -101,7 +105,7 @@ def refine_mi(
         fm = cv2.resize(fixed_mask, f.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
         mm = cv2.resize(moving_mask, mv.shape[::-1], interpolation=cv2.INTER_NEAREST)
         area = max(1, int(fm.sum()))
-        sf, sm = np.diag([s_f, s_f, 1.0]), np.diag([s_m, s_m, 1.0])
+        sf, sm = resize_matrix(s_f), resize_matrix(s_m)
         level = sf @ m @ np.linalg.inv(sm)
         centre = np.array([f.shape[1] / 2, f.shape[0] / 2])
         radius = 0.5 * math.hypot(*f.shape)

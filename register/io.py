@@ -9,12 +9,12 @@ import cv2
 import numpy as np
 
 from ahfd.observe import gray_u8
-from ahfd.output import write_image, write_json
+from ahfd.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
 
 from .errors import RegisterError
 from .types import Registration
 
-__all__ = ["checkerboard", "overlay", "read_points", "warp_moving", "write_registration"]
+__all__ = ["check_suffix", "checkerboard", "overlay", "read_points", "warp_moving", "write_registration"]
 
 
 def read_points(path: str | Path) -> np.ndarray:
@@ -51,6 +51,8 @@ def read_points(path: str | Path) -> np.ndarray:
             if not (np.isfinite(x) and np.isfinite(y)):
                 raise RegisterError(f"{path}, line {i}: non-finite value; remove or fix that row")
             rows.append((x, y))
+    if not rows:
+        raise RegisterError(f"{path}: no points; give at least one x,y row (or leave the points out)")
     return np.asarray(rows, np.float64).reshape(-1, 2)
 
 
@@ -108,19 +110,49 @@ def write_registration(
     preview: Path | None = None,
     extra: dict | None = None,
 ) -> None:
-    """Write the requested outputs atomically; a ``failed`` registration writes no warped image or preview.
+    """Write the requested outputs atomically, the report last.
 
-    The warped image keeps the moving image's dtype and channels (PNG/TIFF hold 16 bits;
-    float images need ``.tif`` or ``.exr``).
+    The report is what marks a batch pair as finished, so it is written only once the
+    images are in place. A ``failed`` registration writes no warped image or preview and
+    removes any left from an earlier run at those paths (the caller has checked that they
+    may be replaced), so that no image stands beside a failed report.
+
+    The warped image keeps the moving image's dtype and channels: use
+    :func:`check_suffix` first (PNG/TIFF hold 16 bits; float images need TIFF).
     """
+    if registration.status == "failed":
+        for path in (warped, preview):
+            if path is not None and path.is_file():
+                path.unlink()
+    else:
+        image = warp_moving(moving, registration) if (warped is not None or preview is not None) else None
+        if warped is not None:
+            write_image(warped, image)
+        if preview is not None:
+            write_image(preview, checkerboard(fixed, image))
     if transform is not None:
         write_json(transform, registration.transform_dict())
     if report is not None:
         write_json(report, {**registration.report_dict(), **(extra or {})})
-    if registration.status == "failed":
-        return
-    image = warp_moving(moving, registration) if (warped is not None or preview is not None) else None
-    if warped is not None:
-        write_image(warped, image)
-    if preview is not None:
-        write_image(preview, checkerboard(fixed, image))
+
+
+def check_suffix(path: Path, image: np.ndarray, what: str = "the warped image") -> None:
+    """Refuse an output suffix that cannot hold ``image`` without loss (no silent 16-to-8-bit).
+
+    Raises
+    ------
+    RegisterError
+        Naming the path, the image's dtype and channels, and suffixes that work.
+    """
+    suffix = path.suffix.lower()
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if image.dtype.kind == "f" and suffix not in FLOAT_SUFFIXES:
+        raise RegisterError(
+            f"{path}: {what} is {image.dtype} and {suffix or 'this suffix'} cannot hold it; use .tif"
+        )
+    if image.dtype == np.uint16 and suffix not in SIXTEEN_BIT_SUFFIXES:
+        raise RegisterError(
+            f"{path}: {what} is 16-bit and {suffix or 'this suffix'} holds 8 bits; use .png or .tif"
+        )
+    if channels == 4 and suffix in (".jpg", ".jpeg", ".jp2", ".pgm", ".ppm", ".pnm"):
+        raise RegisterError(f"{path}: {what} has an alpha channel that {suffix} drops; use .png or .tif")

@@ -7,10 +7,19 @@ import numpy as np
 
 from .types import TRE, Overlap
 
-__all__ = ["mutual_information", "ncc", "overlap", "transform_points", "tre"]
+__all__ = ["mutual_information", "ncc", "overlap", "resize_matrix", "transform_points", "tre"]
 
 #: Histogram bins per axis of the mutual information.
 MI_BINS = 32
+
+
+def resize_matrix(scale: float) -> np.ndarray:
+    """The 3x3 map from pixel coordinates of an image to those of ``cv2.resize(image, fx=scale, fy=scale)``.
+
+    OpenCV resizes pixel centres, not pixel corners: x' = scale (x + 0.5) - 0.5.
+    """
+    shift = 0.5 * scale - 0.5
+    return np.array([[scale, 0.0, shift], [0.0, scale, shift], [0.0, 0.0, 1.0]])
 
 
 def transform_points(matrix: np.ndarray, xy: np.ndarray) -> np.ndarray:

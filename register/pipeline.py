@@ -31,7 +31,7 @@ from ahfd.types import Features, Matches
 from .config import RegisterConfig
 from .errors import RegisterError
 from .intensity import refine_mi
-from .metrics import overlap, transform_points, tre
+from .metrics import overlap, resize_matrix, transform_points, tre
 from .models import fit_lsq, fit_robust, residuals, select_model, select_model_gric
 from .represent import BY_MODALITY, REPRESENTATIONS, content_mask, luminance
 from .types import Overlap, Registration
@@ -124,10 +124,6 @@ class _Timer:
             **{k: round(v, 4) for k, v in self.times.items()},
             "total": round(time.perf_counter() - self.start, 4),
         }
-
-
-def _scale_matrix(s: float) -> np.ndarray:
-    return np.diag([s, s, 1.0])
 
 
 def prepare(image: np.ndarray, mask: np.ndarray | None, config: RegisterConfig, name: str) -> Prepared:
@@ -394,10 +390,10 @@ def fit_model(
     return model, m, Candidate(best.name, m, pool.src, pool.dst, inliers, best.agreeing)
 
 
+#: ECC's motion per model; none for similarity (ECC's affine would add a shear the model forbids).
 _ECC_MOTION = {
     "translation": cv2.MOTION_TRANSLATION,
     "rigid": cv2.MOTION_EUCLIDEAN,
-    "similarity": cv2.MOTION_AFFINE,
     "affine": cv2.MOTION_AFFINE,
     "homography": cv2.MOTION_HOMOGRAPHY,
 }
@@ -594,7 +590,7 @@ def register(
     with timer("evaluate"):
         before = overlap(pf.gray, pm.gray, pf.mask, pm.mask, _to_match(np.eye(3), pf, pm))
         after = overlap(pf.gray, pm.gray, pf.mask, pm.mask, matrix)
-    if best is not None and _wants_ecc(config, best.name):
+    if best is not None and model in _ECC_MOTION and _wants_ecc(config, best.name):
         with timer("intensity"):
             # Inverted contrast: ECC on the inverted moving image, judged by |NCC|.
             sign = -1.0 if best.name == "inverted" else 1.0
@@ -608,16 +604,18 @@ def register(
                 if sign * trial.ncc > sign * after.ncc + 1e-3 and moved < 2 * config.ransac_threshold:
                     matrix, after = m, trial
     status, reasons = evaluate(pf, pm, best, runner_up, matrix, after, before, config)
-    full = np.linalg.inv(_scale_matrix(pf.scale)) @ matrix @ _scale_matrix(pm.scale)
+    full = np.linalg.inv(resize_matrix(pf.scale)) @ matrix @ resize_matrix(pm.scale)
     full = full / full[2, 2]
     if status == "failed":
         full = np.eye(3)
+    # A failed result carries no correspondences: nothing supports a transform.
     src, dst = (
         (np.zeros((0, 2), np.float32),) * 2
-        if best is None
+        if best is None or status == "failed"
         else (best.src[best.inliers], best.dst[best.inliers])
     )
-    src_full, dst_full = (src / pm.scale).astype(np.float32), (dst / pf.scale).astype(np.float32)
+    src_full = transform_points(np.linalg.inv(resize_matrix(pm.scale)), src).astype(np.float32)
+    dst_full = transform_points(np.linalg.inv(resize_matrix(pf.scale)), dst).astype(np.float32)
     rmse = (
         float(np.sqrt(np.mean(residuals(full, src_full, dst_full) ** 2)))
         if len(src) and status != "failed"
@@ -730,7 +728,7 @@ def _wants_ecc(config: RegisterConfig, hypothesis: str) -> bool:
 
 def _to_match(matrix: np.ndarray, pf: Prepared, pm: Prepared) -> np.ndarray:
     """A full-resolution transform at matching resolution."""
-    return _scale_matrix(pf.scale) @ matrix @ np.linalg.inv(_scale_matrix(pm.scale))
+    return resize_matrix(pf.scale) @ matrix @ np.linalg.inv(resize_matrix(pm.scale))
 
 
 def _check_points(points: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -76,7 +76,7 @@ class Registration:
         Moving -> fixed, full-resolution pixel coordinates (OpenCV convention),
         ``matrix[2, 2] == 1``. The identity when the status is ``failed``.
     model : str
-        Motion model of ``matrix`` (one of :data:`register.config.MODELS`).
+        Motion model of ``matrix`` (one of :data:`register.config.MODELS`; ``none`` when failed).
     status : str
         One of :data:`STATUSES`.
     reasons : tuple of str
@@ -84,11 +84,13 @@ class Registration:
     modality : str
         ``same`` or ``multi``: which path produced the transform.
     hypothesis : str
-        Which initial estimate won (``gray``, ``inverted``, ``ridge``, ``phase``, ``moments``).
+        Which initial estimate won (``gray``, ``inverted``, ``ridge``, ``phase``, ``moments``,
+        ``mi:<start>`` when mutual information decided, ``none`` when nothing survived).
     fixed_size, moving_size : (int, int)
         Image sizes as (height, width).
     scale : float
-        Matching resolution over full resolution (1.0 when matched at full size).
+        The fixed image's matching resolution over its full resolution (1.0: matched at full
+        size); the moving image is matched at about the same number of pixels.
     matches : int
         Putative matches (ratio test) over every representation tried.
     inliers : int

@@ -80,3 +80,50 @@ def test_bad_manifests(tmp_path, entries, message):
         read_manifest(path)
     with pytest.raises(register.RegisterError, match="not found"):
         read_manifest(tmp_path / "none.json")
+
+
+def test_an_unexpected_error_in_one_pair_does_not_stop_the_batch(manifest, tmp_path, monkeypatch):
+    import register.batch as batch
+
+    real = batch.register
+    calls = []
+
+    def flaky(fixed, moving, config, points=None):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("boom")
+        return real(fixed, moving, config, points=points)
+
+    monkeypatch.setattr(batch, "register", flaky)
+    specs = read_manifest(manifest)
+    specs = [specs[0], batch.PairSpec("good/2", "synthetic", specs[0].fixed, specs[0].moving)]
+    rows = run_batch(specs, tmp_path / "out", workers=1)
+    assert rows[0]["status"] == "error" and "RuntimeError: boom" in rows[0]["reasons"][0]
+    assert rows[1]["status"] == "ok"
+    assert (tmp_path / "out/summary.md").is_file()
+
+
+def test_resume_redoes_odd_reports_and_keeps_outputs(manifest, tmp_path):
+    out = tmp_path / "out"
+    specs = read_manifest(manifest)[:1]
+    run_batch(specs, out, workers=1)
+    assert (out / "good/1/warped.png").is_file()  # written before the report that marks the pair done
+    for odd in ("[1, 2]", '{"status": "ok", "tre": {"points": 0}, "timings_s": null}', "{"):
+        (out / "good/1/report.json").write_text(odd)
+        (row,) = run_batch(specs, out, workers=1)
+        assert row["status"] in ("ok", "low_confidence")
+
+
+def test_names_are_normalised_and_reserved_names_refused(tmp_path):
+    base = {"fixed": "f", "moving": "m"}
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps([{"name": "a", **base}, {"name": "./a/", **base}]))
+    with pytest.raises(register.RegisterError, match="used twice"):
+        read_manifest(path)
+    for name in (".", "summary.json"):
+        path.write_text(json.dumps([{"name": name, **base}]))
+        with pytest.raises(register.RegisterError, match="name"):
+            read_manifest(path)
+    path.write_text("[]")
+    with pytest.raises(register.RegisterError, match="no pairs"):
+        read_manifest(path)

@@ -74,3 +74,20 @@ def test_register_batch_cli(tmp_path, camera):
         app, ["register-batch", str(tmp_path / "pairs.csv"), "--out", str(tmp_path / "out"), "--workers", "1"]
     )
     assert "(1 already done)" in r.output
+
+
+def test_register_refuses_a_suffix_that_loses_bits_before_any_work(tmp_path, camera):
+    import numpy as np
+
+    cv2.imwrite(str(tmp_path / "f.png"), camera)
+    cv2.imwrite(str(tmp_path / "m16.png"), make_moving(camera, KNOWN).astype(np.uint16) * 257)
+    r = runner.invoke(
+        app, ["register", str(tmp_path / "f.png"), str(tmp_path / "m16.png"), "-o", str(tmp_path / "w.jpg")]
+    )
+    assert r.exit_code == 2 and "16-bit" in r.output and ".png" in r.output
+    assert not (tmp_path / "w.jpg").exists()
+    r = runner.invoke(
+        app, ["register", str(tmp_path / "f.png"), str(tmp_path / "m16.png"), "-o", str(tmp_path / "w.png")]
+    )
+    assert r.exit_code == 0, r.output
+    assert cv2.imread(str(tmp_path / "w.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 from conftest import KNOWN, make_moving
 
 import register
-from register.io import checkerboard, read_points, warp_moving, write_registration
+from register.io import check_suffix, checkerboard, read_points, warp_moving, write_registration
 
 
 def test_read_points(tmp_path):
@@ -17,7 +18,8 @@ def test_read_points(tmp_path):
     p.write_text("x,y,label\n1.5,2\n3,4.25,a\n")
     assert np.array_equal(read_points(p), [[1.5, 2.0], [3.0, 4.25]])
     (tmp_path / "empty.csv").write_text("x,y\n")
-    assert read_points(tmp_path / "empty.csv").shape == (0, 2)
+    with pytest.raises(register.RegisterError, match="no points"):
+        read_points(tmp_path / "empty.csv")
 
 
 @pytest.mark.parametrize(
@@ -54,6 +56,9 @@ def test_warp_keeps_dtype_and_channels(camera, dtype, channels):
 def test_failed_result_writes_report_but_no_image(tmp_path):
     flat = np.full((100, 120), 50, np.uint8)
     r = register.register(flat, flat)
+    (tmp_path / "w.png").write_bytes(
+        b"an earlier run's image"
+    )  # replaced: it must not stand beside a failure
     write_registration(
         r,
         flat,
@@ -73,3 +78,35 @@ def test_checkerboard_alternates(camera):
     board = checkerboard(camera, 255 - camera, tiles=4)
     assert np.array_equal(board[:128, :128], camera[:128, :128])
     assert np.array_equal(board[:128, 128:256], 255 - camera[:128, 128:256])
+
+
+@pytest.mark.parametrize(
+    ("dtype", "channels", "suffix", "ok"),
+    [
+        (np.uint8, 3, ".jpg", True),
+        (np.uint16, 1, ".png", True),
+        (np.uint16, 3, ".jpg", False),
+        (np.float32, 1, ".tif", True),
+        (np.float32, 1, ".png", False),
+        (np.uint8, 4, ".jpg", False),
+        (np.uint16, 4, ".tif", True),
+    ],
+)
+def test_check_suffix_refuses_lossy_outputs(tmp_path, dtype, channels, suffix, ok):
+    image = np.zeros((8, 8, channels) if channels > 1 else (8, 8), dtype)
+    if ok:
+        check_suffix(tmp_path / f"w{suffix}", image)
+    else:
+        with pytest.raises(register.RegisterError, match=f"w\\{suffix}"):
+            check_suffix(tmp_path / f"w{suffix}", image)
+
+
+def test_warped_pixels_match_the_truth_at_16_bits(camera):
+    fixed16 = camera.astype(np.uint16) * 257
+    moving16 = make_moving(fixed16, KNOWN)
+    r = register.register(fixed16, moving16)
+    out = warp_moving(moving16, r)
+    inside = warp_moving(np.full_like(moving16, 65535), r) == 65535
+    inside &= cv2.erode(inside.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    diff = np.abs(out.astype(np.int32) - fixed16.astype(np.int32))[inside]
+    assert np.median(diff) < 3 * 257  # within 3 grey levels of the fixed image where both have content

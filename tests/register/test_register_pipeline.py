@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from conftest import KNOWN, corner_error, make_moving
@@ -121,9 +122,44 @@ def test_bad_inputs_raise_one_family(camera, astronaut_bgr):
         ("min_inliers", 2),
         ("confident_inliers", 5),
         ("guided_radii", (-1.0,)),
+        ("guided_radii", 30.0),
         ("channel", 7),
     ],
 )
 def test_config_rejects_bad_values(field, value):
     with pytest.raises(ValueError, match=field):
         RegisterConfig(**{field: value})
+
+
+def test_images_of_different_sizes_and_matching_scales(camera):
+    """Fixed matched on a pyramid level, moving at full size: the scale-back must respect pixel centres."""
+    big = cv2.resize(camera, (1024, 1024), interpolation=cv2.INTER_CUBIC)
+    scale = np.diag([2.0, 2.0, 1.0])
+    truth = scale @ KNOWN  # moving (512 px frame) -> fixed (1024 px frame)
+    truth[:2, 2] += 0.5  # pixel centres: x_1024 = 2 x_512 + 0.5
+    moving = make_moving(big, truth, size=(400, 380))
+    r = register.register(big, moving, RegisterConfig(match_megapix=0.5))
+    assert r.scale < 0.75 and r.moving_size == (400, 380)
+    assert corner_error(r.matrix, truth, moving.shape) < 1.5
+
+
+def test_similarity_stays_a_similarity(astronaut_bgr):
+    c, s_ = 1.05 * np.cos(0.12), 1.05 * np.sin(0.12)
+    sim = np.array([[c, -s_, 20.0], [s_, c, -15.0], [0.0, 0.0, 1.0]])
+    r = register.register(astronaut_bgr, make_moving(astronaut_bgr, sim), RegisterConfig(model="similarity"))
+    a = r.matrix
+    assert r.model == "similarity"
+    assert abs(a[0, 0] - a[1, 1]) < 1e-9 and abs(a[0, 1] + a[1, 0]) < 1e-9
+
+
+def test_failed_result_reports_no_inliers(camera):
+    noise = np.random.default_rng(0).integers(0, 256, camera.shape, dtype=np.uint8)
+    r = register.register(camera, noise)
+    assert r.status == "failed"
+    assert r.inliers == 0 and r.fixed_xy.shape == (0, 2) and np.array_equal(r.matrix, np.eye(3))
+
+
+def test_noise_against_noise_is_not_ok():
+    rng = np.random.default_rng(1)
+    a, b = (rng.integers(0, 256, (200, 200), dtype=np.uint8) for _ in range(2))
+    assert register.register(a, b).status != "ok"

@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ahfd.observe import gray_u8
+from ahfd.observe import checkerboard, gray_u8
 from ahfd.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
 
 from .errors import RegisterError
@@ -78,19 +78,6 @@ def warp_moving(moving: np.ndarray, registration: Registration) -> np.ndarray:
     if moving.ndim == 3 and out.ndim == 2:
         out = out[:, :, None]
     return out.astype(dtype, copy=False)
-
-
-def checkerboard(fixed: np.ndarray, warped: np.ndarray, tiles: int = 8) -> np.ndarray:
-    """Alternating tiles of the fixed and the warped moving image (grey, uint8), for looking.
-
-    Misalignment shows as broken edges at the tile borders.
-    """
-    a, b = gray_u8(fixed), gray_u8(warped)
-    h, w = a.shape
-    side = max(8, max(h, w) // tiles)
-    yy, xx = np.mgrid[0:h, 0:w]
-    board = ((yy // side + xx // side) % 2).astype(bool)
-    return np.where(board, b, a)
 
 
 def overlay(fixed: np.ndarray, warped: np.ndarray) -> np.ndarray:

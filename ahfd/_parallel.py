@@ -9,6 +9,7 @@ the number of threads (each task is a pure function of its inputs).
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -79,10 +80,11 @@ def scratch(name: str, shape: tuple[int, ...], dtype: Any = "float32") -> Any:
     pool = getattr(_scratch, "pool", None)
     if pool is None:
         pool = _scratch.pool = {}
-    size = int(np.prod(shape))
-    buf = pool.get((name, np.dtype(dtype)))
+    size = math.prod(shape)  # not np.prod: this runs thousands of times per image
+    key = (name, dtype)
+    buf = pool.get(key)
     if buf is None or buf.size < size:
-        buf = pool[(name, np.dtype(dtype))] = np.empty(max(size, 1), dtype)
+        buf = pool[key] = np.empty(max(size, 1), dtype)
     return buf[:size].reshape(shape)
 
 

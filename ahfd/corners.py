@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ._parallel import scratch
+
 __all__ = ["Corners", "detect_corners"]
 
 _KERNEL3 = np.ones((3, 3), np.uint8)
@@ -40,7 +42,8 @@ class Corners:
 
 
 def _harris(level: np.ndarray) -> np.ndarray:
-    return cv2.cornerHarris(level, blockSize=3, ksize=3, k=0.04)
+    """Harris response of a level, in a reused buffer (a fresh one costs more than the filter)."""
+    return cv2.cornerHarris(level, blockSize=3, ksize=3, k=0.04, dst=scratch("corners.harris", level.shape))
 
 
 def _subpixel(response: np.ndarray, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,7 +106,16 @@ def detect_corners(
         size = (round(w / f), round(h / f))
         if min(size) < 16:
             break
-        level = image_u8 if k == 0 else cv2.resize(image_u8, size, interpolation=cv2.INTER_AREA)
+        level = (
+            image_u8
+            if k == 0
+            else cv2.resize(
+                image_u8,
+                size,
+                dst=scratch("corners.level", (size[1], size[0]), np.uint8),
+                interpolation=cv2.INTER_AREA,
+            )
+        )
         # On 8-bit input OpenCV scales the derivatives by 1/255: the same response as on [0, 1].
         harris = _harris(level)
         if fast is not None:

@@ -160,6 +160,12 @@ _ORI_GRID = np.arange(-7, 8, dtype=np.float32)  # 15 samples: 13 x 13 interior r
 _ORI_R2 = (_ORI_GRID[:, None] ** 2 + _ORI_GRID[None, :] ** 2).ravel()
 _ORI_SEL = np.nonzero(_ORI_R2 < 36)[0]  # inside the disc, so never a patch border
 _ORI_WEIGHT = np.exp(-_ORI_R2[_ORI_SEL] / (2 * 2.5**2)).astype(np.float32)
+# The disc row by row: (row, first column, end column), in the order of _ORI_SEL.
+_ORI_ROWS = tuple(
+    (int(i), int(cols.min()), int(cols.max()) + 1)
+    for i in np.unique(_ORI_SEL // _ORI_GRID.size)
+    for cols in [_ORI_SEL[_ORI_SEL // _ORI_GRID.size == i] % _ORI_GRID.size]
+)
 _ORI_BINS = 36
 _ORI_WINDOW = 6  # pi / 3 of 36 bins
 
@@ -184,34 +190,59 @@ def orientations(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np
     m = _ORI_GRID.size
     patches, order = sample_patches(pyr, xy, scale, np.zeros(n, np.float32), _ORI_GRID)
     dx, dy = _haar(patches)
-    # Disc samples of every keypoint straight from the side-by-side layout: (n, 109).
+    # Disc samples of every keypoint straight from the side-by-side layout: (n, 109),
+    # one slice per disc row (sample (i, j) of keypoint p is [i, p, j] of (m, n, m)).
     k = _ORI_SEL.size
-    flat_pos = scratch("ori.pos", (n, k), np.int64)
-    # Sample (i, j) of keypoint p sits at i * (n m) + p m + j in the flattened layout.
-    offsets = (_ORI_SEL // m) * (n * m) + (_ORI_SEL % m)
-    np.add((np.arange(n, dtype=np.int64) * m)[:, None], offsets, out=flat_pos)
-    gx = np.take(dx.reshape(-1), flat_pos, out=scratch("ori.gx", (n, k)))
-    gy = np.take(dy.reshape(-1), flat_pos, out=scratch("ori.gy", (n, k)))
+    dx3, dy3 = dx.reshape(m, n, m), dy.reshape(m, n, m)
+    gx = np.concatenate([dx3[i, :, a:b] for i, a, b in _ORI_ROWS], 1, out=scratch("ori.gx", (n, k)))
+    gy = np.concatenate([dy3[i, :, a:b] for i, a, b in _ORI_ROWS], 1, out=scratch("ori.gy", (n, k)))
     gx *= _ORI_WEIGHT
     gy *= _ORI_WEIGHT
     phase = cv2.phase(gx, gy, scratch("ori.phase", (n, k)), angleInDegrees=True)  # [0, 360)
     # Nearest bin centre (bin k covers k * 10 deg +- 5 deg); 36 wraps to 0.
     b = cv2.convertScaleAbs(phase, scratch("ori.bin", (n, k), np.uint8), alpha=_ORI_BINS / 360.0)
     b[b == _ORI_BINS] = 0
+    flat_pos = scratch("ori.pos", (n, k), np.int64)
     flat = np.add((np.arange(n, dtype=np.int64) * _ORI_BINS)[:, None], b, out=flat_pos).ravel()
-    sx = np.bincount(flat, gx.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
-    sy = np.bincount(flat, gy.ravel(), n * _ORI_BINS).reshape(n, _ORI_BINS)
-    # Window sums over the circle: cumulative sums of the histogram extended by one window.
-    cx = np.cumsum(np.concatenate([np.zeros((n, 1)), sx, sx[:, :_ORI_WINDOW]], 1), 1)
-    cy = np.cumsum(np.concatenate([np.zeros((n, 1)), sy, sy[:, :_ORI_WINDOW]], 1), 1)
-    wx = cx[:, _ORI_WINDOW : _ORI_WINDOW + _ORI_BINS] - cx[:, :_ORI_BINS]
-    wy = cy[:, _ORI_WINDOW : _ORI_WINDOW + _ORI_BINS] - cy[:, :_ORI_BINS]
-    best = np.argmax(wx * wx + wy * wy, axis=1)
+    wx, wy = (_window_sums(flat, g, n, name) for g, name in ((gx, "ori.x"), (gy, "ori.y")))
+    strength = np.multiply(wx, wx, out=scratch("ori.strength", wx.shape, np.float64))
+    strength += np.multiply(wy, wy, out=scratch("ori.strength.y", wy.shape, np.float64))
+    best = np.argmax(strength, axis=1)
     rows = np.arange(n)
     angle = np.empty(n, np.float32)
     angle[order] = np.mod(np.degrees(np.arctan2(wy[rows, best], wx[rows, best])), 360.0)
     angle[angle >= 360.0] = 0.0  # float32 rounding of 359.99999...
     return angle
+
+
+def _window_sums(flat: np.ndarray, weights: np.ndarray, n: int, name: str) -> np.ndarray:
+    """Sums of ``weights`` in every pi/3 window of each keypoint's 36-bin histogram.
+
+    Parameters
+    ----------
+    flat : (n * k,) int64
+        Histogram bin of each weight, offset by 36 per keypoint.
+    weights : (n, k) float32
+    n : int
+    name : str
+        Prefix of the scratch buffers.
+
+    Returns
+    -------
+    (n, 36) float64
+        Window w covers bins w .. w + 5 (cyclically): differences of the
+        cumulative histogram extended by one window. Reused buffer.
+    """
+    wide = scratch(f"{name}.weights", weights.shape, np.float64)
+    np.copyto(wide, weights)  # bincount sums in float64: hand it float64 (no hidden copy)
+    hist = np.bincount(flat, wide.reshape(-1), n * _ORI_BINS).reshape(n, _ORI_BINS)
+    extended = scratch(f"{name}.extended", (n, 1 + _ORI_BINS + _ORI_WINDOW), np.float64)
+    extended[:, 0] = 0.0
+    extended[:, 1 : 1 + _ORI_BINS] = hist
+    extended[:, 1 + _ORI_BINS :] = hist[:, :_ORI_WINDOW]
+    cum = np.cumsum(extended, 1, out=scratch(f"{name}.cum", extended.shape, np.float64))
+    out = scratch(f"{name}.window", (n, _ORI_BINS), np.float64)
+    return np.subtract(cum[:, _ORI_WINDOW : _ORI_WINDOW + _ORI_BINS], cum[:, :_ORI_BINS], out=out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -301,16 +332,18 @@ def surf_descriptors(
     wt[:, 1:-1] = layout.weights  # border samples get no weight
     # desc[n, a, b] = sum_ij W[a, i] W[b, j] f[i, n, j] for f in dx, dy, |dx|, |dy|:
     # two plain matrix products on the side-by-side layout.
-    parts = []
+    # desc[n, a, b, f] of the four sums, in keypoint order of the patches.
+    sums = scratch("desc.sums", (n, 4, 4, 4))
+    cols = scratch("desc.cols", (m * n, 4))
     # |dx| goes into the patch buffer (no longer needed) and |dy| over dy, after dy was used.
-    for f in (dx, dy, lambda: np.abs(dx, out=patches), lambda: np.abs(dy, out=dy)):
+    for c, f in enumerate((dx, dy, lambda: np.abs(dx, out=patches), lambda: np.abs(dy, out=dy))):
         f = f() if callable(f) else f
-        cols = f.reshape(m * n, m) @ wt.T  # (m n, 4) = [i, n, b]: sum over j
-        parts.append((wt @ cols.reshape(m, n * 4)).reshape(4, n, 4))  # [a, n, b]: sum over i
-    desc = np.stack(parts, -1).transpose(1, 0, 2, 3) * layout.region_weight[None, :, :, None]
-    desc = np.ascontiguousarray(desc).reshape(n, 64)[np.argsort(order)]
+        np.matmul(f.reshape(m * n, m), wt.T, out=cols)  # (m n, 4) = [i, n, b]: sum over j
+        part = (wt @ cols.reshape(m, n * 4)).reshape(4, n, 4)  # [a, n, b]: sum over i
+        np.multiply(part.transpose(1, 0, 2), layout.region_weight, out=sums[..., c])
+    desc = np.take(sums.reshape(n, 64), np.argsort(order), axis=0)
     norm = np.linalg.norm(desc, axis=1, keepdims=True)
-    return np.divide(desc, norm, out=np.zeros_like(desc), where=norm > 0).astype(np.float32)
+    return np.divide(desc, norm, out=np.zeros_like(desc), where=norm > 0)
 
 
 def binary_descriptors(

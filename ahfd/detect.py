@@ -127,8 +127,9 @@ def detect(
 
     Parameters
     ----------
-    image : (H, W) float32
-        Preprocessed image in [0, 1] (blob branch).
+    image : (H, W) float32 or uint8
+        Preprocessed image in [0, 1] (blob branch), or ``image_u8`` itself when
+        the image is exactly ``image_u8 / 255`` (the blob branch then sums in integers).
     image_u8 : (H, W) uint8
         The same image quantised (corner branch, entropy histogram).
     detect_config, entropy_config : optional

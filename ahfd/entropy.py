@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ._parallel import scratch
 from .config import EntropyConfig
 
 __all__ = [
@@ -73,8 +74,13 @@ def block_entropy(image_u8: np.ndarray, block_size: int, bins: int = 32) -> Bloc
     h, w = image_u8.shape
     by, bx = -(-h // block_size), -(-w // block_size)
     # Levels as integers 0..bins-1 (256 / bins grey levels each), offset by the block's first bin.
-    level = cv2.LUT(image_u8, _LEVELS[bins]) if bins in _LEVELS else (image_u8.astype(np.int64) * bins) >> 8
-    index = _bin_offsets(h, w, block_size, bins) + level.ravel()
+    if bins in _LEVELS:
+        level = cv2.LUT(image_u8, _LEVELS[bins], dst=scratch("entropy.level", (h, w), np.uint8))
+    else:
+        level = (image_u8.astype(np.int64) * bins) >> 8
+    index = np.add(
+        _bin_offsets(h, w, block_size, bins), level.ravel(), out=scratch("entropy.index", (h * w,), np.int64)
+    )
     counts = np.bincount(index, minlength=by * bx * bins).reshape(by * bx, bins)
     p = counts / counts.sum(axis=1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -3,8 +3,9 @@
 The box-filter approximations of the second derivatives are built from one
 ``cv2.boxFilter`` per derivative and shifted views of it: a lobe of Dxx is the
 same box moved by one lobe width, so Dxx = B(x - l) + B(x + l) - 2 B(x).
-Extrema are found by 3x3x3 non-maximum suppression with ``cv2.dilate`` and
-refined to sub-pixel and sub-scale accuracy by a batched quadratic fit.
+Extrema are found by 3x3x3 non-maximum suppression (``cv2.dilate`` on the
+layer, gathers from its neighbours) and refined to sub-pixel and sub-scale
+accuracy by a batched quadratic fit.
 """
 
 from __future__ import annotations
@@ -73,27 +74,35 @@ def surf_layer_sizes(octave: int, layers: int = 4) -> list[int]:
     return [3 * ((2 ** (octave + 1)) * (i + 1) + 1) for i in range(layers)]
 
 
-def hessian_response(image: np.ndarray, size: int, out: np.ndarray | None = None) -> np.ndarray:
+def hessian_response(
+    image: np.ndarray, size: int, out: np.ndarray | None = None, unit: float = 1.0
+) -> np.ndarray:
     """Determinant of the box-filter Hessian at every pixel.
 
     Parameters
     ----------
-    image : (H, W) float32
+    image : (H, W) float32, uint8 or uint16
+        Intensities times ``unit``.
     size : int
         Filter side L (a multiple of 3 whose third is odd: 9, 15, 21, ...).
     out : (H, W) float32, optional
         Where to write the result.
+    unit : float
+        Image value of intensity 1 (255 for an 8-bit image of [0, 1]).
 
     Returns
     -------
     (H, W) float32
-        ``(Dxx Dyy - (0.9 Dxy)^2) / L^4``; zero where the filter leaves the image.
+        ``(Dxx Dyy - (0.9 Dxy)^2) / (L^4 unit^2)``; zero where the filter leaves the image.
 
     Notes
     -----
     ``cv2.boxFilter`` (running sums, O(1) per pixel) gives the same box sums
     as lookups in an integral image, and measured faster here than four
-    float64 lookups per box. Temporaries live in per-thread scratch buffers.
+    float64 lookups per box. On integer images the sums run in int32, exact
+    and about twice as fast as float32 input (which OpenCV sums in float64);
+    up to 2**24 they stay exact as float32, so Dxx, Dyy and Dxy are exact.
+    Temporaries live in per-thread scratch buffers.
     """
     lobe = size // 3
     half = (lobe + 1) // 2
@@ -101,7 +110,13 @@ def hessian_response(image: np.ndarray, size: int, out: np.ndarray | None = None
     h, w = image.shape
     hp, wp = h + 2 * pad, w + 2 * pad
     padded = cv2.copyMakeBorder(
-        image, pad, pad, pad, pad, cv2.BORDER_REPLICATE, dst=scratch("hessian.padded", (hp, wp))
+        image,
+        pad,
+        pad,
+        pad,
+        pad,
+        cv2.BORDER_REPLICATE,
+        dst=scratch(f"hessian.padded.{image.dtype}", (hp, wp), image.dtype),
     )
     box = scratch("hessian.box", (hp, wp))
     dxx, dyy, dxy, tmp = (scratch(f"hessian.{k}", (h, w)) for k in ("dxx", "dyy", "dxy", "tmp"))
@@ -111,21 +126,25 @@ def hessian_response(image: np.ndarray, size: int, out: np.ndarray | None = None
     def view(b: np.ndarray, dy: int, dx: int) -> np.ndarray:
         return b[pad + dy : pad + dy + h, pad + dx : pad + dx + w]
 
+    # Dxx and Dyy come out scaled by 1 / (L^2 unit), so that their product is normalised.
+    s = 1.0 / (float(size) ** 2 * unit)
     # A lobe is the same box moved by one lobe width: Dxx = B(x - l) + B(x + l) - 2 B(x).
-    cv2.boxFilter(padded, -1, (lobe, 2 * lobe - 1), dst=box, normalize=False)
-    cv2.add(view(box, 0, -lobe), view(box, 0, lobe), dst=dxx)
-    cv2.scaleAdd(view(box, 0, 0), -2.0, dxx, dst=dxx)
-    cv2.boxFilter(padded, -1, (2 * lobe - 1, lobe), dst=box, normalize=False)
-    cv2.add(view(box, -lobe, 0), view(box, lobe, 0), dst=dyy)
-    cv2.scaleAdd(view(box, 0, 0), -2.0, dyy, dst=dyy)
-    cv2.boxFilter(padded, -1, (lobe, lobe), dst=box, normalize=False)
-    cv2.add(view(box, -half, -half), view(box, half, half), dst=dxy)
-    cv2.add(view(box, -half, half), view(box, half, -half), dst=tmp)
-    cv2.subtract(dxy, tmp, dst=dxy)
-    inv_area2 = 1.0 / float(size) ** 4
-    cv2.multiply(dxx, dyy, dst=out, scale=inv_area2)
-    cv2.multiply(dxy, dxy, dst=tmp, scale=0.81 * inv_area2)
-    cv2.subtract(out, tmp, dst=out)
+    cv2.boxFilter(padded, cv2.CV_32F, (lobe, 2 * lobe - 1), dst=box, normalize=False)
+    cv2.add(view(box, 0, -lobe), view(box, 0, lobe), dst=tmp)
+    cv2.addWeighted(tmp, s, view(box, 0, 0), -2.0 * s, 0.0, dst=dxx)
+    cv2.boxFilter(padded, cv2.CV_32F, (2 * lobe - 1, lobe), dst=box, normalize=False)
+    cv2.add(view(box, -lobe, 0), view(box, lobe, 0), dst=tmp)
+    cv2.addWeighted(tmp, s, view(box, 0, 0), -2.0 * s, 0.0, dst=dyy)
+    cv2.boxFilter(padded, cv2.CV_32F, (lobe, lobe), dst=box, normalize=False)
+    # Dxy = B(-h, -h) + B(h, h) - B(-h, h) - B(h, -h) is separable: a difference
+    # along x (on the rows the y difference needs), then one along y.
+    rows = box[pad - half : pad + half + h]
+    across = scratch("hessian.across", (h + 2 * half, w))
+    cv2.subtract(rows[:, pad - half : pad - half + w], rows[:, pad + half : pad + half + w], dst=across)
+    cv2.subtract(across[:h], across[2 * half :], dst=dxy)
+    # det = Dxx Dyy - 0.81 Dxy^2: the second term first, then the product accumulated onto it.
+    cv2.multiply(dxy, dxy, dst=out, scale=-0.81 * s * s)
+    cv2.accumulateProduct(dxx, dyy, out)
     det = out
     border = min((size - 1) // 2 + 1, h, w)
     det[:border] = 0
@@ -164,34 +183,41 @@ def find_extrema(
     n, h, w = stack.shape
     if n < 3 or h < 3 or w < 3:
         return Blobs.empty()
-    dilated = scratch("extrema.dilated", stack.shape)
-    for i, layer in enumerate(stack):
-        cv2.dilate(layer, _KERNEL3, dst=dilated[i])
-    return Blobs.concat(
-        [_layer_extrema(stack, dilated, m, sizes, threshold, step, factor) for m in range(1, n - 1)]
-    )
+    return Blobs.concat([_layer_extrema(stack, m, sizes, threshold, step, factor) for m in range(1, n - 1)])
+
+
+# (dy, dx) of a 3x3 neighbourhood.
+_NEIGHBOURS = np.array([(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], np.int64)
+
+
+def _float32_above(threshold: float) -> float:
+    """The smallest float32 t with ``x >= t`` exactly when ``x > threshold`` (x float32)."""
+    t = np.float32(threshold)
+    return float(np.nextafter(t, np.float32(np.inf)) if float(t) <= threshold else t)
 
 
 def _layer_extrema(
     stack: np.ndarray,
-    dilated: np.ndarray,
     m: int,
     sizes: Sequence[int],
     threshold: float,
     step: int,
     factor: float,
 ) -> Blobs:
-    """Extrema of layer ``m`` against its 3x3x3 neighbourhood (``dilated``: 3x3 maxima per layer)."""
+    """Extrema of layer ``m`` against its 3x3x3 neighbourhood.
+
+    Maxima of the layer's own 3x3 neighbourhood above the threshold are found
+    densely; the few thousand of them are then checked against the 3x3
+    neighbourhoods of the layers below and above by gathers (the same test as
+    dilating those layers, without two full-size passes each).
+    """
     h, w = stack.shape[1:]
-    neighbourhood = scratch("extrema.neighbourhood", (h, w))
-    candidate = scratch("extrema.candidate", (h, w), np.uint8)
-    above = scratch("extrema.above", (h, w), np.uint8)
-    cv2.max(dilated[m - 1], dilated[m], dst=neighbourhood)
-    cv2.max(neighbourhood, dilated[m + 1], dst=neighbourhood)
-    cv2.compare(stack[m], neighbourhood, cv2.CMP_GE, dst=candidate)
-    cv2.compare(stack[m], threshold, cv2.CMP_GT, dst=above)
-    cv2.bitwise_and(candidate, above, dst=candidate)
-    # The layer above has the widest filter: stay where it is valid.
+    layer = stack[m]
+    dilated = cv2.dilate(layer, _KERNEL3, dst=scratch("extrema.dilated", (h, w)))
+    # value >= its 3x3 maximum and > threshold: value >= max(3x3 maximum, next float32 above threshold).
+    cv2.max(dilated, _float32_above(threshold), dst=dilated)
+    candidate = cv2.compare(layer, dilated, cv2.CMP_GE, dst=scratch("extrema.candidate", (h, w), np.uint8))
+    # The layer above has the widest filter: stay where it is valid (and >= 1 px from the edge).
     border = max(1, -(-((sizes[m + 1] - 1) // 2 + 1) // step))
     candidate[:border] = 0
     candidate[-border:] = 0
@@ -200,7 +226,15 @@ def _layer_extrema(
     points = cv2.findNonZero(candidate)
     if points is None:
         return Blobs.empty()
-    points = points.reshape(-1, 2)
+    points = points.reshape(-1, 2).astype(np.int64)
+    flat = points[:, 1] * w + points[:, 0]
+    around = flat[:, None] + (_NEIGHBOURS[:, 0] * w + _NEIGHBOURS[:, 1])  # (K, 9), inside the layer
+    value = layer.reshape(-1)[flat]
+    lower = np.take(stack[m - 1].reshape(-1), around).max(axis=1)
+    upper = np.take(stack[m + 1].reshape(-1), around).max(axis=1)
+    points = points[(value >= lower) & (value >= upper)]
+    if points.shape[0] == 0:
+        return Blobs.empty()
     return _interpolate(stack, m, points[:, 1], points[:, 0], sizes, step, factor)
 
 
@@ -208,17 +242,25 @@ def _interpolate(
     stack: np.ndarray, m: int, ys: np.ndarray, xs: np.ndarray, sizes: Sequence[int], step: int, factor: float
 ) -> Blobs:
     """Fit a 3-D quadratic around each candidate and move to its vertex."""
+    w = stack.shape[2]
+    idx = ys * w + xs
+
+    def at(layer: np.ndarray, dy: int, dx: int) -> np.ndarray:
+        return np.take(layer.reshape(-1), idx + (dy * w + dx))
+
     c, lo, hi = stack[m], stack[m - 1], stack[m + 1]
-    v = c[ys, xs]
-    gx = (c[ys, xs + 1] - c[ys, xs - 1]) * 0.5
-    gy = (c[ys + 1, xs] - c[ys - 1, xs]) * 0.5
-    gs = (hi[ys, xs] - lo[ys, xs]) * 0.5
-    hxx = c[ys, xs + 1] + c[ys, xs - 1] - 2 * v
-    hyy = c[ys + 1, xs] + c[ys - 1, xs] - 2 * v
-    hss = hi[ys, xs] + lo[ys, xs] - 2 * v
-    hxy = (c[ys + 1, xs + 1] - c[ys + 1, xs - 1] - c[ys - 1, xs + 1] + c[ys - 1, xs - 1]) * 0.25
-    hxs = (hi[ys, xs + 1] - hi[ys, xs - 1] - lo[ys, xs + 1] + lo[ys, xs - 1]) * 0.25
-    hys = (hi[ys + 1, xs] - hi[ys - 1, xs] - lo[ys + 1, xs] + lo[ys - 1, xs]) * 0.25
+    v = at(c, 0, 0)
+    c_r, c_l, c_d, c_u = at(c, 0, 1), at(c, 0, -1), at(c, 1, 0), at(c, -1, 0)
+    hi_c, lo_c = at(hi, 0, 0), at(lo, 0, 0)
+    gx = (c_r - c_l) * 0.5
+    gy = (c_d - c_u) * 0.5
+    gs = (hi_c - lo_c) * 0.5
+    hxx = c_r + c_l - 2 * v
+    hyy = c_d + c_u - 2 * v
+    hss = hi_c + lo_c - 2 * v
+    hxy = (at(c, 1, 1) - at(c, 1, -1) - at(c, -1, 1) + at(c, -1, -1)) * 0.25
+    hxs = (at(hi, 0, 1) - at(hi, 0, -1) - at(lo, 0, 1) + at(lo, 0, -1)) * 0.25
+    hys = (at(hi, 1, 0) - at(hi, -1, 0) - at(lo, 1, 0) + at(lo, -1, 0)) * 0.25
     # Solve hess @ offset = -grad for every candidate at once (Cramer's rule on
     # the symmetric 3x3 system; np.linalg.solve on stacks is several times slower).
     hxx, hyy, hss, hxy, hxs, hys = (a.astype(np.float64) for a in (hxx, hyy, hss, hxy, hxs, hys))
@@ -264,43 +306,84 @@ def pyramid_hessian(image: np.ndarray, octaves: int, threshold: float) -> Blobs:
 
     Parameters
     ----------
-    image : (H, W) float32
+    image : (H, W) float32 or uint8
+        Intensities in [0, 1], or 8-bit ones (intensity ``value / 255``), on
+        which the box sums run exactly in integers (faster, same responses up
+        to float rounding).
     octaves : int
     threshold : float
-        Minimum determinant (image in [0, 1]).
+        Minimum determinant (intensities in [0, 1]).
 
     Returns
     -------
     Blobs
     """
     sizes = AHFD_LAYER_SIZES
-    levels = [image]
-    while len(levels) < octaves:
-        h, w = levels[-1].shape
-        if min(h, w) < 2 * (sizes[-1] + 2):
-            break
-        # Crop to even sides so that pixel j covers full-resolution 2j, 2j + 1 exactly.
-        levels.append(
-            cv2.resize(levels[-1][: h // 2 * 2, : w // 2 * 2], (w // 2, h // 2), interpolation=cv2.INTER_AREA)
-        )
-    levels = [lv for lv in levels if min(lv.shape) >= sizes[-1] + 2]
+    levels = _octave_images(image, octaves, sizes[-1] + 2)
     # Buffers shared by the tasks, owned by this thread.
-    stacks = [scratch(f"hessian.stack{o}", (len(sizes), *lv.shape)) for o, lv in enumerate(levels)]
-    dilated = [scratch(f"hessian.dilated{o}", (len(sizes), *lv.shape)) for o, lv in enumerate(levels)]
+    stacks = [scratch(f"hessian.stack{o}", (len(sizes), *lv.shape)) for o, (lv, _) in enumerate(levels)]
 
     def respond(task: tuple[int, int]) -> None:
         o, i = task
-        hessian_response(levels[o], sizes[i], stacks[o][i])
-        cv2.dilate(stacks[o][i], _KERNEL3, dst=dilated[o][i])
+        hessian_response(levels[o][0], sizes[i], stacks[o][i], levels[o][1])
 
     def extrema(task: tuple[int, int]) -> Blobs:
         o, m = task
-        return _layer_extrema(stacks[o], dilated[o], m, sizes, threshold, 1, 2.0**o)
+        return _layer_extrema(stacks[o], m, sizes, threshold, 1, 2.0**o)
 
     # Every layer of every octave, then every detection layer, as one flat list of tasks
     # each: the threads stay busy to the end (octave by octave they would wait on each other).
     pmap(respond, [(o, i) for o in range(len(levels)) for i in range(len(sizes))])
     return Blobs.concat(pmap(extrema, [(o, m) for o in range(len(levels)) for m in range(1, len(sizes) - 1)]))
+
+
+# Largest box sum of an integer octave image that float32 still holds exactly (Dxx adds two):
+# 2**23 / 153 (the largest lobe, 9 x 17) / 2, so units up to 255 * 4**3 stay exact.
+_MAX_EXACT_UNIT = 2**23 // (9 * 17 * 2)
+
+
+def _octave_images(image: np.ndarray, octaves: int, min_side: int) -> list[tuple[np.ndarray, float]]:
+    """The octave images of :func:`pyramid_hessian` and their units (value of intensity 1).
+
+    Octave o + 1 is octave o box-downsampled by 2 after cropping to even sides.
+    A uint8 image (intensity ``value / 255``) gives integer octave images: octave o
+    holds the sums of its 4**o full-resolution pixels (uint16, unit ``255 * 4**o``),
+    the same image as the float pyramid without its rounding, whose box sums
+    ``cv2.boxFilter`` takes in int32 instead of float64.
+    """
+    if image.dtype == np.uint8:
+        base, unit = scratch("octave.base", image.shape), 255.0
+        base[...] = image  # 2x2 means of integers stay exact in float32
+    else:
+        base, unit = image, 1.0
+    means = [base]
+    while len(means) < octaves:
+        h, w = means[-1].shape
+        if min(h, w) < 2 * min_side:
+            break
+        # Crop to even sides so that pixel j covers full-resolution 2j, 2j + 1 exactly.
+        half = scratch(f"octave.mean{len(means)}", (h // 2, w // 2))
+        means.append(
+            cv2.resize(
+                means[-1][: h // 2 * 2, : w // 2 * 2],
+                (w // 2, h // 2),
+                dst=half,
+                interpolation=cv2.INTER_AREA,
+            )
+        )
+    levels: list[tuple[np.ndarray, float]] = []
+    for o, mean in enumerate(means):
+        if min(mean.shape) < min_side:
+            continue
+        if o == 0 or unit == 1.0:
+            levels.append((image if o == 0 else mean, unit))
+        elif unit * 4**o <= _MAX_EXACT_UNIT:
+            sums = scratch(f"octave.sums{o}", mean.shape, np.uint16)
+            np.multiply(mean, np.float32(4**o), out=sums, casting="unsafe")  # exact integers
+            levels.append((sums, unit * 4**o))
+        else:
+            levels.append((mean, unit))
+    return levels
 
 
 def fast_hessian(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ._parallel import scratch
 from .errors import InvalidImageError, InvalidMaskError
 
 __all__ = ["MIN_IMAGE_SIDE", "to_gray_float", "validate_mask"]
@@ -66,7 +67,9 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
         )
     dtype = image.dtype
     if dtype in _SCALES:
-        gray = image.astype(np.float32) * np.float32(1.0 / _SCALES[dtype])
+        # One pass (cast and scale) into a reused buffer when a colour conversion follows.
+        out = scratch("image.float", image.shape) if image.ndim == 3 else None
+        gray = np.multiply(image, np.float32(1.0 / _SCALES[dtype]), out=out, dtype=np.float32)
     elif dtype in (np.float32, np.float64):
         finite = np.isfinite(image)
         if not finite.all():

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ._parallel import scratch
 from .config import PreprocessConfig
 
 __all__ = ["Preprocessed", "enhance_contrast", "estimate_noise", "preprocess", "smoothing_sigma"]
@@ -41,6 +42,11 @@ class Preprocessed:
     smoothing_sigma: float
     contrast: str
 
+    @property
+    def exact_u8(self) -> bool:
+        """Whether ``image`` is ``image_u8 / 255`` (so integer kernels may run on ``image_u8``)."""
+        return self.contrast != "none"
+
 
 def estimate_noise(gray: np.ndarray) -> float:
     """Standard deviation of additive Gaussian noise (Immerkaer 1996).
@@ -59,8 +65,12 @@ def estimate_noise(gray: np.ndarray) -> float:
     h, w = gray.shape
     if h < 3 or w < 3:
         return 0.0
-    response = cv2.filter2D(gray, cv2.CV_32F, _IMMERKAER, borderType=cv2.BORDER_REFLECT)
-    total = float(np.abs(response[1:-1, 1:-1], dtype=np.float32).sum(dtype=np.float64))
+    response = cv2.filter2D(
+        gray, cv2.CV_32F, _IMMERKAER, dst=scratch("noise.response", (h, w)), borderType=cv2.BORDER_REFLECT
+    )
+    inner = response[1:-1, 1:-1]
+    magnitude = np.abs(inner, out=scratch("noise.abs", inner.shape), dtype=np.float32)
+    total = float(magnitude.sum(dtype=np.float64))
     return float(np.sqrt(np.pi / 2.0) * total / (6.0 * (w - 2) * (h - 2)))
 
 
@@ -100,8 +110,16 @@ def preprocess(gray: np.ndarray, config: PreprocessConfig | None = None) -> Prep
     sigma = smoothing_sigma(noise, config)
     if sigma < _MIN_SIGMA:  # a kernel this narrow would not change the image
         sigma = 0.0
-    smoothed = cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT) if sigma else gray
-    image_u8 = enhance_contrast(cv2.convertScaleAbs(smoothed, alpha=255.0), config)
+    enhanced = config.contrast != "none"
+    # With contrast enhancement the smoothed and quantised images are temporaries: reused buffers.
+    smoothed_buf = scratch("preprocess.smoothed", gray.shape) if enhanced else None
+    quantised_buf = scratch("preprocess.u8", gray.shape, np.uint8) if enhanced else None
+    smoothed = (
+        cv2.GaussianBlur(gray, (0, 0), sigma, dst=smoothed_buf, borderType=cv2.BORDER_REFLECT)
+        if sigma
+        else gray
+    )
+    image_u8 = enhance_contrast(cv2.convertScaleAbs(smoothed, quantised_buf, alpha=255.0), config)
     # Downstream stages see the enhanced image (or the smoothed one when contrast is off).
-    image = smoothed if config.contrast == "none" else image_u8.astype(np.float32) * np.float32(1.0 / 255.0)
+    image = np.multiply(image_u8, np.float32(1.0 / 255.0), dtype=np.float32) if enhanced else smoothed
     return Preprocessed(image, image_u8, noise, sigma, config.contrast)

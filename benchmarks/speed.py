@@ -5,6 +5,10 @@ machine's noise hits all methods alike; the report gives the median time per
 image for each method and its ratio to SIFT (and the minimum, less noisy).
 
     python benchmarks/speed.py [IMAGE_OR_FOLDER ...] [--repeat 3] [--methods ahfd,ahfd-binary,sift,orb]
+                               [--threads N]
+
+``--threads N`` sets ``cv2.setNumThreads(N)`` for every method (AHFD's pool follows it);
+``--threads 1`` compares the work each method does, without its parallel scaling.
 
 Without arguments it uses the images of ../shared/data/homography/pairs.json
 when present, else a few skimage.data photographs.
@@ -59,7 +63,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("images", nargs="*")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--methods", default="ahfd,ahfd-binary,sift,orb")
+    ap.add_argument("--threads", type=int, help="cv2.setNumThreads for all methods (default: OpenCV's)")
     args = ap.parse_args(argv)
+    if args.threads is not None:
+        cv2.setNumThreads(args.threads)
     names = args.methods.split(",")
     unknown = [n for n in names if n not in METHODS]
     if unknown:
@@ -72,8 +79,9 @@ def main(argv: list[str] | None = None) -> None:
     counts = {n: [] for n in names}
     for _, img in images:
         runs = {n: [] for n in names}
-        for _ in range(args.repeat):
-            for n in names:
+        for r in range(args.repeat):
+            # Alternate the order so that no method always runs right after another one.
+            for n in names if r % 2 == 0 else names[::-1]:
                 t = time.perf_counter()
                 kps, _ = dets[n].detectAndCompute(img, None)
                 runs[n].append(time.perf_counter() - t)

@@ -156,3 +156,41 @@ def test_threshold_drops_weak_blobs(gaussian_blob):
     image = gaussian_blob(128, 64.0, 64.0, 4.0, amplitude=0.5)
     strong = pyramid_hessian(image, 3, 1e-4).response.max()
     assert len(pyramid_hessian(image, 3, float(strong) * 1.01).xy) == 0
+
+
+@pytest.mark.parametrize("size", [9, 27])
+@pytest.mark.parametrize("dtype, unit", [(np.uint8, 255.0), (np.uint16, 255.0 * 16)])
+def test_integer_response_equals_the_float_response(rng, size, dtype, unit):
+    levels = rng.integers(0, int(unit) + 1, (70, 90)).astype(dtype)
+    intensity = levels.astype(np.float64) / unit
+    integer = hessian_response(levels, size, unit=unit)
+    half = size // 2
+    for y in range(half + 1, 70 - half - 1, 5):
+        for x in range(half + 1, 90 - half - 1, 7):
+            assert integer[y, x] == pytest.approx(_brute_force_det(intensity, y, x, size), rel=1e-5, abs=1e-9)
+    as_float = hessian_response(intensity.astype(np.float32), size)
+    np.testing.assert_allclose(integer, as_float, rtol=0, atol=1e-5 * np.abs(as_float).max())
+
+
+def test_pyramid_on_8_bit_input_finds_the_blobs_of_its_float_image(rng):
+    import cv2
+
+    u8 = cv2.GaussianBlur(rng.integers(0, 256, (160, 200)).astype(np.uint8), (0, 0), 2.0)
+    a = pyramid_hessian(u8.astype(np.float32) / np.float32(255), 3, 1e-5)
+    b = pyramid_hessian(u8, 3, 1e-5)
+    assert abs(len(a.xy) - len(b.xy)) <= max(2, len(a.xy) // 100)
+    from scipy.spatial import cKDTree
+
+    d, j = cKDTree(b.xy).query(a.xy)
+    close = d < 1e-2
+    assert close.mean() > 0.98
+    np.testing.assert_allclose(b.response[j[close]], a.response[close], rtol=1e-4)
+
+
+def test_float32_above_is_the_strict_threshold():
+    from ahfd.hessian import _float32_above
+
+    for t in (2e-5, 0.0, 1.0, 0.1, 1e-30):
+        above = np.float32(_float32_above(t))
+        below = np.nextafter(above, np.float32(-np.inf))
+        assert float(above) > t and float(below) <= t

@@ -266,3 +266,34 @@ def test_the_smallest_images_are_processed(rng, shape):
     f = ahfd.extract(image)
     assert len(f) > 0 and f.descriptors.shape == (len(f), 64)
     assert np.all((f.xy >= 0) & (f.xy <= np.array(shape[1::-1]) - 1))
+
+
+def test_fused_orientation_and_descriptor_tasks_equal_the_separate_stages(camera):
+    from ahfd.describe import IntensityPyramid, orientations, surf_descriptors
+    from ahfd.pipeline import describe
+    from ahfd.preprocess import preprocess
+
+    pre = preprocess(ahfd.image.to_gray_float(camera))
+    det = ahfd.detect.detect(pre.image_u8, pre.image_u8)
+    f = describe(pre, det.xy, det.scale, det.response, det.branch)
+    pyr = IntensityPyramid(pre.image)
+    angle = orientations(pyr, det.xy, det.scale)
+    np.testing.assert_array_equal(f.angle, angle)
+    np.testing.assert_array_equal(f.descriptors, surf_descriptors(pyr, det.xy, det.scale, angle))
+
+
+def test_serial_describe_in_small_chunks_equals_one_chunk(camera, features, restore_threads, monkeypatch):
+    from ahfd import pipeline
+
+    cv2.setNumThreads(1)
+    monkeypatch.setattr(pipeline, "_CHUNK_KEYPOINTS", 300)
+    chunked = ahfd.extract(camera)
+    monkeypatch.setattr(pipeline, "_CHUNK_KEYPOINTS", 10**9)
+    whole = ahfd.extract(camera)
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+
+
+def test_contrast_none_runs_the_blob_branch_on_the_float_image(camera):
+    f = ahfd.extract(camera, ahfd.AHFDConfig.from_options(contrast="none"))
+    assert len(f) > 100

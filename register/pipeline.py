@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import functools
 import math
-import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -26,6 +24,7 @@ import ahfd
 from ahfd._parallel import pmap
 from ahfd.image import validate_mask
 from ahfd.observe import NULL_OBSERVER, Observer
+from ahfd.timing import Timer
 from ahfd.types import Features, Matches
 
 from .config import RegisterConfig
@@ -104,26 +103,6 @@ class Candidate:
     @property
     def score(self) -> tuple[int, int]:
         return self.agreeing, int(np.count_nonzero(self.inliers))
-
-
-class _Timer:
-    def __init__(self) -> None:
-        self.times: dict[str, float] = {}
-        self.start = time.perf_counter()
-
-    @contextmanager
-    def __call__(self, stage: str) -> Iterator[None]:
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.times[stage] = self.times.get(stage, 0.0) + time.perf_counter() - t
-
-    def total(self) -> dict[str, float]:
-        return {
-            **{k: round(v, 4) for k, v in self.times.items()},
-            "total": round(time.perf_counter() - self.start, 4),
-        }
 
 
 def prepare(image: np.ndarray, mask: np.ndarray | None, config: RegisterConfig, name: str) -> Prepared:
@@ -556,7 +535,7 @@ def register(
     _check_pair(fixed, moving)
     if points is not None:
         points = _check_points(points)
-    timer = _Timer()
+    timer = Timer()
     cv2.setRNGSeed(config.seed)
     with timer("prepare"):
         pf = prepare(fixed, fixed_mask, config, "fixed")
@@ -649,7 +628,7 @@ def register(
 
 
 def search(
-    views: Sequence[View], pf: Prepared, pm: Prepared, working: str, config: RegisterConfig, timer: _Timer
+    views: Sequence[View], pf: Prepared, pm: Prepared, working: str, config: RegisterConfig, timer: Timer
 ) -> tuple[Candidate | None, Candidate | None, list[tuple[str, np.ndarray]]]:
     """Hypotheses from ``views``, each refined by guided matching; the best two and the hypotheses."""
     with timer("hypotheses"):

@@ -20,10 +20,8 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,6 +32,7 @@ import numpy as np
 import ahfd
 from ahfd.errors import InvalidImageError
 from ahfd.observe import NULL_OBSERVER, Observer
+from ahfd.timing import Timer
 from ahfd.types import Features
 from bench.metrics import entropy_coverage
 
@@ -156,31 +155,6 @@ class Warped:
     corners: list[tuple[int, int]]
     images: list[np.ndarray]
     masks: list[np.ndarray]
-
-
-class Timer:
-    """Seconds spent per stage."""
-
-    def __init__(self, progress: Callable[[str], None] | None = None) -> None:
-        self.seconds: dict[str, float] = {}
-        self._progress = progress
-        self._start = time.perf_counter()
-
-    @contextmanager
-    def __call__(self, stage: str) -> Iterator[None]:
-        if self._progress is not None:
-            self._progress(stage)
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - t0
-
-    def total(self) -> dict[str, float]:
-        return {
-            **{k: round(v, 4) for k, v in self.seconds.items()},
-            "total": round(time.perf_counter() - self._start, 4),
-        }
 
 
 # --------------------------------------------------------------------------------------

@@ -17,7 +17,6 @@ method's own norm, ratio 0.8) and the same RANSAC (``cv2.findHomography``,
 from __future__ import annotations
 
 import json
-import logging
 import os
 import platform
 import time
@@ -30,6 +29,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ahfd.cluster import close_client, map_completed, open_client
 from ahfd.observe import NULL_OBSERVER, Observer
 
 from . import metrics
@@ -748,15 +748,7 @@ def _in_process(
 def _on_dask(
     tasks: tuple[PairTask, ...], methods: tuple[str, ...], config: BenchConfig, client: Any
 ) -> Iterator[tuple[PairTask, PairOutcome | BaseException]]:
-    from distributed import as_completed
-
-    futures = client.map(evaluate_pair, tasks, methods=methods, config=config, pure=False)
-    task_of = {f.key: t for f, t in zip(futures, tasks, strict=True)}
-    for future in as_completed(futures):
-        try:
-            yield task_of[future.key], future.result()
-        except Exception as exc:  # e.g. a worker process died
-            yield task_of[future.key], exc
+    return map_completed(client, evaluate_pair, tasks, methods=methods, config=config)
 
 
 def _environment() -> Environment:
@@ -828,29 +820,17 @@ def run_bench(
         tasks = ()
     rows: list[PairResult] = []
     threads = -1
-    client = cluster = None
+    client, cluster = open_client(config.workers, config.scheduler, len(tasks))
     if not tasks:
         execution, at_once = "nothing to run", 0
-    elif config.scheduler is None and config.workers == 1:
+    elif client is None:
         execution, at_once = "in-process", 1
+    elif config.scheduler is not None:
+        execution = f"Dask scheduler {config.scheduler}"
+        at_once = min(int(sum(client.nthreads().values())), len(tasks))
     else:
-        from distributed import Client, LocalCluster
-
-        if config.scheduler is not None:
-            client = Client(config.scheduler, timeout="30s")
-            execution = f"Dask scheduler {config.scheduler}"
-            at_once = int(sum(client.nthreads().values()))
-        else:
-            cluster = LocalCluster(
-                n_workers=config.workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            client = Client(cluster)
-            execution, at_once = f"local Dask cluster ({config.workers} processes x 1 thread)", config.workers
-        at_once = min(at_once, len(tasks))
+        n = min(config.workers, len(tasks))
+        execution, at_once = f"local Dask cluster ({n} processes x 1 thread)", n
     try:
         results = (
             _in_process(tasks, methods, config)
@@ -873,10 +853,7 @@ def run_bench(
             if progress is not None:
                 progress(done, len(tasks))
     finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+        close_client(client, cluster)
     if observer.enabled:
         log_skipped(observer, skipped)
     order = {(t.protocol, t.name): t.index for t in tasks}

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import logging
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ahfd.cluster import close_client, map_completed, open_client
 from ahfd.errors import AHFDError
 from ahfd.io import read_image
 from ahfd.observe import NULL_OBSERVER, Observer
@@ -190,21 +190,15 @@ def finished(spec: PairSpec, out: Path) -> dict[str, Any] | None:
 def _on_dask(
     specs: Sequence[PairSpec], out: Path, config: RegisterConfig, client: Any
 ) -> Iterator[dict[str, Any]]:
-    from distributed import as_completed
-
-    futures = client.map(run_pair, list(specs), out=out, config=config, pure=False)
-    spec_of = {f.key: s for f, s in zip(futures, specs, strict=True)}
-    for future in as_completed(futures):
-        try:
-            yield future.result()
-        except Exception as exc:  # a worker died: report the pair, go on
-            s = spec_of[future.key]
-            yield {
-                "name": s.name,
-                "kind": s.kind,
+    for spec, row in map_completed(client, run_pair, specs, out=out, config=config):
+        if isinstance(row, BaseException):  # a worker died: report the pair, go on
+            row = {
+                "name": spec.name,
+                "kind": spec.kind,
                 "status": "error",
-                "reasons": [f"{type(exc).__name__}: {exc}"],
+                "reasons": [f"{type(row).__name__}: {row}"],
             }
+        yield row
 
 
 def run_batch(
@@ -236,21 +230,7 @@ def run_batch(
     done = len(rows)
     if progress is not None:
         progress(done, len(specs))
-    client = cluster = None
-    if todo and (scheduler is not None or workers > 1):
-        from distributed import Client, LocalCluster
-
-        if scheduler is not None:
-            client = Client(scheduler, timeout="30s")
-        else:
-            cluster = LocalCluster(
-                n_workers=min(workers, len(todo)),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            client = Client(cluster)
+    client, cluster = open_client(workers, scheduler, len(todo))
     try:
         results = (
             (run_pair(s, out, config) for s in todo)
@@ -265,10 +245,7 @@ def run_batch(
             if progress is not None:
                 progress(done, len(specs))
     finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+        close_client(client, cluster)
     ordered = [rows[s.name] for s in specs]
     log_batch_summary(observer, ordered)
     write_summary(ordered, out)

@@ -443,14 +443,10 @@ def check_outputs(outputs: Sequence[tuple[Path | None, str]], inputs: Sequence[P
 # --------------------------------------------------------------------------------------
 
 
-@contextmanager
-def steps(total: int) -> Iterator[Callable[[str], None]]:
-    """A transient spinner and step counter on stderr, shown only on a terminal.
-
-    Yields ``step(description)``, which marks the previous step done and names the next.
-    """
+def progress_bar() -> Progress:
+    """A transient spinner, description, bar and counter on stderr, shown only on a terminal."""
     console = Console(stderr=True)
-    with Progress(
+    return Progress(
         SpinnerColumn(),
         TextColumn("{task.description}"),
         BarColumn(),
@@ -458,7 +454,16 @@ def steps(total: int) -> Iterator[Callable[[str], None]]:
         console=console,
         transient=True,
         disable=not console.is_terminal,
-    ) as progress:
+    )
+
+
+@contextmanager
+def steps(total: int) -> Iterator[Callable[[str], None]]:
+    """A :func:`progress_bar` counting steps.
+
+    Yields ``step(description)``, which marks the previous step done and names the next.
+    """
+    with progress_bar() as progress:
         task = progress.add_task("", total=total)
         started = False
 
@@ -1219,20 +1224,11 @@ def register_batch(
     recording = rerun and rerun.path
     check_outputs([(recording, _RRD)], [manifest], force)
     specs = read_manifest(manifest)
-    console = Console(stderr=True)
     with (
-        Progress(
-            SpinnerColumn(),
-            TextColumn("registering"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            console=console,
-            transient=True,
-            disable=not console.is_terminal,
-        ) as bar,
+        progress_bar() as bar,
         observing(rerun, images=(), blueprint=batch_blueprint) as observer,
     ):
-        task = bar.add_task("pairs", total=len(specs))
+        task = bar.add_task("registering", total=len(specs))
         rows = run_batch(
             specs,
             out,

@@ -7,7 +7,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from conftest import KNOWN, make_moving
+from register_cases import KNOWN, make_moving
 
 import register
 from register.batch import read_manifest, run_batch

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import cv2
-from conftest import KNOWN, make_moving
+from register_cases import KNOWN, make_moving
 from typer.testing import CliRunner
 
 from cli import app

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from conftest import corner_error, make_moving
+from register_cases import corner_error, make_moving
 
 from register.intensity import _affine, _params, refine_mi
 

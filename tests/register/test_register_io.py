@@ -7,7 +7,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from conftest import KNOWN, make_moving
+from register_cases import KNOWN, make_moving
 
 import register
 from register.io import check_suffix, checkerboard, read_points, warp_moving, write_registration

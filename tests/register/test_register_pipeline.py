@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from conftest import KNOWN, corner_error, make_moving
+from register_cases import KNOWN, corner_error, make_moving
 
 import register
 from ahfd.errors import InvalidImageError, InvalidMaskError

@@ -7,23 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import skimage.data
+from stitch_cases import CROP_H, CROP_W
 
 from stitch import StitchConfig, Stitcher
 from stitch.pipeline import Claims, apply_gains, blender_for, from_blender, load
-
-OFFSETS = [(0, 10), (150, 0), (300, 14)]
-CROP_W, CROP_H = 260, 300
-
-
-@pytest.fixture(scope="module")
-def source() -> np.ndarray:
-    return cv2.cvtColor(skimage.data.coffee(), cv2.COLOR_RGB2BGR)
-
-
-@pytest.fixture(scope="module")
-def crops(source: np.ndarray) -> list[np.ndarray]:
-    return [np.ascontiguousarray(source[y : y + CROP_H, x : x + CROP_W]) for x, y in OFFSETS]
 
 
 @pytest.mark.parametrize("strength", [0.0, 5.0])

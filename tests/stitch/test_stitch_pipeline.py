@@ -8,24 +8,10 @@ import cv2
 import numpy as np
 import pytest
 import skimage.data
+from stitch_cases import CROP_H, CROP_W, OFFSETS
 
 from stitch import StitchConfig, Stitcher, StitchError
 from stitch.pipeline import crop_rectangle
-
-#: Crops (x0, y0) of the source, each CROP_W x CROP_H: pure translations.
-OFFSETS = [(0, 10), (150, 0), (300, 14)]
-CROP_W, CROP_H = 260, 300
-
-
-@pytest.fixture(scope="module")
-def source() -> np.ndarray:
-    """skimage's coffee (400 x 600) as BGR."""
-    return cv2.cvtColor(skimage.data.coffee(), cv2.COLOR_RGB2BGR)
-
-
-@pytest.fixture(scope="module")
-def crops(source: np.ndarray) -> list[np.ndarray]:
-    return [np.ascontiguousarray(source[y : y + CROP_H, x : x + CROP_W]) for x, y in OFFSETS]
 
 
 @pytest.fixture(scope="module")

@@ -22,12 +22,46 @@ New commands are added with :func:`command` like the ones below, with
 ``RERUN_OPTIONS`` among their groups.
 """
 
+import importlib.util
+import os
+import subprocess
+import sys
+
+
+def _launch_rerun(argv: list[str]) -> subprocess.Popen[bytes] | None:
+    """The rerun logging process (``ahfd/rerun_worker.py``), started now if ``--rerun`` asks for logging.
+
+    Started before the imports below (about 1 s of Python on one core) so that its own
+    import of rerun (0.6 s) runs beside them on the other core instead of after them;
+    :func:`ahfd.rerun_observer.adopt_process` takes it over. The file is found without
+    importing ``ahfd``, which is what takes the time; it is started as
+    :func:`ahfd.rerun_worker.launch` starts it.
+    """
+    values = [
+        arg.partition("=")[2] if arg.startswith("--rerun=") else (argv[i + 1] if i + 1 < len(argv) else "")
+        for i, arg in enumerate(argv)
+        if arg == "--rerun" or arg.startswith("--rerun=")
+    ]
+    if not values or values[-1].strip().lower() in ("", "off", "none"):
+        return None
+    spec = importlib.util.find_spec("ahfd")
+    folders = list(spec.submodule_search_locations or []) if spec is not None else []
+    script = os.path.join(folders[0], "rerun_worker.py") if folders else ""
+    if not os.path.isfile(script):
+        return None
+    return subprocess.Popen([sys.executable, script], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+
+
+#: Only when run as the ``ahfd`` command (not when imported by tests or other code).
+_RERUN_PROCESS = (
+    _launch_rerun(sys.argv[1:]) if os.path.basename(sys.argv[0]) in ("ahfd", "ahfd.exe") else None
+)
+
 import dataclasses
 import functools
 import inspect
 import json
 import math
-import os
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -61,7 +95,7 @@ from ahfd.image import to_gray_float
 from ahfd.io import read_image
 from ahfd.observe import NULL_OBSERVER, Observer, log_match
 from ahfd.output import SIXTEEN_BIT_SUFFIXES, OutputError, write_image, write_json, write_npy
-from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
+from ahfd.rerun_observer import RerunSink, adopt_process, open_observer, parse_rerun_spec
 from ahfd.types import BLOB, CORNER, Features, Matches
 from bench.metrics import corner_error
 from register.batch import read_manifest, run_batch
@@ -71,6 +105,8 @@ from stitch.config import SEAM_FINDERS
 from stitch.observe import stitch_blueprint
 
 __all__ = ["HomographyConfig", "app", "main"]
+
+adopt_process(_RERUN_PROCESS)
 
 #: The embedded samples, made by ``samples/make_samples.py``.
 SAMPLES = Path(__file__).resolve().parent / "samples"

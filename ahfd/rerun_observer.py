@@ -1,9 +1,11 @@
 """The rerun viewer as an :class:`ahfd.observe.Observer`.
 
-``make_observer("spawn" | "save:PATH.rrd" | "connect:URL" | "off")`` opens a
-:class:`RerunObserver` (or returns :data:`ahfd.observe.NULL_OBSERVER` for
-``"off"`` and for a viewer that cannot be reached). rerun is imported only when
-an observer is opened, so importing this module costs nothing.
+``make_observer("spawn" | "save:PATH.rrd" | "connect:URL" | "off")`` opens an observer
+that logs to rerun (or returns :data:`ahfd.observe.NULL_OBSERVER` for ``"off"`` and for
+a viewer that cannot be reached). rerun is not imported by this module: by default
+(:class:`ProcessObserver`) it is imported only in a separate logging process, which
+builds the archetypes, encodes them and writes them while the pipeline goes on; the
+pipeline's side of every call is one pickling of its arguments.
 
 Sinks:
 
@@ -11,7 +13,7 @@ Sinks:
   environment, else the one on PATH) and stream to it. Without a display, or
   without the executable, a warning is given and nothing is logged.
 - ``save:PATH.rrd``: write a recording, atomically: it is streamed into a
-  temporary file beside PATH and renamed into place by :meth:`RerunObserver.close`
+  temporary file beside PATH and renamed into place when the observer is closed
   (discarded when the work failed). Open it with ``rerun PATH.rrd``.
 - ``connect:URL``: stream to a running viewer or server, e.g.
   ``connect:rerun+http://127.0.0.1:9876/proxy`` (``connect:HOST:PORT`` and plain
@@ -19,44 +21,53 @@ Sinks:
   nothing is logged.
 
 Every recording carries a default blueprint (:func:`default_blueprint`, or the
-command's own). Opening returns a :class:`QueuedObserver`: a background thread
-imports rerun, opens the recording and makes the logging calls, so the pipeline
-does not wait for them (``background=False``: a :class:`RerunObserver` that logs in
-the caller's thread). Entity paths are documented in ``docs/rerun.md``.
+command's own), described with :data:`rrb`, a stand-in for ``rerun.blueprint`` that
+needs no rerun import. Entity paths are documented in ``docs/rerun.md``.
 """
 
 from __future__ import annotations
 
-import contextlib
-import functools
+import atexit
+import collections
+import itertools
 import os
+import pickle
 import queue
-import shutil
-import socket
+import subprocess
 import sys
 import tempfile
 import threading
-import uuid
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType, TracebackType
+from types import TracebackType
 from typing import Any, Literal
 from urllib.parse import urlsplit
 
 import cv2
 import numpy as np
 
+from . import rerun_worker
 from .errors import InvalidParameterError
 from .observe import NULL_OBSERVER, Observer
+from .rerun_worker import (
+    APPLICATION_ID,
+    SPAWN_PORT,
+    RerunLogger,
+    build_layout,
+    reachable,
+    rrb,
+    viewer_executable,
+)
 
 __all__ = [
     "APPLICATION_ID",
-    "QueuedObserver",
+    "ProcessObserver",
     "RerunObserver",
     "RerunSink",
     "RerunUnavailableWarning",
+    "build_layout",
     "default_blueprint",
     "detection_view",
     "make_observer",
@@ -64,26 +75,14 @@ __all__ = [
     "parse_rerun_spec",
     "recording_contents",
     "recording_rows",
+    "rrb",
 ]
 
-#: Application id of every recording (the viewer groups recordings and blueprints by it).
-APPLICATION_ID = "ahfd"
-#: Where ``connect`` streams by default, and the port ``spawn`` starts the viewer on (also the
-#: port of ``connect:HOST``).
-DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
-SPAWN_PORT = 9876
-#: How long to wait for a viewer's TCP port before giving up, in seconds.
-PROBE_TIMEOUT = 1.0
-#: Longest wait for the last data to reach a viewer when closing, in seconds.
-FLUSH_TIMEOUT = 5.0
-#: Batching of the recording stream: data is encoded and sent in the background every 20 ms
-#: (or per 256 KiB) while the pipeline runs, instead of rerun's default 200 ms, which left
-#: most of a short command's data to encode while closing.
-FLUSH_TICK = 0.02
-FLUSH_BYTES = 256 * 1024
-#: Series of at most this many values are logged row by row (batched with the other rows),
-#: longer ones as one chunk (``rerun.send_columns``).
-SHORT_SERIES = 8
+#: Where ``connect`` streams by default (also the viewer ``spawn`` starts).
+DEFAULT_URL = f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
+#: Longest wait for the logging process to finish a flush or a close, in seconds (it may
+#: still be importing rerun, then encoding a backlog, then waiting for a viewer).
+ANSWER_TIMEOUT = 120.0
 #: The accepted forms, for error messages.
 SPEC_FORMS = "off, spawn, save:PATH.rrd or connect:URL (e.g. connect:rerun+http://127.0.0.1:9876/proxy)"
 _SCHEMES = {"rerun": 443, "rerun+http": 80, "rerun+https": 443}
@@ -177,33 +176,11 @@ def _endpoint(url: str) -> tuple[str, int]:
     return parts.hostname or "127.0.0.1", parts.port or _SCHEMES.get(parts.scheme, 80)
 
 
-def _reachable(host: str, port: int, timeout: float = PROBE_TIMEOUT) -> str | None:
-    """None when a TCP connection to ``host:port`` opens, else the reason it does not."""
-    try:
-        with socket.create_connection((host, port), timeout=timeout):
-            return None
-    except OSError as exc:
-        return exc.strerror or str(exc) or type(exc).__name__
-
-
-def viewer_executable() -> str | None:
-    """The ``rerun`` viewer of this Python environment, else the one on PATH, else None."""
-    name = "rerun.exe" if sys.platform == "win32" else "rerun"
-    beside = Path(sys.executable).parent / name
-    return str(beside) if beside.is_file() and os.access(beside, os.X_OK) else shutil.which("rerun")
-
-
 def has_display() -> bool:
     """Whether a viewer window can open (on Linux: an X11 or Wayland display is set)."""
     if not sys.platform.startswith("linux"):
         return True
     return any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
-
-
-def _import_rerun() -> ModuleType:
-    import rerun
-
-    return rerun
 
 
 # --------------------------------------------------------------------------------------
@@ -231,10 +208,10 @@ def default_blueprint(images: Sequence[str] = ("image1", "image2"), pairs: Seque
 
     Returns
     -------
-    rerun.blueprint.Blueprint
+    dict
+        A layout description (:data:`rrb`), built into a ``rerun.blueprint.Blueprint`` where
+        rerun is imported.
     """
-    import rerun.blueprint as rrb
-
     detection = detection_view
     texts = [
         *(rrb.TextDocumentView(name=f"{p}: matching", origin=f"match/{p}/summary") for p in pairs),
@@ -270,10 +247,9 @@ def detection_view(name: str) -> Any:
 
     Returns
     -------
-    rerun.blueprint.Tabs
+    dict
+        A layout description of ``rerun.blueprint.Tabs`` (:data:`rrb`).
     """
-    import rerun.blueprint as rrb
-
     origin = f"detect/{name}"
     return rrb.Tabs(
         rrb.Spatial2DView(
@@ -292,57 +268,32 @@ def detection_view(name: str) -> Any:
 
 
 # --------------------------------------------------------------------------------------
-# The observer.
+# The observers.
 # --------------------------------------------------------------------------------------
 
 
-class RerunObserver(Observer):
-    """An :class:`~ahfd.observe.Observer` that logs to a rerun recording stream.
+def _warn(message: str) -> None:
+    warnings.warn(message, RerunUnavailableWarning, stacklevel=3)
 
-    Geometry is shifted by +0.5 px from OpenCV's convention (pixel centres at
-    integers) to rerun's (pixel centres at half-integers), so that points land on
-    the pixels they name.
 
-    Parameters
-    ----------
-    recording : rerun.RecordingStream
-        Already connected to its sink.
-    rr : module
-        The ``rerun`` module.
-    path, temporary : Path, optional
-        For a ``save`` sink: the final recording file and the temporary file it
-        is streamed into; :meth:`close` renames one to the other.
-    warn : callable, optional
-        Receives a message when the last data cannot be delivered.
-    """
+def _jpeg(image: np.ndarray, quality: int | None) -> bytes | None:
+    """``image`` as JPEG bytes when a quality is asked for (not for BGRA), else None."""
+    if quality is None or (image.ndim == 3 and image.shape[2] == 4):
+        return None
+    ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return jpeg.tobytes() if ok else None  # OpenCV encodes BGR as the JPEG's RGB
+
+
+class _Forwarding(Observer):
+    """The verbs as calls of :class:`ahfd.rerun_worker.RerunLogger` methods, made by ``_send``."""
 
     enabled = True
 
-    def __init__(
-        self,
-        recording: Any,
-        rr: ModuleType,
-        path: Path | None = None,
-        temporary: Path | None = None,
-        warn: Callable[[str], None] | None = None,
-    ) -> None:
-        self._rec = recording
-        self._rr = rr
-        self._path = path
-        self._temporary = temporary
-        self._warn = warn or _warn
-        self._closed = False
-        self._scaled: set[str] = set()  # entities that got a pixel-size transform
-        self._times: dict[str, int] = {}  # the time step() set, per timeline
-
-    @property
-    def recording(self) -> Any:
-        """The ``rerun.RecordingStream`` (for logging what the verbs do not cover)."""
-        return self._rec
+    def _send(self, verb: str, *args: Any, **kw: Any) -> None:
+        raise NotImplementedError
 
     def step(self, timeline: str, value: int) -> None:
-        self._times[timeline] = int(value)
-        self._rec.set_time(timeline, sequence=int(value))
+        self._send("step", timeline, int(value))
 
     def image(
         self,
@@ -354,103 +305,69 @@ class RerunObserver(Observer):
         draw_order: float | None = None,
         jpeg_quality: int | None = None,
     ) -> None:
-        model = "L" if image.ndim == 2 else {1: "L", 3: "BGR", 4: "BGRA"}[image.shape[2]]
-        rr = self._rr
-        if pixel_size != 1 or path in self._scaled:  # rerun pixel (i, j) spans [i, i + 1] before the scale
-            self._scaled.add(path)
-            self._rec.log(path, rr.Transform3D(scale=[pixel_size, pixel_size, 1.0]))
-        if jpeg_quality is not None and model != "BGRA":
-            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
-            if ok:  # OpenCV encodes BGR as the JPEG's RGB
-                encoded = rr.EncodedImage(
-                    contents=jpeg.tobytes(), media_type="image/jpeg", opacity=opacity, draw_order=draw_order
-                )
-                self._rec.log(path, encoded)
-                return
-        h, w = image.shape[:2]
-        raw = rr.Image(  # from bytes: a third of the time of rerun's checks of an array
-            bytes=np.ascontiguousarray(image, np.uint8).tobytes(),
-            width=w,
-            height=h,
-            color_model=model,
-            datatype="u8",
-            opacity=opacity,
-            draw_order=draw_order,
-        )
-        self._rec.log(path, raw)
-
-    def points(
-        self,
-        path: str,
-        xy: np.ndarray,
-        *,
-        radii: np.ndarray | float | None = None,
-        colors: Any = None,
-        class_ids: np.ndarray | None = None,
-        labels: Sequence[str] | None = None,
-    ) -> None:
-        positions = np.asarray(xy, np.float32).reshape(-1, 2) + np.float32(0.5)
-        points = self._rr.Points2D(positions, radii=radii, colors=colors, class_ids=class_ids, labels=labels)
-        self._rec.log(path, points)
-
-    def lines(
-        self,
-        path: str,
-        strips: np.ndarray | Sequence[np.ndarray],
-        *,
-        colors: Any = None,
-        radii: float | None = None,
-        labels: Sequence[str] | None = None,
-    ) -> None:
-        if isinstance(strips, np.ndarray):
-            shifted: Any = strips.astype(np.float32) + np.float32(0.5)
+        style = {"pixel_size": pixel_size, "opacity": opacity, "draw_order": draw_order}
+        jpeg = _jpeg(image, jpeg_quality)  # here, not in the logger: OpenCV is loaded here
+        if jpeg is not None:
+            self._send("encoded_image", path, jpeg, "image/jpeg", **style)
         else:
-            shifted = [np.asarray(s, np.float32) + np.float32(0.5) for s in strips]
-        self._rec.log(path, self._rr.LineStrips2D(shifted, colors=colors, radii=radii, labels=labels))
+            self._send("image", path, image, **style)
 
-    def boxes(
-        self,
-        path: str,
-        mins: np.ndarray,
-        sizes: np.ndarray,
-        *,
-        colors: Any = None,
-        radii: float | None = None,
-    ) -> None:
-        corner = np.asarray(mins, np.float32).reshape(-1, 2) + np.float32(0.5)
-        extent = np.asarray(sizes, np.float32).reshape(-1, 2)
-        self._rec.log(path, self._rr.Boxes2D(mins=corner, sizes=extent, colors=colors, radii=radii))
+    def points(self, path: str, xy: np.ndarray, **kw: Any) -> None:
+        self._send("points", path, xy, **kw)
+
+    def lines(self, path: str, strips: np.ndarray | Sequence[np.ndarray], **kw: Any) -> None:
+        self._send("lines", path, strips, **kw)
+
+    def boxes(self, path: str, mins: np.ndarray, sizes: np.ndarray, **kw: Any) -> None:
+        self._send("boxes", path, mins, sizes, **kw)
 
     def scalar(self, path: str, value: float) -> None:
-        self._rec.log(path, self._rr.Scalars(float(value)))
+        self._send("scalar", path, float(value))
 
     def series(self, path: str, timeline: str, steps: Sequence[int], values: Sequence[float]) -> None:
-        rr = self._rr
-        if len(steps) > SHORT_SERIES:  # one chunk
-            index = rr.TimeColumn(timeline, sequence=np.asarray(steps, np.int64))
-            column = rr.Scalars.columns(scalars=np.asarray(values, np.float64))
-            rr.send_columns(path, indexes=[index], columns=column, recording=self._rec)
-            return
-        for step, value in zip(steps, values, strict=True):  # batched rows: 4x faster than a chunk each
-            self._rec.set_time(timeline, sequence=int(step))
-            self._rec.log(path, rr.Scalars(float(value)))
-        if timeline in self._times:  # back to the time of step()
-            self._rec.set_time(timeline, sequence=self._times[timeline])
-        else:
-            self._rec.disable_timeline(timeline)
+        self._send("series", path, timeline, steps, values)
 
     def bars(self, path: str, values: Sequence[float]) -> None:
-        self._rec.log(path, self._rr.BarChart(np.asarray(values, np.float64)))
+        self._send("bars", path, values)
 
-    def text(self, path: str, text: str, *, markdown: bool = True) -> None:
-        media = self._rr.MediaType.MARKDOWN if markdown else self._rr.MediaType.TEXT
-        self._rec.log(path, self._rr.TextDocument(text, media_type=media))
+    def text(self, path: str, text: str, **kw: Any) -> None:
+        self._send("text", path, text, **kw)
+
+    def close(self, keep: bool = True) -> None:
+        raise NotImplementedError
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close(keep=exc_type is None)
+
+
+class RerunObserver(_Forwarding):
+    """An :class:`~ahfd.observe.Observer` that logs to a rerun recording stream in the caller's thread.
+
+    What ``open_observer(..., background=False)`` returns: rerun is imported in this
+    process and every call is encoded before it returns (for code that wants the
+    :attr:`recording` itself).
+
+    Parameters
+    ----------
+    logger : ahfd.rerun_worker.RerunLogger
+        Logs to an open recording stream.
+    """
+
+    def __init__(self, logger: RerunLogger) -> None:
+        self._logger = logger
+
+    @property
+    def recording(self) -> Any:
+        """The ``rerun.RecordingStream`` (for logging what the verbs do not cover)."""
+        return self._logger.recording
+
+    def _send(self, verb: str, *args: Any, **kw: Any) -> None:
+        getattr(self._logger, verb)(*args, **kw)
 
     def flush(self) -> None:
-        try:
-            self._rec.flush(timeout_sec=FLUSH_TIMEOUT)
-        except RuntimeError as exc:  # a viewer that went away
-            self._warn(f"rerun: data did not reach the viewer ({exc})")
+        self._logger.flush()
 
     def close(self, keep: bool = True) -> None:
         """Flush and disconnect; for a ``save`` sink, move the recording into place.
@@ -460,169 +377,200 @@ class RerunObserver(Observer):
         keep : bool
             False discards a ``save`` recording (the work it records failed).
         """
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._rec.flush(timeout_sec=FLUSH_TIMEOUT)
-        except RuntimeError as exc:  # a viewer that went away
-            self._warn(f"rerun: the last data did not reach the viewer ({exc})")
-        self._rec.disconnect()
-        if self._temporary is None or self._path is None:
-            return
-        if keep:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(self._temporary, 0o666 & ~umask)  # mkstemp makes 0600
-            os.replace(self._temporary, self._path)
-        else:
-            with contextlib.suppress(OSError):
-                self._temporary.unlink()
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close(keep=exc_type is None)
+        self._logger.close(keep=keep)
 
     def __repr__(self) -> str:
-        return f"RerunObserver({self._path or 'live'})"
+        return f"RerunObserver({self._logger.recording})"
 
 
-def _warn(message: str) -> None:
-    warnings.warn(message, RerunUnavailableWarning, stacklevel=3)
+class ProcessObserver(_Forwarding):
+    """An :class:`~ahfd.observe.Observer` whose calls are logged to rerun by a separate process.
 
-
-class QueuedObserver(Observer):
-    """An observer that hands every verb call to a background thread, which logs it to rerun.
-
-    The thread first opens the recording (importing rerun, encoding the blueprint,
-    connecting or creating the file) with ``opener``, then makes the calls in order on
-    the :class:`RerunObserver` it got, so that the pipeline does not wait for rerun:
-    importing it (about 0.4 s), building archetypes and encoding overlap the
-    pipeline's work. Arrays are copied when a verb is called, so the caller may reuse
-    them. :meth:`close` waits for the queue to drain, then closes the recording.
+    Each verb pickles its arguments (so the caller may reuse its arrays) and queues
+    them; a thread writes them to the logging process of this interpreter
+    (:mod:`ahfd.rerun_worker`, started on first use and kept for later recordings), which
+    imports rerun, opens the recording and makes the calls in order. On two cores this
+    keeps rerun's import and encoding (Python that holds the GIL) out of the pipeline's
+    way. Warnings from the process (a viewer that cannot be spawned, a failed call: the
+    rest of the recording is then dropped) reach ``warn`` at the next call, flush or close.
 
     Parameters
     ----------
-    opener : callable
-        Returns the :class:`RerunObserver` to log to, or a disabled observer when the
-        viewer cannot be used (after warning); called once, in the thread.
+    sink : RerunSink
+    temporary : Path, optional
+        For ``save``: the file the process streams into; :meth:`close` renames it to the sink's path.
+    layout : description (:data:`rrb`)
+        The recording's default blueprint.
     warn : callable
-        Receives a message when logging fails in the thread (the rest is then dropped).
     """
 
-    enabled = True
-
-    def __init__(self, opener: Callable[[], Observer], warn: Callable[[str], None]) -> None:
-        self._opener = opener
+    def __init__(
+        self, sink: RerunSink, temporary: Path | None, layout: Any, warn: Callable[[str], None]
+    ) -> None:
+        self._sink = sink
+        self._temporary = temporary
         self._warn = warn
-        self._queue: queue.SimpleQueue[tuple[str, tuple[Any, ...], dict[str, Any]] | None] = (
-            queue.SimpleQueue()
-        )
-        self._inner: Observer = NULL_OBSERVER
-        self._opened = threading.Event()
         self._closed = False
-        self._thread = threading.Thread(target=self._run, name="rerun-observer", daemon=True)
-        self._thread.start()
+        self._worker = _Worker.get()
+        self._handle = self._worker.open(
+            sink.kind, sink.target, None if temporary is None else str(temporary), layout
+        )
 
-    def _run(self) -> None:
-        try:
-            self._inner = self._opener()
-        except Exception as exc:  # e.g. rerun failing to start: the command goes on
-            self._warn(f"rerun: cannot open the recording ({exc}); continuing without logging")
-        finally:
-            self._opened.set()
-        failed = not self._inner.enabled
-        while (call := self._queue.get()) is not None:
-            verb, args, kw = call
-            if verb == "_flushed":  # flush(): everything before it is logged
-                if not failed:
-                    self._inner.flush()
-                args[0].set()
-                continue
-            if failed:
-                continue
-            try:
-                getattr(self._inner, verb)(*args, **kw)
-            except Exception as exc:  # a bad call must not stop the pipeline; report it once
-                self._warn(f"rerun: logging failed ({type(exc).__name__}: {exc}); the rest is not logged")
-                failed = True
-
-    def _put(self, verb: str, *args: Any, **kw: Any) -> None:
+    def _send(self, verb: str, *args: Any, **kw: Any) -> None:
         if not self._closed:
-            self._queue.put((verb, tuple(_owned(a) for a in args), {k: _owned(v) for k, v in kw.items()}))
+            self._worker.send(("call", self._handle, verb, args, kw))
+            self._report()
 
-    @property
-    def recording(self) -> Any:
-        """The ``rerun.RecordingStream`` once open (None if it could not be), for logging what the
-        verbs do not cover; such calls are not ordered with the queued ones."""
-        self._opened.wait()
-        return getattr(self._inner, "recording", None)
-
-    def step(self, timeline: str, value: int) -> None:
-        self._put("step", timeline, value)
-
-    def image(self, path: str, image: np.ndarray, **kw: Any) -> None:
-        self._put("image", path, image, **kw)
-
-    def points(self, path: str, xy: np.ndarray, **kw: Any) -> None:
-        self._put("points", path, xy, **kw)
-
-    def lines(self, path: str, strips: np.ndarray | Sequence[np.ndarray], **kw: Any) -> None:
-        self._put("lines", path, strips, **kw)
-
-    def boxes(self, path: str, mins: np.ndarray, sizes: np.ndarray, **kw: Any) -> None:
-        self._put("boxes", path, mins, sizes, **kw)
-
-    def scalar(self, path: str, value: float) -> None:
-        self._put("scalar", path, value)
-
-    def series(self, path: str, timeline: str, steps: Sequence[int], values: Sequence[float]) -> None:
-        self._put("series", path, timeline, steps, values)
-
-    def bars(self, path: str, values: Sequence[float]) -> None:
-        self._put("bars", path, values)
-
-    def text(self, path: str, text: str, **kw: Any) -> None:
-        self._put("text", path, text, **kw)
+    def _report(self) -> None:
+        for message in self._worker.warnings(self._handle):
+            self._warn(message)
 
     def flush(self) -> None:
-        """Wait for the calls queued so far, then flush the recording."""
-        if self._closed:
-            return
-        done = threading.Event()
-        self._queue.put(("_flushed", (done,), {}))
-        done.wait()
+        """Wait until the process has logged the calls made so far and flushed the recording."""
+        if not self._closed:
+            self._worker.ask("flush", self._handle)
+            self._report()
 
     def close(self, keep: bool = True) -> None:
-        """Wait for the queued calls, then close the recording (see :meth:`RerunObserver.close`)."""
+        """Wait for the process to log every call, then close the recording (a ``save`` file is moved
+        into place, or discarded when ``keep`` is False: the work it records failed)."""
         if self._closed:
             return
         self._closed = True
-        self._queue.put(None)
-        self._thread.join()
-        inner = self._inner
-        if isinstance(inner, RerunObserver):
-            inner.close(keep=keep)
-        else:
-            inner.close()
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close(keep=exc_type is None)
+        answered = self._worker.ask("close", self._handle, keep)
+        self._report()
+        if not answered:
+            self._warn(f"rerun: the logging process did not finish the recording ({self._worker.problem()})")
+            if self._temporary is not None:
+                self._temporary.unlink(missing_ok=True)
 
     def __repr__(self) -> str:
-        return f"QueuedObserver({self._inner!r})"
+        return f"ProcessObserver({self._sink})"
 
 
-def _owned(value: Any) -> Any:
-    """``value`` with its arrays copied (a list or tuple of arrays too), so the caller may reuse them."""
-    if isinstance(value, np.ndarray):
-        return value.copy()
-    if isinstance(value, (list, tuple)) and value and isinstance(value[0], np.ndarray):
-        return [np.array(v) for v in value]
-    return value
+def adopt_process(process: subprocess.Popen[bytes] | None) -> None:
+    """Log through ``process``, a logging process started earlier with :func:`ahfd.rerun_worker.launch`
+    (``cli.py`` starts one before its own imports when ``--rerun`` asks for logging, so that rerun's
+    import overlaps them); None does nothing."""
+    if process is None:
+        return
+    with _Worker._lock:
+        if _Worker._current is None or not _Worker._current.alive:
+            _Worker._current = _Worker(process)
+            atexit.register(_Worker._current.stop)
+            return
+    if process.stdin is not None:  # one is running already: this one ends at the end of its input
+        process.stdin.close()
+    process.wait()
+
+
+class _Worker:
+    """The logging process of this interpreter (one per process id), with its writer and reader threads."""
+
+    _current: _Worker | None = None
+    _lock = threading.Lock()
+
+    @classmethod
+    def get(cls) -> _Worker:
+        """The running worker, started when there is none (or it died, or this is a forked child)."""
+        with cls._lock:
+            worker = cls._current
+            if worker is None or not worker.alive:
+                worker = cls._current = cls()
+                atexit.register(worker.stop)
+            return worker
+
+    def __init__(self, process: subprocess.Popen[bytes] | None = None) -> None:
+        self._pid = os.getpid()
+        self._process = process or rerun_worker.launch()
+        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._answers: dict[int, threading.Event] = {}
+        self._warnings: dict[int, list[str]] = collections.defaultdict(list)
+        self._ids = itertools.count(1)
+        self._alive = True
+        self._writer = threading.Thread(target=self._write, name="rerun-writer", daemon=True)
+        self._writer.start()
+        threading.Thread(target=self._read, name="rerun-reader", daemon=True).start()
+
+    @property
+    def alive(self) -> bool:
+        return self._alive and self._pid == os.getpid()
+
+    def problem(self) -> str:
+        code = self._process.poll()
+        return "it is still busy" if code is None else f"it ended with exit code {code}"
+
+    def open(self, kind: str, target: str, temporary: str | None, layout: Any) -> int:
+        handle = next(self._ids)
+        self.send(("open", handle, kind, target, temporary, layout))
+        return handle
+
+    def send(self, message: tuple[Any, ...]) -> None:
+        if self._alive:
+            self._outbox.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def ask(self, op: str, handle: int, *args: Any) -> bool:
+        """Send ``(op, handle, *args, token)`` and wait for its answer; False when none came."""
+        token = next(self._ids)
+        answered = threading.Event()
+        with self._lock:
+            if not self._alive:
+                return False
+            self._answers[token] = answered
+        self.send((op, handle, *args, token))
+        return answered.wait(ANSWER_TIMEOUT) and self._alive
+
+    def warnings(self, handle: int) -> list[str]:
+        with self._lock:
+            return self._warnings.pop(handle, [])
+
+    def _write(self) -> None:
+        pipe = self._process.stdin
+        if pipe is None:  # never: Popen(stdin=PIPE)
+            return
+        try:
+            while (data := self._outbox.get()) is not None:
+                pipe.write(data)
+                if self._outbox.empty():
+                    pipe.flush()
+            pipe.close()
+        except (OSError, ValueError):  # the process went away
+            self._ended()
+
+    def _read(self) -> None:
+        pipe = self._process.stdout
+        if pipe is None:  # never: Popen(stdout=PIPE)
+            return
+        try:
+            while True:
+                kind, key, *rest = pickle.load(pipe)
+                with self._lock:
+                    if kind == "warn":
+                        self._warnings[key].append(rest[0])
+                    elif kind == "done" and key in self._answers:
+                        self._answers.pop(key).set()
+        except (EOFError, OSError, pickle.UnpicklingError, ValueError):
+            pass
+        self._ended()
+
+    def _ended(self) -> None:
+        with self._lock:
+            self._alive = False
+            waiting, self._answers = list(self._answers.values()), {}
+        for answered in waiting:
+            answered.set()
+
+    def stop(self) -> None:
+        """End the process once it has carried out what was sent (at exit)."""
+        if self._pid != os.getpid():
+            return
+        self._outbox.put(None)
+        self._writer.join(ANSWER_TIMEOUT)
+        try:
+            self._process.wait(ANSWER_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
 
 
 def open_observer(
@@ -641,16 +589,16 @@ def open_observer(
     sink : RerunSink or None
     images, pairs : sequence of str
         The ``detect/<image>`` and ``match/<pair>`` names that :func:`default_blueprint` lays out.
-    blueprint : rerun.blueprint.Blueprint or callable, optional
-        Instead of the default layout; a callable (e.g. ``lambda: stitch_blueprint(names)``)
-        is called only when a recording is opened, so that rerun is imported only then.
+    blueprint : layout or callable, optional
+        Instead of the default layout: a description made with :data:`rrb` (e.g.
+        ``stitch_blueprint(names)``), or a callable returning one, called only when logging
+        is on. With ``background=False`` a real ``rerun.blueprint.Blueprint`` also works.
     warn : callable, optional
         Receives a one-line message when the viewer cannot be started or reached
         (default: a :class:`RerunUnavailableWarning`).
     background : bool
-        True (default): a :class:`QueuedObserver`, which imports rerun, opens the
-        recording and logs in a background thread; False: a :class:`RerunObserver`
-        that does all of it in the caller's thread.
+        True (default): a :class:`ProcessObserver`, whose calls a separate process logs;
+        False: a :class:`RerunObserver`, which imports rerun and logs in the caller's thread.
 
     Returns
     -------
@@ -660,13 +608,13 @@ def open_observer(
     Raises
     ------
     InvalidParameterError
-        When a ``save`` file cannot be created.
+        When a ``save`` file cannot be created, or a background layout is not plain data.
     """
     if sink is None:
         return NULL_OBSERVER
     warn = warn or _warn
     if sink.kind == "connect":
-        reason = _reachable(*_endpoint(sink.target))
+        reason = reachable(*_endpoint(sink.target))
         if reason is not None:
             warn(
                 f"rerun: no viewer at {sink.target} ({reason}); continuing without logging. "
@@ -678,6 +626,17 @@ def open_observer(
         if reason is not None:
             warn(f"rerun: cannot spawn a viewer: {reason}; continuing without logging")
             return NULL_OBSERVER
+    layout = blueprint() if callable(blueprint) else blueprint
+    if layout is None:
+        layout = default_blueprint(images, pairs)
+    if background:
+        try:
+            pickle.dumps(layout)
+        except Exception as exc:
+            raise InvalidParameterError(
+                f"blueprint={layout!r} cannot be sent to the logging process ({exc}): describe it with "
+                "ahfd.rerun_observer.rrb in place of rerun.blueprint, or pass background=False"
+            ) from None
     temporary = None
     if sink.kind == "save":
         path = Path(sink.target)
@@ -688,57 +647,15 @@ def open_observer(
         except OSError as exc:
             raise InvalidParameterError(f"{path}: cannot be written ({exc.strerror or exc})") from None
         temporary = Path(name)
-    opener = functools.partial(_open_recording, sink, temporary, images, pairs, blueprint, warn)
-    return QueuedObserver(opener, warn) if background else opener()
-
-
-def _open_recording(
-    sink: RerunSink,
-    temporary: Path | None,
-    images: Sequence[str],
-    pairs: Sequence[str],
-    blueprint: Any,
-    warn: Callable[[str], None],
-) -> Observer:
-    """Import rerun, open the recording stream on ``sink`` with its layout: the work of :func:`open_observer`
-    that needs rerun (run in the :class:`QueuedObserver`'s thread by default)."""
-    try:
-        rr = _import_rerun()
-        if blueprint is None:
-            layout = default_blueprint(images, pairs)
-        else:
-            layout = blueprint() if callable(blueprint) else blueprint
-        batching = rr.ChunkBatcherConfig(flush_tick=FLUSH_TICK, flush_num_bytes=FLUSH_BYTES)
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), batcher_config=batching)
-        if sink.kind == "save" and temporary is not None:
-            rec.save(str(temporary), default_blueprint=layout)
-            return RerunObserver(rec, rr, Path(sink.target), temporary, warn)
-    except BaseException:
-        if temporary is not None:
-            with contextlib.suppress(OSError):
-                temporary.unlink()
-        raise
-    if sink.kind == "spawn":
-        if _reachable("127.0.0.1", SPAWN_PORT) is not None:  # no viewer there yet
-            try:
-                rr.spawn(port=SPAWN_PORT, connect=False, executable_path=viewer_executable(), recording=rec)
-            except RuntimeError as exc:
-                first = str(exc).strip().splitlines()[0]
-                warn(f"rerun: cannot spawn a viewer: {first}; continuing without logging")
-                return NULL_OBSERVER
-            reason = _reachable("127.0.0.1", SPAWN_PORT)
-            if reason is not None:
-                warn(f"rerun: the spawned viewer does not listen ({reason}); continuing without logging")
-                return NULL_OBSERVER
-        rec.connect_grpc(f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy", default_blueprint=layout)
-    else:
-        rec.connect_grpc(sink.target, default_blueprint=layout)
-    return RerunObserver(rec, rr, warn=warn)
+    if background:
+        return ProcessObserver(sink, temporary, layout, warn)
+    logger = rerun_worker.open_recording(sink.kind, sink.target, temporary and str(temporary), layout, warn)
+    return NULL_OBSERVER if logger is None else RerunObserver(logger)
 
 
 def _spawn_problem() -> str | None:
     """Why ``spawn`` cannot work here, or None."""
-    if _reachable("127.0.0.1", SPAWN_PORT, timeout=0.2) is None:
+    if reachable("127.0.0.1", SPAWN_PORT, timeout=0.2) is None:
         return None  # a viewer already listens: rerun connects to it
     if viewer_executable() is None:
         return "no `rerun` executable beside this Python or on PATH (pip install rerun-sdk)"
@@ -760,7 +677,7 @@ def make_observer(spec: str | None, **options: Any) -> Observer:
     -------
     Observer
         :data:`NULL_OBSERVER` for ``off`` or when the viewer cannot be reached
-        (after a warning); a :class:`RerunObserver` otherwise.
+        (after a warning); a :class:`ProcessObserver` otherwise.
 
     Raises
     ------

@@ -98,9 +98,11 @@ def bench_blueprint() -> Any:
 
     Returns
     -------
-    rerun.blueprint.Blueprint
+    dict
+        A layout description (``ahfd.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
+        where rerun is imported.
     """
-    import rerun.blueprint as rrb
+    from ahfd.rerun_observer import rrb
 
     order = [*FIRST, *(m for m in METRICS if m not in FIRST)]
     plots = [

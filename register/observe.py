@@ -59,9 +59,11 @@ def register_blueprint() -> Any:
 
     Returns
     -------
-    rerun.blueprint.Blueprint
+    dict
+        A layout description (``ahfd.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
+        where rerun is imported.
     """
-    import rerun.blueprint as rrb
+    from ahfd.rerun_observer import rrb
 
     top = rrb.Horizontal(
         rrb.Spatial2DView(name="fixed", origin="register/fixed"),
@@ -115,7 +117,7 @@ def log_batch_summary(observer: Observer, rows: Sequence[dict[str, Any]]) -> Non
 def batch_blueprint() -> Any:
     """The default viewer layout of ``ahfd register-batch``: one plot per metric (a curve per
     kind on the ``pair`` timeline) beside the summary table."""
-    import rerun.blueprint as rrb
+    from ahfd.rerun_observer import rrb
 
     plots = [rrb.TimeSeriesView(name=m, origin=f"register_batch/{m}") for m in BATCH_METRICS]
     return rrb.Blueprint(

@@ -260,11 +260,11 @@ def stitch_blueprint(images: Sequence[str]) -> Any:
 
     Returns
     -------
-    rerun.blueprint.Blueprint
+    dict
+        A layout description (``ahfd.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
+        where rerun is imported.
     """
-    import rerun.blueprint as rrb
-
-    from ahfd.rerun_observer import detection_view
+    from ahfd.rerun_observer import detection_view, rrb
 
     panorama = rrb.Spatial2DView(name="panorama", origin="stitch/panorama")
     rows = [panorama]

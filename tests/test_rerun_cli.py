@@ -237,7 +237,7 @@ def test_connect_to_nothing_warns_and_the_command_completes(tmp_path: Path) -> N
 
 
 def test_spawn_without_a_display_warns_and_the_command_completes(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(rerun_observer, "_reachable", lambda *a, **k: "Connection refused")
+    monkeypatch.setattr(rerun_observer, "reachable", lambda *a, **k: "Connection refused")
     monkeypatch.setattr(rerun_observer, "has_display", lambda: False)
     result = invoke("detect", IMAGE1, "--rerun", "spawn")
     assert result.exit_code == 0, result.output
@@ -286,7 +286,7 @@ def test_connect_streams_to_a_running_server(tmp_path: Path) -> None:
     )
     try:
         deadline = time.monotonic() + 10
-        while rerun_observer._reachable("127.0.0.1", port, timeout=0.2) is not None:
+        while rerun_observer.reachable("127.0.0.1", port, timeout=0.2) is not None:
             if time.monotonic() > deadline or server.poll() is not None:
                 pytest.skip("the rerun gRPC server did not start")
             time.sleep(0.1)
@@ -351,3 +351,34 @@ def test_register_batch_records_a_scalar_per_pair(tmp_path: Path) -> None:
     contents, rows = recording_contents(rrd), rerun_observer.recording_rows(rrd, timeline="pair")
     assert same_entities(contents, expected), sorted(contents)
     assert rows["register_batch/time_s/same_image"] == {"Scalars": 2}
+
+
+@pytest.mark.parametrize(
+    ("argv", "starts"),
+    [
+        (["stitch", "a", "b"], False),
+        (["stitch", "--rerun", "off", "a"], False),
+        (["stitch", "--rerun=off"], False),
+        (["stitch", "--rerun"], False),
+        (["stitch", "--rerun", "save:x.rrd", "a"], True),
+        (["detect", "a", "--rerun=spawn"], True),
+    ],
+)
+def test_the_logging_process_starts_before_the_imports_only_when_asked(argv: list[str], starts: bool) -> None:
+    process = cli._launch_rerun(argv)
+    assert (process is not None) == starts
+    if process is not None:
+        rerun_observer.adopt_process(process)  # used, or ended when one is running already
+        assert process.poll() is not None or rerun_observer._Worker.get()._process is process
+
+
+def test_the_command_records_through_the_process_it_started_first(tmp_path: Path) -> None:
+    rrd = tmp_path / "pair.rrd"
+    argv = [str(Path(sys.executable).parent / "ahfd"), "detect", str(cli.SAMPLES / "pair" / "image1.png")]
+    argv += ["-o", str(tmp_path / "k.json"), "--rerun", f"save:{rrd}"]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "warning" not in done.stderr
+    kept = json.loads((tmp_path / "k.json").read_text())
+    corners = recording_contents(rrd)["detect/image/keypoints/corner"]["Points2D"]
+    assert corners == kept["counts"]["corner"] > 0

@@ -18,7 +18,7 @@ from ahfd import BLOB, CORNER, InvalidParameterError
 from ahfd import rerun_observer as ro
 from ahfd.observe import NULL_OBSERVER, Observer, checkerboard, log_match, log_registration
 from ahfd.rerun_observer import (
-    QueuedObserver,
+    ProcessObserver,
     RerunObserver,
     RerunSink,
     RerunUnavailableWarning,
@@ -332,7 +332,7 @@ def test_series_bars_labels_and_jpeg_read_back(tmp_path):
     path = tmp_path / "verbs.rrd"
     photo = np.random.default_rng(0).integers(0, 255, (40, 60, 3), np.uint8)
     with make_observer(f"save:{path}") as observer:
-        assert isinstance(observer, QueuedObserver)
+        assert isinstance(observer, ProcessObserver)
         observer.step("frame", 5)
         observer.series("short", "pair", [0, 1, 2], [3.0, 4.0, 5.0])
         observer.series("long", "pair", list(range(20)), list(range(20)))
@@ -360,26 +360,61 @@ def test_series_bars_labels_and_jpeg_read_back(tmp_path):
             assert decoded.shape == photo.shape and decoded.mean() > 50  # the photo, not the zeros
 
 
-def test_the_recording_opens_in_the_background_or_in_the_caller(tmp_path):
-    for background, kind in ((True, QueuedObserver), (False, RerunObserver)):
+def test_the_recording_is_made_by_a_process_or_in_the_caller(tmp_path):
+    for background, kind in ((True, ProcessObserver), (False, RerunObserver)):
         path = tmp_path / f"{kind.__name__}.rrd"
         with make_observer(f"save:{path}", background=background) as observer:
-            assert type(observer) is kind and observer.recording is not None
+            assert type(observer) is kind
             observer.text("note", "hello")
         assert recording_contents(path) == {"note": {"TextDocument": 1}}
+    with make_observer(f"save:{tmp_path / 'own.rrd'}", background=False) as observer:
+        assert observer.recording is not None  # the caller's own rerun.RecordingStream
 
 
-def test_a_recording_that_cannot_open_warns_and_the_work_goes_on():
-    def broken() -> Observer:
-        raise RuntimeError("no rerun here")
+def test_the_logging_process_imports_neither_ahfd_nor_opencv(tmp_path):
+    with make_observer(f"save:{tmp_path / 'a.rrd'}") as observer:
+        observer.text("note", "hello")
+    worker = ro._Worker.get()
+    pid = worker._process.pid
+    maps = Path(f"/proc/{pid}/maps")
+    if not maps.exists():
+        pytest.skip("needs /proc")
+    loaded = maps.read_text()
+    assert "rerun_bindings" in loaded and "/cv2/" not in loaded and "/scipy/" not in loaded
 
+
+def test_a_recording_that_cannot_open_warns_and_the_work_goes_on(tmp_path):
     messages: list[str] = []
-    observer = QueuedObserver(broken, messages.append)
-    observer.image("x", np.zeros((4, 4), np.uint8))
-    observer.flush()
-    observer.close()
-    assert observer.recording is None
-    assert len(messages) == 1 and "no rerun here" in messages[0] and "continuing" in messages[0]
+    path = tmp_path / "bad.rrd"
+    layout = ro.rrb.NoSuchView(name="x")  # fails only where the layout is built: in the process
+    with make_observer(f"save:{path}", blueprint=layout, warn=messages.append) as observer:
+        observer.image("x", np.zeros((4, 4), np.uint8))
+        observer.flush()
+    assert len(messages) == 1 and "NoSuchView" in messages[0] and "continuing" in messages[0]
+    assert list(tmp_path.iterdir()) == [], "no recording, and no temporary file left"
+
+
+def test_a_failing_call_is_reported_once_and_the_rest_dropped(tmp_path):
+    messages: list[str] = []
+    path = tmp_path / "calls.rrd"
+    with make_observer(f"save:{path}", warn=messages.append) as observer:
+        observer.text("before", "kept")
+        observer.image("bad", np.zeros((4, 4, 2), np.uint8))  # two channels: no colour model
+        observer.text("after", "dropped")
+    assert len(messages) == 1 and "logging failed" in messages[0]
+    assert "before" in recording_contents(path) and "after" not in recording_contents(path)
+
+
+def test_a_layout_that_cannot_reach_the_process_is_a_clear_error(tmp_path):
+    with pytest.raises(InvalidParameterError, match="rrb"):
+        make_observer(f"save:{tmp_path / 'x.rrd'}", blueprint=lambda: threading_lock())
+    assert list(tmp_path.iterdir()) == []
+
+
+def threading_lock() -> Any:
+    import threading
+
+    return threading.Lock()
 
 
 def test_empty_results_are_recorded_as_empty(tmp_path):
@@ -441,7 +476,7 @@ def test_connect_to_nothing_warns_quickly_and_logs_nothing():
     [(None, True, "no `rerun` executable"), ("/usr/bin/true", False, "no display")],
 )
 def test_spawn_without_a_viewer_or_a_display_warns(monkeypatch, executable, display, says):
-    monkeypatch.setattr(ro, "_reachable", lambda *a, **k: "Connection refused")  # no viewer on 9876
+    monkeypatch.setattr(ro, "reachable", lambda *a, **k: "Connection refused")  # no viewer on 9876
     monkeypatch.setattr(ro, "viewer_executable", lambda: executable)
     monkeypatch.setattr(ro, "has_display", lambda: display)
     messages: list[str] = []
@@ -453,4 +488,7 @@ def test_default_blueprint_lays_out_detect_and_match():
     import rerun.blueprint as rrb
 
     for images, pairs in ((("image",), ()), (("image1", "image2"), ("pair",)), ((), ("pair",))):
-        assert isinstance(ro.default_blueprint(images, pairs), rrb.Blueprint)
+        layout = ro.default_blueprint(images, pairs)
+        assert isinstance(ro.build_layout(layout), rrb.Blueprint)
+        views = str(layout)
+        assert all(f"detect/{n}" in views for n in images) and all(f"match/{p}" in views for p in pairs)

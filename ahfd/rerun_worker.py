@@ -481,6 +481,11 @@ def main() -> None:
     outbox = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
     serve(sys.stdin.buffer, outbox)
+    # Every recording is closed (or discarded) by now: skip rerun's shutdown (about 0.25 s), which
+    # the parent would otherwise wait for as it exits.
+    outbox.close()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":

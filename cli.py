@@ -1126,6 +1126,7 @@ REGISTER_OPTIONS = OptionGroup(
         "min_inliers": int,
         "confident_inliers": int,
         "refine": Literal[registration.REFINEMENTS],
+        "local": Literal[registration.LOCAL_MODES],
         "seed": int,
     },
     defaults={
@@ -1139,6 +1140,7 @@ REGISTER_OPTIONS = OptionGroup(
             "min_inliers",
             "confident_inliers",
             "refine",
+            "local",
             "seed",
         )
     },
@@ -1165,6 +1167,8 @@ def registration_summary(name: str, result: registration.Registration) -> list[s
         f"MI {result.before.mi:.3f} -> {result.after.mi:.3f}; {result.timings_s['total']:.2f} s",
         *(f"  doubt: {r}" for r in result.reasons),
     ]
+    if result.local_warp is not None:
+        lines.append(f"  local: thin-plate spline on top of the {result.model}: {result.local.reason}")
     if result.tre is not None:
         lines.append(
             f"  TRE over {result.tre.errors.size} points: median {result.tre.median:.2f} px, "

@@ -78,6 +78,7 @@ def main() -> None:
             "model": r.model,
             "hypothesis": r.hypothesis,
             "inliers": r.inliers,
+            "local": r.local_warp is not None,
             "tre": r.tre.median,
             "rtre": r.tre.rtre,
             "time": t_ours,
@@ -92,7 +93,8 @@ def main() -> None:
         rows.append(row)
         ok = success(p["kind"], row["tre"], row["rtre"])
         print(
-            f"{p['name']:24s} {r.status:15s} {r.model:11s} {r.hypothesis:9s} inl {r.inliers:5d} "
+            f"{p['name']:24s} {r.status:15s} {r.model:11s}{'+tps' if row['local'] else '    '} "
+            f"{r.hypothesis:9s} inl {r.inliers:5d} "
             f"TRE {row['tre']:8.2f} rTRE {100 * row['rtre']:6.2f}% {'OK ' if ok else 'bad'} {t_ours:5.2f}s"
             + (f" | SIFT TRE {row['sift_tre']:8.2f} {row['sift_time']:5.2f}s" if "sift_tre" in row else ""),
             flush=True,

@@ -5,16 +5,21 @@
 >>> result.status, result.model, result.matrix         # doctest: +SKIP
 """
 
-from .config import MODALITIES, MODELS, REFINEMENTS, RegisterConfig
+from .config import LOCAL_MODES, MODALITIES, MODELS, REFINEMENTS, LocalConfig, RegisterConfig
 from .errors import RegisterError
+from .local import LocalFit, LocalWarp
 from .pipeline import register
 from .types import TRE, Overlap, Registration
 
 __all__ = [
+    "LOCAL_MODES",
     "MODALITIES",
     "MODELS",
     "REFINEMENTS",
     "TRE",
+    "LocalConfig",
+    "LocalFit",
+    "LocalWarp",
     "Overlap",
     "RegisterConfig",
     "RegisterError",

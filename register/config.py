@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from ahfd.config import AHFDConfig, EntropyConfig, MatchConfig
 from ahfd.errors import InvalidParameterError
 
-__all__ = ["MODALITIES", "MODELS", "REFINEMENTS", "RegisterConfig"]
+__all__ = ["LOCAL_MODES", "MODALITIES", "MODELS", "REFINEMENTS", "LocalConfig", "RegisterConfig"]
 
 #: Motion models, simplest first, with their degrees of freedom.
 MODELS: dict[str, int] = {
@@ -32,6 +32,11 @@ MODALITIES = ("auto", "same", "multi")
 REFINEMENTS = ("auto", "ecc", "none")
 
 
+#: The local (thin-plate spline) refinement: ``auto`` when cross-validation on the inliers says
+#: the global model leaves a smooth field, ``on`` whenever there are enough inliers, ``off``.
+LOCAL_MODES = ("auto", "on", "off")
+
+
 def _check(ok: bool, name: str, value: object, hint: str) -> None:
     if not ok:
         raise InvalidParameterError(f"{name}={value!r} is invalid: {hint}")
@@ -41,6 +46,82 @@ def _registration_features() -> AHFDConfig:
     # Registration pairs are small and the evidence is thin (multi-modal pairs keep a few
     # dozen true matches), so allow more keypoints than the detector's default budget.
     return AHFDConfig(entropy=EntropyConfig(max_keypoints=5000))
+
+
+@dataclass(frozen=True)
+class LocalConfig:
+    """Options of the local refinement (:mod:`register.local`), on top of the global model.
+
+    Attributes
+    ----------
+    smoothings : tuple of float
+        Spline smoothings tried (coordinates in hundredths of the fixed image's diagonal);
+        cross-validation picks one.
+    folds : int
+        Folds of the cross-validation; at least ``5 * folds`` inliers are needed.
+    gate_relative, gate_absolute : float
+        ``auto`` uses the spline when its held-out median residual on the inliers is at most
+        ``1 - gate_relative`` times the global model's and at least ``gate_absolute``
+        full-resolution pixels lower.
+    keypoints_per_block : float
+        Keypoint budget per entropy block of the dense re-detection (the registration's own
+        features keep the default budget, which leaves weak texture without keypoints).
+    max_keypoints : int
+        Most keypoints per image of the dense re-detection.
+    radii : tuple of float
+        Search radii (matching-resolution px) of the dense guided rounds, widest first.
+    tolerance : float
+        A dense match is kept when its residual vector is within this many matching-resolution
+        pixels of the median vector of its ``neighbours`` nearest matches.
+    neighbours : int
+    cells : float
+        Matches are averaged per square cell of 1/cells of the diagonal before the spline is fitted.
+    """
+
+    smoothings: tuple[float, ...] = (1.0, 10.0, 100.0, 1000.0)
+    folds: int = 5
+    gate_relative: float = 0.10
+    gate_absolute: float = 0.25
+    keypoints_per_block: float = 16.0
+    max_keypoints: int = 20000
+    radii: tuple[float, ...] = (32.0, 16.0, 8.0)
+    tolerance: float = 3.0
+    neighbours: int = 8
+    cells: float = 40.0
+
+    def __post_init__(self) -> None:
+        _check(
+            len(self.smoothings) > 0 and all(s > 0 for s in self.smoothings),
+            "smoothings",
+            self.smoothings,
+            "give positive smoothings, e.g. (1, 10, 100, 1000)",
+        )
+        object.__setattr__(self, "smoothings", tuple(float(s) for s in self.smoothings))
+        _check(isinstance(self.folds, int) and self.folds >= 2, "folds", self.folds, "give at least 2")
+        _check(0 <= self.gate_relative < 1, "gate_relative", self.gate_relative, "give a share in [0, 1)")
+        _check(self.gate_absolute >= 0, "gate_absolute", self.gate_absolute, "give pixels >= 0")
+        _check(self.keypoints_per_block > 0, "keypoints_per_block", self.keypoints_per_block, "give > 0")
+        _check(
+            isinstance(self.max_keypoints, int) and self.max_keypoints > 0,
+            "max_keypoints",
+            self.max_keypoints,
+            "give a positive count",
+        )
+        _check(
+            len(self.radii) > 0 and all(r > 0 for r in self.radii),
+            "radii",
+            self.radii,
+            "give positive radii, widest first, e.g. (32, 16, 8)",
+        )
+        object.__setattr__(self, "radii", tuple(float(r) for r in self.radii))
+        _check(self.tolerance > 0, "tolerance", self.tolerance, "give pixels > 0")
+        _check(
+            isinstance(self.neighbours, int) and self.neighbours >= 3,
+            "neighbours",
+            self.neighbours,
+            "give at least 3",
+        )
+        _check(self.cells >= 1, "cells", self.cells, "give at least 1")
 
 
 @dataclass(frozen=True)
@@ -76,12 +157,17 @@ class RegisterConfig:
     refine : str
         ECC intensity refinement: auto (when the winning representation is the grey levels
         or the inverted moving image, kept when it raises |NCC|), ecc (always tried) or none.
+    local : str
+        Local thin-plate-spline refinement for scenes no 3x3 model fits: auto (when
+        cross-validation on the inliers shows a smooth residual field), on or off.
     seed : int
         Seed of the robust estimators (OpenCV's RNG), so results repeat.
     features : AHFDConfig
         Detector and descriptor options.
     match : MatchConfig
         Ratio-test options of the putative matches.
+    local_options : LocalConfig
+        Options of the local refinement.
     """
 
     model: str = "auto"
@@ -93,9 +179,11 @@ class RegisterConfig:
     min_inliers: int = 12
     confident_inliers: int = 40
     refine: str = "auto"
+    local: str = "auto"
     seed: int = 0
     features: AHFDConfig = field(default_factory=_registration_features)
     match: MatchConfig = field(default_factory=MatchConfig)
+    local_options: LocalConfig = field(default_factory=LocalConfig)
 
     def __post_init__(self) -> None:
         _check(
@@ -108,6 +196,7 @@ class RegisterConfig:
             self.modality in MODALITIES, "modality", self.modality, f"choose one of {', '.join(MODALITIES)}"
         )
         _check(self.refine in REFINEMENTS, "refine", self.refine, f"choose one of {', '.join(REFINEMENTS)}")
+        _check(self.local in LOCAL_MODES, "local", self.local, f"choose one of {', '.join(LOCAL_MODES)}")
         _check(
             self.channel is None or (isinstance(self.channel, int) and 0 <= self.channel < 4),
             "channel",
@@ -166,6 +255,12 @@ class RegisterConfig:
             "match",
             type(self.match).__name__,
             "give an ahfd.MatchConfig",
+        )
+        _check(
+            isinstance(self.local_options, LocalConfig),
+            "local_options",
+            type(self.local_options).__name__,
+            "give a register.config.LocalConfig",
         )
 
     def replace(self, **changes: object) -> RegisterConfig:

@@ -12,7 +12,11 @@ from ahfd.observe import checkerboard, gray_u8
 from ahfd.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
 
 from .errors import RegisterError
+from .local import grid_step, remap_maps
 from .types import Registration
+
+#: Rows of the warped image remapped at once through a local model (bounds the maps' memory).
+REMAP_ROWS = 1024
 
 __all__ = ["check_suffix", "checkerboard", "overlay", "read_points", "warp_moving", "write_registration"]
 
@@ -74,7 +78,17 @@ def warp_moving(moving: np.ndarray, registration: Registration) -> np.ndarray:
     h, w = registration.fixed_size
     dtype = moving.dtype
     src = moving.astype(np.float32) if dtype == np.float64 else moving
-    out = cv2.warpPerspective(src, registration.matrix, (w, h), flags=cv2.INTER_LINEAR, borderValue=0)
+    warp = registration.local_warp
+    if warp is None:
+        out = cv2.warpPerspective(src, registration.matrix, (w, h), flags=cv2.INTER_LINEAR, borderValue=0)
+    else:  # the spline's inverse on a grid, remapped in strips of rows to bound the maps' memory
+        step = grid_step((h, w))
+        grid = warp.inverse_grid((h, w), step)
+        out = np.zeros((h, w, *src.shape[2:]), src.dtype)
+        for y0 in range(0, h, REMAP_ROWS):
+            maps = remap_maps(grid, step, (y0, min(h, y0 + REMAP_ROWS)), w)
+            strip = cv2.remap(src, *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            out[y0 : y0 + len(strip)] = strip.reshape(out[y0 : y0 + len(strip)].shape)
     if moving.ndim == 3 and out.ndim == 2:
         out = out[:, :, None]
     return out.astype(dtype, copy=False)

@@ -7,7 +7,7 @@ import numpy as np
 
 from .types import TRE, Overlap
 
-__all__ = ["mutual_information", "ncc", "overlap", "resize_matrix", "transform_points", "tre"]
+__all__ = ["mutual_information", "ncc", "overlap", "resize_matrix", "transform_points", "tre", "tre_mapped"]
 
 #: Histogram bins per axis of the mutual information.
 MI_BINS = 32
@@ -53,7 +53,11 @@ def mutual_information(a: np.ndarray, b: np.ndarray, bins: int = MI_BINS) -> flo
 
 
 def overlap(
-    fixed: np.ndarray, moving: np.ndarray, fixed_mask: np.ndarray, moving_mask: np.ndarray, matrix: np.ndarray
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    fixed_mask: np.ndarray,
+    moving_mask: np.ndarray,
+    matrix: np.ndarray | tuple[np.ndarray, np.ndarray],
 ) -> Overlap:
     """NCC and MI of ``fixed`` and ``moving`` warped by ``matrix`` (moving -> fixed) where both have content.
 
@@ -62,12 +66,16 @@ def overlap(
     fixed, moving : (H, W) uint8
     fixed_mask, moving_mask : (H, W) uint8
         Non-zero where each image has content.
-    matrix : (3, 3)
+    matrix : (3, 3), or (map_x, map_y) of ``cv2.remap`` (fixed pixel -> moving pixel, float32)
     """
     h, w = fixed.shape
-    m = np.asarray(matrix, np.float64)
-    warped = cv2.warpPerspective(moving, m, (w, h), flags=cv2.INTER_LINEAR)
-    valid = cv2.warpPerspective(moving_mask, m, (w, h), flags=cv2.INTER_NEAREST)
+    if isinstance(matrix, tuple):  # cv2.remap maps (fixed pixel -> moving pixel)
+        warped = cv2.remap(moving, *matrix, cv2.INTER_LINEAR)
+        valid = cv2.remap(moving_mask, *matrix, cv2.INTER_NEAREST)
+    else:
+        m = np.asarray(matrix, np.float64)
+        warped = cv2.warpPerspective(moving, m, (w, h), flags=cv2.INTER_LINEAR)
+        valid = cv2.warpPerspective(moving_mask, m, (w, h), flags=cv2.INTER_NEAREST)
     both = (valid > 0) & (fixed_mask > 0)
     area = max(1, int(np.count_nonzero(fixed_mask)))
     a, b = fixed[both], warped[both]
@@ -88,9 +96,19 @@ def tre(
     fixed_size : (int, int)
         (height, width) of the fixed image, for the relative TRE.
     """
-    err = np.linalg.norm(
-        transform_points(matrix, points_moving) - np.asarray(points_fixed, np.float64), axis=1
-    )
+    return tre_mapped(transform_points(matrix, points_moving), points_fixed, fixed_size)
+
+
+def tre_mapped(mapped_moving: np.ndarray, points_fixed: np.ndarray, fixed_size: tuple[int, int]) -> TRE:
+    """Target registration error of moving points already mapped into the fixed frame (by any mapping).
+
+    Parameters
+    ----------
+    mapped_moving, points_fixed : (N, 2)
+    fixed_size : (int, int)
+        (height, width) of the fixed image, for the relative TRE.
+    """
+    err = np.linalg.norm(np.asarray(mapped_moving, np.float64) - np.asarray(points_fixed, np.float64), axis=1)
     med = float(np.median(err)) if err.size else float("nan")
     diag = float(np.hypot(*fixed_size))
     return TRE(

@@ -11,9 +11,10 @@ status). ``docs/register.md`` gives the reasons and the measured numbers.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -30,7 +31,8 @@ from ahfd.types import Features, Matches
 from .config import RegisterConfig
 from .errors import RegisterError
 from .intensity import refine_mi
-from .metrics import overlap, resize_matrix, transform_points, tre
+from .local import LocalFit, consistent, cross_validate, grid_step, local_wins, remap_maps, warp_from
+from .metrics import overlap, resize_matrix, transform_points, tre_mapped
 from .models import fit_lsq, fit_robust, residuals, select_model, select_model_gric
 from .represent import BY_MODALITY, REPRESENTATIONS, content_mask, luminance
 from .types import Overlap, Registration
@@ -226,26 +228,38 @@ def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
 def guided_pairs(view: View, matrix: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Mutually best descriptor matches among keypoints that ``matrix`` brings within ``radius``.
 
+    Returns
+    -------
+    src, dst : (K, 2) float32
+        Moving and fixed points (see :func:`pairs_near`).
+    """
+    q = transform_points(matrix, view.moving.xy)
+    return pairs_near(view.moving, view.fixed, view.fixed_tree, q, radius)
+
+
+def pairs_near(
+    moving: Features, fixed: Features, fixed_tree: cKDTree, predicted: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mutually best descriptor matches among fixed keypoints within ``radius`` of where each
+    moving keypoint is predicted to land.
+
     Each moving keypoint is compared with its :data:`GUIDED_CANDIDATES` nearest fixed
-    keypoints inside ``radius`` of where ``matrix`` puts it.
+    keypoints inside ``radius`` of ``predicted`` (its position in the fixed image).
 
     Returns
     -------
     src, dst : (K, 2) float32
         Moving and fixed points; the worst quarter by descriptor distance is dropped.
     """
-    fm, ff = view.moving, view.fixed
+    fm, ff = moving, fixed
     empty = np.zeros((0, 2), np.float32)
-    if len(fm) == 0 or len(ff) == 0:
-        return empty, empty
-    q = transform_points(matrix, fm.xy)
-    if not np.all(np.isfinite(q)):
+    if len(fm) == 0 or len(ff) == 0 or not np.all(np.isfinite(predicted)):
         return empty, empty
     # Enough slots for four times the mean number of keypoints within the radius.
     h, w = ff.image_size
     expected = 4.0 * len(ff) * math.pi * radius**2 / max(1, h * w)
     k = int(min(GUIDED_CANDIDATES, len(ff), max(8, math.ceil(expected))))
-    _, idx = view.fixed_tree.query(q, k=k, distance_upper_bound=radius)
+    _, idx = fixed_tree.query(predicted, k=k, distance_upper_bound=radius)
     idx = idx.reshape(len(fm), k)
     im, slot = np.nonzero(idx < len(ff))
     if im.size == 0:
@@ -495,6 +509,95 @@ def _check_pair(fixed: object, moving: object) -> None:
         )
 
 
+def refine_local(
+    fixed: Prepared,
+    moving: Prepared,
+    representation: str,
+    matrix: np.ndarray,
+    src: np.ndarray,
+    dst: np.ndarray,
+    config: RegisterConfig,
+) -> LocalFit:
+    """A thin-plate spline on top of ``matrix`` when cross-validation on the inliers asks for one.
+
+    1. Gate (``local="auto"``): K-fold cross-validation of the inliers' residuals under
+       ``matrix``; the spline is used only when its held-out median beats the global
+       model's by both margins of :class:`~register.config.LocalConfig` (planar scenes keep
+       the global model).
+    2. Dense re-matching: the inliers cover the scene's texture, not all of it, and a spline
+       is wrong far from its data; AHFD is run again on ``representation`` with a larger
+       keypoint budget and matched around the current mapping (guided rounds of decreasing
+       radius), each round keeping the matches that agree with their neighbours
+       (:func:`register.local.consistent`) and refitting the spline.
+    3. The final smoothing is chosen by cross-validation on the dense matches.
+
+    Parameters
+    ----------
+    fixed, moving : Prepared
+    representation : str
+        Name in :data:`register.represent.REPRESENTATIONS` to re-detect on.
+    matrix : (3, 3)
+        The global model, moving -> fixed, full resolution.
+    src, dst : (N, 2)
+        Inlier correspondences (moving, fixed), full resolution.
+
+    Returns
+    -------
+    LocalFit
+    """
+    opts = config.local_options
+    if len(src) < 5 * opts.folds:
+        return LocalFit(None, f"{len(src)} inliers, fewer than {5 * opts.folds} to cross-validate a spline")
+    scale = math.hypot(*fixed.size) / 100.0
+    cell = 100.0 / opts.cells
+    q = transform_points(matrix, src)
+    global_px, local_px = cross_validate(q, dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
+    guide = min(local_px, key=local_px.get)
+    best_px = local_px[guide]
+    if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
+        reason = (
+            f"the global model explains the inliers (held-out {global_px:.2f} px, spline {best_px:.2f} px)"
+        )
+        return LocalFit(None, reason, global_px, best_px)
+    a, b = REPRESENTATIONS[representation](fixed.gray, moving.gray, fixed.mask, moving.mask)
+    entropy = dataclasses.replace(
+        config.features.entropy,
+        keypoints_per_block=opts.keypoints_per_block,
+        max_keypoints=opts.max_keypoints,
+    )
+    dense = dataclasses.replace(config.features, entropy=entropy)
+    ff, fm = ahfd.extract(a, dense, fixed.mask), ahfd.extract(b, dense, moving.mask)
+    tree = cKDTree(ff.xy) if len(ff) else None
+    to_fixed, to_moving = (
+        np.linalg.inv(resize_matrix(fixed.scale)),
+        np.linalg.inv(resize_matrix(moving.scale)),
+    )
+    keypoints = transform_points(to_moving, fm.xy)
+    mapping: Callable[[np.ndarray], np.ndarray] = functools.partial(transform_points, matrix)
+    d_src = d_dst = np.zeros((0, 2))
+    for radius in opts.radii if tree is not None else ():
+        predicted = transform_points(resize_matrix(fixed.scale), mapping(keypoints))
+        s_m, s_f = pairs_near(fm, ff, tree, predicted, radius)
+        s_m, s_f = transform_points(to_moving, s_m), transform_points(to_fixed, s_f)
+        if len(s_m) < 5 * opts.folds:
+            break
+        keep = consistent(s_m, s_f - mapping(s_m), opts.neighbours, opts.tolerance / fixed.scale)
+        d_src, d_dst = s_m[keep], s_f[keep]
+        q = transform_points(matrix, d_src)
+        mapping = warp_from(matrix, q, d_dst - q, guide, scale, cell)
+    if len(d_src) < 5 * opts.folds:
+        return LocalFit(None, f"{len(d_src)} dense matches, too few for a spline", global_px, best_px)
+    q = transform_points(matrix, d_src)
+    _, dense_px = cross_validate(q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
+    smoothing = min(dense_px, key=dense_px.get)
+    warp = warp_from(matrix, q, d_dst - q, smoothing, scale, cell)
+    reason = (
+        f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a spline; "
+        f"fitted to {len(d_src)} dense matches"
+    )
+    return LocalFit(warp, reason, global_px, best_px, len(d_src))
+
+
 def register(
     fixed: np.ndarray,
     moving: np.ndarray,
@@ -600,6 +703,18 @@ def register(
         if len(src) and status != "failed"
         else float("nan")
     )
+    local = None
+    if status != "failed" and best is not None and not best.name.startswith("mi:") and config.local != "off":
+        with timer("local"):
+            representation = best.name if best.name in REPRESENTATIONS else "ridge"
+            local = refine_local(pf, pm, representation, full, src_full, dst_full, config)
+        if local.warp is not None:  # the similarity after, through the full mapping
+            grid_px = grid_step(pf.gray.shape)
+            grid = local.warp.inverse_grid(
+                pf.gray.shape, grid_px, np.linalg.inv(resize_matrix(pf.scale)), resize_matrix(pm.scale)
+            )
+            maps = remap_maps(grid, grid_px, (0, pf.gray.shape[0]), pf.gray.shape[1])
+            after = overlap(pf.gray, pm.gray, pf.mask, pm.mask, maps)
     result = Registration(
         matrix=full,
         model=model if status != "failed" else "none",
@@ -618,8 +733,10 @@ def register(
         fixed_xy=dst_full,
         moving_xy=src_full,
         timings_s=timer.total(),
-        tre=None if points is None else tre(full, points[0], points[1], pf.size),
+        local=local,
     )
+    if points is not None:
+        result = dataclasses.replace(result, tre=tre_mapped(result.map_points(points[1]), points[0], pf.size))
     if observer.enabled:
         from .observe import log_registration
 

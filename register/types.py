@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .local import LocalFit, LocalWarp
 
 __all__ = ["STATUSES", "TRE", "Overlap", "Registration"]
 
@@ -104,7 +107,11 @@ class Registration:
     timings_s : dict of str to float
         Seconds per stage and ``total``.
     tre : TRE or None
-        When corresponding points were given.
+        When corresponding points were given (measured through the local model when there is one).
+    local : LocalFit or None
+        The local refinement's decision and, when used, its thin-plate spline
+        (:class:`register.local.LocalWarp`): the full mapping is then ``local.warp``, of which
+        ``matrix`` is the global part. None when it was not tried (off, failed, too few inliers).
     """
 
     matrix: np.ndarray
@@ -125,10 +132,23 @@ class Registration:
     moving_xy: np.ndarray = field(repr=False)
     timings_s: dict[str, float] = field(default_factory=dict)
     tre: TRE | None = None
+    local: LocalFit | None = None
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def local_warp(self) -> LocalWarp | None:
+        """The thin-plate spline on top of ``matrix``, when the local refinement used one."""
+        return None if self.local is None else self.local.warp
+
+    def map_points(self, xy_moving: np.ndarray) -> np.ndarray:
+        """Moving points (N, 2) in the fixed frame through the full mapping: (N, 2) float64."""
+        from .metrics import transform_points
+
+        warp = self.local_warp
+        return warp(xy_moving) if warp is not None else transform_points(self.matrix, xy_moving)
 
     def transform_dict(self) -> dict[str, Any]:
         """The ``transform.json`` payload (schema in ``docs/register.md``)."""
@@ -140,6 +160,7 @@ class Registration:
             "moving_size": list(self.moving_size),
             "inliers": self.inliers,
             "status": self.status,
+            "local": None if self.local_warp is None else self.local_warp.to_dict(),
         }
 
     def report_dict(self) -> dict[str, Any]:
@@ -160,5 +181,6 @@ class Registration:
             "before": self.before.to_dict(),
             "after": self.after.to_dict(),
             "tre": None if self.tre is None else self.tre.to_dict(),
+            "local": None if self.local is None else self.local.to_dict(),
             "timings_s": dict(self.timings_s),
         }

@@ -146,7 +146,10 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
             },
         )
         row.update(
-            status=result.status, model=result.model, inliers=result.inliers, reasons=list(result.reasons)
+            status=result.status,
+            model=result.model + (" + spline" if result.local_warp is not None else ""),
+            inliers=result.inliers,
+            reasons=list(result.reasons),
         )
         if result.tre is not None:
             row.update(median_tre_px=result.tre.median, median_rtre=result.tre.rtre)
@@ -176,7 +179,9 @@ def finished(spec: PairSpec, out: Path) -> dict[str, Any] | None:
         "name": spec.name,
         "kind": spec.kind,
         "status": payload["status"],
-        "model": payload.get("model"),
+        "model": f"{payload.get('model')} + spline"
+        if isinstance(payload.get("local"), dict) and payload["local"].get("used")
+        else payload.get("model"),
         "inliers": payload.get("inliers"),
         "reasons": list(payload.get("reasons") or []),
         "resumed": True,

@@ -27,6 +27,9 @@ import os
 import subprocess
 import sys
 
+#: Set once a command has started its logging process, for the processes it starts in turn.
+_PRESTARTED = "AHFD_RERUN_PRESTARTED"
+
 
 def _launch_rerun(argv: list[str]) -> subprocess.Popen[bytes] | None:
     """The rerun logging process (``ahfd/rerun_worker.py``), started now if ``--rerun`` asks for logging.
@@ -42,8 +45,9 @@ def _launch_rerun(argv: list[str]) -> subprocess.Popen[bytes] | None:
         for i, arg in enumerate(argv)
         if arg == "--rerun" or arg.startswith("--rerun=")
     ]
-    if not values or values[-1].strip().lower() in ("", "off", "none"):
-        return None
+    if not values or values[-1].strip().lower() in ("", "off", "none") or os.environ.get(_PRESTARTED):
+        return None  # (a process this command spawns, e.g. a Dask worker re-running it, starts none)
+    os.environ[_PRESTARTED] = "1"
     spec = importlib.util.find_spec("ahfd")
     folders = list(spec.submodule_search_locations or []) if spec is not None else []
     script = os.path.join(folders[0], "rerun_worker.py") if folders else ""

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import atexit
 import collections
+import contextlib
 import itertools
 import os
 import pickle
@@ -37,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -411,15 +413,26 @@ class ProcessObserver(_Forwarding):
         self._temporary = temporary
         self._warn = warn
         self._closed = False
+        self._pid = os.getpid()  # a forked child's copy does nothing (the recording is the parent's)
         self._worker = _Worker.get()
         self._handle = self._worker.open(
             sink.kind, sink.target, None if temporary is None else str(temporary), layout
         )
 
+    @property
+    def _active(self) -> bool:
+        return not self._closed and self._pid == os.getpid()
+
     def _send(self, verb: str, *args: Any, **kw: Any) -> None:
-        if not self._closed:
+        if not self._active:
+            return
+        try:
             self._worker.send(("call", self._handle, verb, args, kw))
-            self._report()
+        except Exception as exc:  # an argument that cannot be pickled: say so once, drop the rest
+            self._closed = True
+            self._worker.ask("close", self._handle, True)
+            self._warn(f"rerun: logging failed ({type(exc).__name__}: {exc}); the rest is not logged")
+        self._report()
 
     def _report(self) -> None:
         for message in self._worker.warnings(self._handle):
@@ -427,21 +440,22 @@ class ProcessObserver(_Forwarding):
 
     def flush(self) -> None:
         """Wait until the process has logged the calls made so far and flushed the recording."""
-        if not self._closed:
+        if self._active:
             self._worker.ask("flush", self._handle)
             self._report()
 
     def close(self, keep: bool = True) -> None:
         """Wait for the process to log every call, then close the recording (a ``save`` file is moved
         into place, or discarded when ``keep`` is False: the work it records failed)."""
-        if self._closed:
+        if not self._active:
             return
         self._closed = True
         answered = self._worker.ask("close", self._handle, keep)
         self._report()
         if not answered:
-            self._warn(f"rerun: the logging process did not finish the recording ({self._worker.problem()})")
-            if self._temporary is not None:
+            problem = self._worker.problem()
+            self._warn(f"rerun: the logging process did not finish the recording ({problem})")
+            if self._temporary is not None and not self._worker.running:  # else it is still the process's
                 self._temporary.unlink(missing_ok=True)
 
     def __repr__(self) -> str:
@@ -486,6 +500,7 @@ class _Worker:
         self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._answers: dict[int, threading.Event] = {}
+        self._answered: set[int] = set()  # tokens the process answered (not merely woken by its end)
         self._warnings: dict[int, list[str]] = collections.defaultdict(list)
         self._ids = itertools.count(1)
         self._alive = True
@@ -497,9 +512,24 @@ class _Worker:
     def alive(self) -> bool:
         return self._alive and self._pid == os.getpid()
 
+    @property
+    def running(self) -> bool:
+        """Whether the process has not ended (it may still finish what it was sent)."""
+        return self._process.poll() is None
+
     def problem(self) -> str:
         code = self._process.poll()
-        return "it is still busy" if code is None else f"it ended with exit code {code}"
+        if code is None:
+            return f"still busy after {ANSWER_TIMEOUT:.0f} s"
+        return f"it ended with exit code {code}"
+
+    def forget(self) -> None:
+        """In a forked child: close this process's copies of the pipes (the parent keeps its own)."""
+        self._alive = False
+        for pipe in (self._process.stdin, self._process.stdout):
+            if pipe is not None:
+                with contextlib.suppress(OSError, ValueError):
+                    os.close(pipe.fileno())
 
     def open(self, kind: str, target: str, temporary: str | None, layout: Any) -> int:
         handle = next(self._ids)
@@ -507,7 +537,7 @@ class _Worker:
         return handle
 
     def send(self, message: tuple[Any, ...]) -> None:
-        if self._alive:
+        if self.alive:
             self._outbox.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
 
     def ask(self, op: str, handle: int, *args: Any) -> bool:
@@ -515,11 +545,21 @@ class _Worker:
         token = next(self._ids)
         answered = threading.Event()
         with self._lock:
-            if not self._alive:
+            if not self.alive:
                 return False
             self._answers[token] = answered
         self.send((op, handle, *args, token))
-        return answered.wait(ANSWER_TIMEOUT) and self._alive
+        deadline = time.monotonic() + ANSWER_TIMEOUT
+        while not answered.wait(1.0):  # a busy process is waited for; an ended one is not
+            if not self.running or time.monotonic() > deadline:
+                with self._lock:
+                    self._answers.pop(token, None)
+                return False
+        with self._lock:
+            if token in self._answered:
+                self._answered.discard(token)
+                return True
+            return False
 
     def warnings(self, handle: int) -> list[str]:
         with self._lock:
@@ -549,6 +589,7 @@ class _Worker:
                     if kind == "warn":
                         self._warnings[key].append(rest[0])
                     elif kind == "done" and key in self._answers:
+                        self._answered.add(key)
                         self._answers.pop(key).set()
         except (EOFError, OSError, pickle.UnpicklingError, ValueError):
             pass
@@ -571,6 +612,19 @@ class _Worker:
             self._process.wait(ANSWER_TIMEOUT)
         except subprocess.TimeoutExpired:
             self._process.kill()
+
+
+def _forget_after_fork() -> None:
+    """A forked child neither uses nor keeps open its parent's logging process (a new one starts
+    on the child's first recording)."""
+    worker, _Worker._current = _Worker._current, None
+    _Worker._lock = threading.Lock()
+    if worker is not None:
+        worker.forget()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_after_fork)
 
 
 def open_observer(
@@ -648,7 +702,13 @@ def open_observer(
             raise InvalidParameterError(f"{path}: cannot be written ({exc.strerror or exc})") from None
         temporary = Path(name)
     if background:
-        return ProcessObserver(sink, temporary, layout, warn)
+        try:
+            return ProcessObserver(sink, temporary, layout, warn)
+        except OSError as exc:  # no Python to start the logging process with
+            if temporary is not None:
+                temporary.unlink(missing_ok=True)
+            warn(f"rerun: cannot start the logging process ({exc}); continuing without logging")
+            return NULL_OBSERVER
     logger = rerun_worker.open_recording(sink.kind, sink.target, temporary and str(temporary), layout, warn)
     return NULL_OBSERVER if logger is None else RerunObserver(logger)
 

@@ -31,7 +31,7 @@ import sys
 if (
     __name__ == "__main__"
     and sys.path
-    and os.path.abspath(sys.path[0]) == os.path.dirname(os.path.abspath(__file__))
+    and os.path.realpath(sys.path[0]) == os.path.dirname(os.path.realpath(__file__))
 ):
     # Run by path: this folder is first on sys.path, where ahfd/types.py and ahfd/io.py would shadow the
     # standard library's modules of those names.
@@ -41,6 +41,7 @@ import contextlib
 import functools
 import pickle
 import shutil
+import signal
 import socket
 import subprocess
 import uuid
@@ -67,8 +68,6 @@ FLUSH_BYTES = 256 * 1024
 #: Series of at most this many values are logged row by row (batched with the other rows),
 #: longer ones as one chunk (``rerun.send_columns``).
 SHORT_SERIES = 8
-#: How much lower than its parent the logging process is scheduled (``os.nice``).
-NICENESS = 10
 
 
 # --------------------------------------------------------------------------------------
@@ -403,88 +402,118 @@ def launch(path: str | None = None) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, script], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
 
 
-def serve(inbox: BinaryIO, outbox: BinaryIO) -> None:
-    """Carry out the parent's messages (see the module's docstring) until its input ends."""
+def serve(inbox: BinaryIO, outbox: BinaryIO, unavailable: str | None = None) -> None:
+    """Carry out the parent's messages (see the module's docstring) until its input ends.
+
+    ``unavailable``: why rerun cannot be used here (its import failed); every recording is then
+    refused with that reason, and flushes and closes are still answered.
+    """
     loggers: dict[int, RerunLogger | None] = {}  # None: could not open
     temporaries: dict[int, str] = {}
     failed: set[int] = set()  # a call failed: the rest of the calls are dropped, the recording is kept
 
     def reply(*message: Any) -> None:
-        pickle.dump(message, outbox, protocol=pickle.HIGHEST_PROTOCOL)
-        outbox.flush()
+        with contextlib.suppress(OSError):  # the parent went away: nobody to tell
+            pickle.dump(message, outbox, protocol=pickle.HIGHEST_PROTOCOL)
+            outbox.flush()
 
     def warner(handle: int) -> Callable[[str], None]:
         return lambda message: reply("warn", handle, message)
 
-    while True:
-        try:
-            message = pickle.load(inbox)
-        except EOFError:
-            break
-        op, handle = message[0], message[1]
-        logger = loggers.get(handle)
-        try:
-            if op == "open":
-                kind, target, temporary, layout = message[2:]
-                if temporary is not None:
-                    temporaries[handle] = temporary
-                try:
-                    loggers[handle] = open_recording(kind, target, temporary, layout, warner(handle))
-                except Exception as exc:  # e.g. rerun failing to start: the command goes on
-                    loggers[handle] = None
-                    reply(
-                        "warn",
-                        handle,
-                        f"rerun: cannot open the recording ({exc}); continuing without logging",
-                    )
-            elif op == "call":
-                verb, args, kwargs = message[2:]
-                if logger is not None and handle not in failed:
-                    getattr(logger, verb)(*args, **kwargs)
-            elif op == "flush":
-                if logger is not None:
-                    logger.flush()
-                reply("done", message[2])
-            elif op == "close":
-                keep, token = message[2:]
-                loggers.pop(handle, None)
-                temporaries.pop(handle, None)
-                failed.discard(handle)
+    try:
+        while True:
+            try:
+                message = pickle.load(inbox)
+            except (EOFError, OSError, pickle.UnpicklingError):  # the parent ended (or was killed mid-write)
+                break
+            _carry_out(message, loggers, temporaries, failed, reply, warner, unavailable)
+    finally:
+        for handle, logger in loggers.items():  # the parent ended without closing these
+            if logger is not None:
+                with contextlib.suppress(Exception):
+                    logger.recording.disconnect()
+            if handle in temporaries:
+                with contextlib.suppress(OSError):
+                    os.unlink(temporaries[handle])
+
+
+def _carry_out(
+    message: tuple[Any, ...],
+    loggers: dict[int, RerunLogger | None],
+    temporaries: dict[int, str],
+    failed: set[int],
+    reply: Callable[..., None],
+    warner: Callable[[int], Callable[[str], None]],
+    unavailable: str | None,
+) -> None:
+    """One message of :func:`serve`."""
+    op, handle = message[0], message[1]
+    logger = loggers.get(handle)
+    try:
+        if op == "open":
+            kind, target, temporary, layout = message[2:]
+            if temporary is not None:
+                temporaries[handle] = temporary
+            try:
+                if unavailable is not None:
+                    raise RuntimeError(unavailable)
+                loggers[handle] = open_recording(kind, target, temporary, layout, warner(handle))
+            except Exception as exc:  # e.g. rerun failing to start: the command goes on
+                loggers[handle] = None
+                reply("warn", handle, f"rerun: cannot open the recording ({exc}); continuing without logging")
+        elif op == "call":
+            verb, args, kwargs = message[2:]
+            if logger is not None and handle not in failed:
+                getattr(logger, verb)(*args, **kwargs)
+        elif op == "flush":
+            if logger is not None:
+                logger.flush()
+            reply("done", message[2])
+        elif op == "close":
+            keep, token = message[2:]
+            loggers.pop(handle, None)
+            temporary = temporaries.pop(handle, None)
+            failed.discard(handle)
+            try:
                 if logger is not None:
                     logger.close(keep=keep)
-                reply("done", token)
-        except Exception as exc:  # a bad call must not stop the pipeline; report it once
-            failed.add(handle)
-            reply(
-                "warn", handle, f"rerun: logging failed ({type(exc).__name__}: {exc}); the rest is not logged"
-            )
-            if op in ("flush", "close"):
-                reply("done", message[-1])
-    for handle, logger in loggers.items():  # the parent ended without closing these
-        if logger is not None:
-            with contextlib.suppress(Exception):
-                logger.recording.disconnect()
-        if handle in temporaries:
-            with contextlib.suppress(OSError):
-                os.unlink(temporaries[handle])
+                elif temporary is not None:  # never opened: nothing to keep
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(temporary)
+            except OSError as exc:  # e.g. the target is a folder, or open elsewhere (Windows)
+                if temporary is not None:
+                    with contextlib.suppress(OSError):
+                        os.unlink(temporary)
+                reply("warn", handle, f"rerun: could not move the recording into place ({exc})")
+            reply("done", token)
+    except Exception as exc:  # a bad call must not stop the pipeline; report it once
+        failed.add(handle)
+        reply("warn", handle, f"rerun: logging failed ({type(exc).__name__}: {exc}); the rest is not logged")
+        if op in ("flush", "close"):
+            reply("done", message[-1])
 
 
 def main() -> None:
+    # Replies go on a private copy of stdout; anything else printed (rerun's own messages) goes to stderr.
+    outbox = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    if sys.stderr is not None:
+        os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
+    # Ctrl-C is the parent's to handle: this process ends when the parent's input ends.
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     # rerun first, before the parent asks for anything: started early (cli.py), the import runs beside
     # the parent's own imports.
-    import rerun.blueprint  # noqa: F401
-
-    if hasattr(os, "nice"):  # background work: the pipeline's threads come first on a busy machine
-        with contextlib.suppress(OSError):
-            os.nice(NICENESS)
-    # Replies go on a private copy of stdout; rerun's own prints go to stderr.
-    outbox = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
-    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
-    serve(sys.stdin.buffer, outbox)
+    unavailable = None
+    try:
+        import rerun.blueprint  # noqa: F401
+    except Exception as exc:
+        unavailable = f"rerun cannot be imported: {type(exc).__name__}: {exc}"
+    serve(sys.stdin.buffer, outbox, unavailable)
     # Every recording is closed (or discarded) by now: skip rerun's shutdown (about 0.25 s), which
     # the parent would otherwise wait for as it exits.
     outbox.close()
-    sys.stderr.flush()
+    if sys.stderr is not None:
+        sys.stderr.flush()
     os._exit(0)
 
 

@@ -158,8 +158,9 @@ class RegisterConfig:
         ECC intensity refinement: auto (when the winning representation is the grey levels
         or the inverted moving image, kept when it raises |NCC|), ecc (always tried) or none.
     local : str
-        Local thin-plate-spline refinement for scenes no 3x3 model fits: auto (when
-        cross-validation on the inliers shows a smooth residual field), on or off.
+        Local thin-plate-spline refinement for scenes no 3x3 model fits: auto (with
+        ``model="auto"``, when cross-validation on the inliers shows a smooth residual
+        field), on (with any model) or off.
     seed : int
         Seed of the robust estimators (OpenCV's RNG), so results repeat.
     features : AHFDConfig

@@ -12,11 +12,11 @@ from ahfd.observe import checkerboard, gray_u8
 from ahfd.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
 
 from .errors import RegisterError
-from .local import grid_step, remap_maps
+from .local import LocalWarp, grid_step, remap_maps
 from .types import Registration
 
-#: Rows of the warped image remapped at once through a local model (bounds the maps' memory).
-REMAP_ROWS = 1024
+#: Side of the tiles of the warped image remapped at once through a local model.
+REMAP_TILE = 2048
 
 __all__ = ["check_suffix", "checkerboard", "overlay", "read_points", "warp_moving", "write_registration"]
 
@@ -66,7 +66,8 @@ def warp_moving(moving: np.ndarray, registration: Registration) -> np.ndarray:
     Parameters
     ----------
     moving : (H, W) or (H, W, C) ndarray
-        uint8, uint16, float32 or float64, C = 1-4 (OpenCV's limit).
+        uint8, uint16, float32 or float64; C = 1-4 through a 3x3 model (OpenCV's limit),
+        any through the local model.
     registration : Registration
 
     Returns
@@ -81,17 +82,47 @@ def warp_moving(moving: np.ndarray, registration: Registration) -> np.ndarray:
     warp = registration.local_warp
     if warp is None:
         out = cv2.warpPerspective(src, registration.matrix, (w, h), flags=cv2.INTER_LINEAR, borderValue=0)
-    else:  # the spline's inverse on a grid, remapped in strips of rows to bound the maps' memory
-        step = grid_step((h, w))
-        grid = warp.inverse_grid((h, w), step)
-        out = np.zeros((h, w, *src.shape[2:]), src.dtype)
-        for y0 in range(0, h, REMAP_ROWS):
-            maps = remap_maps(grid, step, (y0, min(h, y0 + REMAP_ROWS)), w)
-            strip = cv2.remap(src, *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            out[y0 : y0 + len(strip)] = strip.reshape(out[y0 : y0 + len(strip)].shape)
+    else:
+        out = _remap_local(src, warp, (h, w))
     if moving.ndim == 3 and out.ndim == 2:
         out = out[:, :, None]
     return out.astype(dtype, copy=False)
+
+
+def _remap_local(src: np.ndarray, warp: LocalWarp, size: tuple[int, int]) -> np.ndarray:
+    """``src`` warped through the spline's inverse: a grid of it, remapped tile by tile.
+
+    Tiles bound the maps' memory, and each tile reads only the part of ``src`` its maps reach
+    (``cv2.remap`` takes images under 32767 px a side).
+    """
+    h, w = size
+    step = grid_step((h, w))
+    grid = warp.inverse_grid((h, w), step)
+    out = np.zeros((h, w, *src.shape[2:]), src.dtype)
+    for y0 in range(0, h, REMAP_TILE):
+        for x0 in range(0, w, REMAP_TILE):
+            rows, cols = (y0, min(h, y0 + REMAP_TILE)), (x0, min(w, x0 + REMAP_TILE))
+            map_x, map_y = remap_maps(grid, step, rows, cols)
+            inside = (map_x > -1) & (map_x < src.shape[1]) & (map_y > -1) & (map_y < src.shape[0])
+            if not inside.any():
+                continue
+            left = max(0, int(np.floor(map_x[inside].min())) - 1)
+            top = max(0, int(np.floor(map_y[inside].min())) - 1)
+            right = min(src.shape[1], int(np.ceil(map_x[inside].max())) + 2)
+            bottom = min(src.shape[0], int(np.ceil(map_y[inside].max())) + 2)
+            part = np.ascontiguousarray(src[top:bottom, left:right])
+            tile = cv2.remap(
+                part,
+                map_x - left,
+                map_y - top,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0,
+            )
+            out[rows[0] : rows[1], cols[0] : cols[1]] = tile.reshape(
+                out[rows[0] : rows[1], cols[0] : cols[1]].shape
+            )
+    return out
 
 
 def overlay(fixed: np.ndarray, warped: np.ndarray) -> np.ndarray:

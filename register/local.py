@@ -41,6 +41,11 @@ __all__ = [
 
 #: Rows of points evaluated at once (bounds the (rows, centres) kernel matrix to ~50 MB).
 _CHUNK = 4096
+#: The inverse of the local model is iterated until it moves less than this (pixels).
+INVERSE_TOLERANCE = 0.01
+#: Centres whose spread is thinner than this (spline units, a hundredth of the diagonal) in some
+#: direction are collinear: the affine part is undetermined and no spline is fitted.
+MIN_SPREAD = 0.05
 
 
 def _kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -113,14 +118,15 @@ class LocalWarp:
         step: int,
         out_to_fixed: np.ndarray | None = None,
         moving_to_out: np.ndarray | None = None,
-        iterations: int = 4,
+        iterations: int = 20,
     ) -> np.ndarray:
         """Where each point of a grid over an output image comes from in the moving image.
 
-        The grid holds the output pixels ``(j * step, i * step)``, one past the last pixel on
-        each side. An output pixel ``p`` is the fixed-frame point ``x = out_to_fixed @ p``
-        (identity: the output is the fixed image at full resolution); ``q + f(q) = x`` is
-        solved by the fixed point ``q <- x - f(q)`` (``f`` is smooth and small), and the
+        The grid holds the output pixels ``(j * step, i * step)``, reaching one step past the
+        last pixel on the right and at the bottom. An output pixel ``p`` is the fixed-frame
+        point ``x = out_to_fixed @ p`` (identity: the output is the fixed image at full
+        resolution); ``q + f(q) = x`` is solved by the fixed point ``q <- x - f(q)`` (``f`` is
+        smooth and small; until a step moves less than :data:`INVERSE_TOLERANCE`), and the
         moving point ``moving_to_out @ matrix^-1 @ q`` is returned.
 
         Returns
@@ -133,8 +139,11 @@ class LocalWarp:
         p = np.stack([gx.ravel(), gy.ravel()], 1)
         x = p if out_to_fixed is None else transform_points(out_to_fixed, p)
         q = x.copy()
-        for _ in range(iterations):
-            q = x - self.displacement(q)
+        for _ in range(iterations):  # converges while |grad f| < 1 (a spline that does not fold)
+            step = x - self.displacement(q) - q
+            q += step
+            if not len(q) or np.abs(step).max() < INVERSE_TOLERANCE:
+                break
         back = np.linalg.inv(self.matrix)
         if moving_to_out is not None:
             back = np.asarray(moving_to_out, np.float64) @ back
@@ -147,7 +156,7 @@ class LocalWarp:
             "f(q) = [1, u_x, u_y] @ affine + sum_i weights_i * phi(|u - c_i|), phi(r) = r^2 ln r",
             "scale": self.scale,
             "smoothing": self.smoothing,
-            "centres": self.centres.round(4).tolist(),
+            "centres": self.centres.tolist(),
             "weights": self.weights.tolist(),
             "affine": self.affine.tolist(),
         }
@@ -160,20 +169,24 @@ def grid_step(out_size: tuple[int, int], points: float = 1e5) -> int:
 
 
 def remap_maps(
-    grid: np.ndarray, step: int, rows: tuple[int, int], width: int
+    grid: np.ndarray, step: int, rows: tuple[int, int], cols: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` maps of output rows ``rows[0]:rows[1]``, bilinear in :meth:`LocalWarp.inverse_grid`.
+    """``cv2.remap`` maps of the output pixels ``rows[0]:rows[1]`` x ``cols[0]:cols[1]``, bilinear in
+    :meth:`LocalWarp.inverse_grid`.
 
     Returns
     -------
-    map_x, map_y : (rows, width) float32
+    map_x, map_y : (rows, cols) float32
+        Moving-image coordinates.
     """
-    yy, xx = np.mgrid[rows[0] : rows[1], 0:width].astype(np.float32)
-    xx /= step
-    yy /= step
-    map_x = cv2.remap(grid[..., 0], xx, yy, cv2.INTER_LINEAR)
-    map_y = cv2.remap(grid[..., 1], xx, yy, cv2.INTER_LINEAR)
-    return map_x, map_y
+    ys = np.arange(rows[0], rows[1], dtype=np.float32) / step
+    xs = np.arange(cols[0], cols[1], dtype=np.float32) / step
+    xx, yy = np.broadcast_to(xs, (len(ys), len(xs))), np.broadcast_to(ys[:, None], (len(ys), len(xs)))
+    xx, yy = np.ascontiguousarray(xx), np.ascontiguousarray(yy)
+    return (
+        cv2.remap(grid[..., 0], xx, yy, cv2.INTER_LINEAR),
+        cv2.remap(grid[..., 1], xx, yy, cv2.INTER_LINEAR),
+    )
 
 
 def fit_tps(
@@ -204,6 +217,8 @@ def fit_tps(
     Returns
     -------
     centres (K, 2) pixels, weights (K, 2), affine (3, 2)
+        All zero (``f = 0``) when the centres are fewer than 3 or collinear (spread under
+        :data:`MIN_SPREAD`), where the affine part is undetermined.
     """
     u = np.asarray(q, np.float64) / scale
     r = np.asarray(r, np.float64)
@@ -212,6 +227,9 @@ def fit_tps(
     else:
         count = np.ones(len(u))
     k = len(u)
+    spread = np.linalg.svd(u - u.mean(0), compute_uv=False) / math.sqrt(max(k, 1)) if k else np.zeros(2)
+    if k < 3 or spread.min() < MIN_SPREAD:  # collinear: f = 0 (the global model alone)
+        return u * scale, np.zeros((k, 2)), np.zeros((3, 2))
     system = np.zeros((k + 3, k + 3))
     system[:k, :k] = _kernel(u, u) + np.diag(smoothing / count)
     poly = np.c_[np.ones(k), u]
@@ -221,7 +239,7 @@ def fit_tps(
     rhs[:k] = r
     try:
         solution = np.linalg.solve(system, rhs)
-    except np.linalg.LinAlgError:  # collinear centres: the least-squares solution
+    except np.linalg.LinAlgError:  # singular despite the spread: the least-squares solution
         solution = np.linalg.lstsq(system, rhs, rcond=None)[0]
     return u * scale, solution[:k], solution[k:]
 
@@ -274,9 +292,10 @@ def cross_validate(
 
 def local_wins(global_px: float, local_px: dict[float, float], relative: float, absolute: float) -> bool:
     """Whether the best held-out spline error beats the global model's by both margins."""
-    if not local_px:
+    values = [v for v in local_px.values() if math.isfinite(v)]
+    if not values or not math.isfinite(global_px):
         return False
-    best = min(local_px.values())
+    best = min(values)
     return best <= (1.0 - relative) * global_px and global_px - best >= absolute
 
 

@@ -69,7 +69,13 @@ def overlap(
     matrix : (3, 3), or (map_x, map_y) of ``cv2.remap`` (fixed pixel -> moving pixel, float32)
     """
     h, w = fixed.shape
-    if isinstance(matrix, tuple):  # cv2.remap maps (fixed pixel -> moving pixel)
+    if (
+        isinstance(matrix, tuple)
+        and len(matrix) == 2
+        and np.ndim(matrix[0]) == 2
+        and np.shape(matrix[0]) == (h, w)
+    ):
+        # cv2.remap maps (fixed pixel -> moving pixel)
         warped = cv2.remap(moving, *matrix, cv2.INTER_LINEAR)
         valid = cv2.remap(moving_mask, *matrix, cv2.INTER_NEAREST)
     else:

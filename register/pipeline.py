@@ -552,7 +552,7 @@ def refine_local(
     cell = 100.0 / opts.cells
     q = transform_points(matrix, src)
     global_px, local_px = cross_validate(q, dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
-    guide = min(local_px, key=local_px.get)
+    guide = min(local_px, key=lambda s: local_px[s] if math.isfinite(local_px[s]) else math.inf)
     best_px = local_px[guide]
     if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
         reason = (
@@ -589,7 +589,7 @@ def refine_local(
         return LocalFit(None, f"{len(d_src)} dense matches, too few for a spline", global_px, best_px)
     q = transform_points(matrix, d_src)
     _, dense_px = cross_validate(q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
-    smoothing = min(dense_px, key=dense_px.get)
+    smoothing = min(dense_px, key=lambda s: dense_px[s] if math.isfinite(dense_px[s]) else math.inf)
     warp = warp_from(matrix, q, d_dst - q, smoothing, scale, cell)
     reason = (
         f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a spline; "
@@ -704,7 +704,9 @@ def register(
         else float("nan")
     )
     local = None
-    if status != "failed" and best is not None and not best.name.startswith("mi:") and config.local != "off":
+    # auto: only when the model is chosen too (a model asked for is what the user wants); on: always.
+    wants_local = config.local == "on" or (config.local == "auto" and config.model == "auto")
+    if status != "failed" and best is not None and not best.name.startswith("mi:") and wants_local:
         with timer("local"):
             representation = best.name if best.name in REPRESENTATIONS else "ridge"
             local = refine_local(pf, pm, representation, full, src_full, dst_full, config)
@@ -713,7 +715,7 @@ def register(
             grid = local.warp.inverse_grid(
                 pf.gray.shape, grid_px, np.linalg.inv(resize_matrix(pf.scale)), resize_matrix(pm.scale)
             )
-            maps = remap_maps(grid, grid_px, (0, pf.gray.shape[0]), pf.gray.shape[1])
+            maps = remap_maps(grid, grid_px, (0, pf.gray.shape[0]), (0, pf.gray.shape[1]))
             after = overlap(pf.gray, pm.gray, pf.mask, pm.mask, maps)
     result = Registration(
         matrix=full,

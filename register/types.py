@@ -111,7 +111,8 @@ class Registration:
     local : LocalFit or None
         The local refinement's decision and, when used, its thin-plate spline
         (:class:`register.local.LocalWarp`): the full mapping is then ``local.warp``, of which
-        ``matrix`` is the global part. None when it was not tried (off, failed, too few inliers).
+        ``matrix`` is the global part. None when it was not tried (off, a model asked for with
+        ``local="auto"``, a failed or mutual-information result).
     """
 
     matrix: np.ndarray

@@ -364,9 +364,13 @@ def test_register_batch_records_a_scalar_per_pair(tmp_path: Path) -> None:
         (["detect", "a", "--rerun=spawn"], True),
     ],
 )
-def test_the_logging_process_starts_before_the_imports_only_when_asked(argv: list[str], starts: bool) -> None:
+def test_the_logging_process_starts_before_the_imports_only_when_asked(
+    argv: list[str], starts: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv(cli._PRESTARTED, raising=False)
     process = cli._launch_rerun(argv)
     assert (process is not None) == starts
+    assert cli._launch_rerun(argv) is None, "a process it spawns (a Dask worker) starts none"
     if process is not None:
         rerun_observer.adopt_process(process)  # used, or ended when one is running already
         assert process.poll() is not None or rerun_observer._Worker.get()._process is process

@@ -492,3 +492,32 @@ def test_default_blueprint_lays_out_detect_and_match():
         assert isinstance(ro.build_layout(layout), rrb.Blueprint)
         views = str(layout)
         assert all(f"detect/{n}" in views for n in images) and all(f"match/{p}" in views for p in pairs)
+
+
+def test_a_recording_that_cannot_be_moved_into_place_warns_and_leaves_no_temporary(tmp_path):
+    target = tmp_path / "taken.rrd"
+    messages: list[str] = []
+    with make_observer(f"save:{target}", warn=messages.append) as observer:
+        observer.text("note", "hello")
+        target.mkdir()  # something else took the name meanwhile
+    assert len(messages) == 1 and "could not move the recording into place" in messages[0]
+    assert [p.name for p in tmp_path.iterdir()] == ["taken.rrd"] and target.is_dir()
+
+
+def test_a_killed_parent_leaves_no_temporary_recording(tmp_path):
+    script = (
+        "import os, signal, numpy as np\n"
+        "from ahfd.rerun_observer import make_observer\n"
+        f"o = make_observer('save:{tmp_path / 'run.rrd'}')\n"
+        "for i in range(30):\n"
+        "    o.image(f'i{i}', np.zeros((400, 400, 3), np.uint8))\n"
+        "o.flush()\n"
+        "o.image('last', np.zeros((400, 400, 3), np.uint8))\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert done.returncode == -9
+    deadline = time.monotonic() + 30
+    while list(tmp_path.iterdir()) and time.monotonic() < deadline:  # the logging process cleans up
+        time.sleep(0.1)
+    assert list(tmp_path.iterdir()) == []

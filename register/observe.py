@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -11,7 +12,6 @@ from ahfd.observe import OUTLINE_RGB, Observer
 from ahfd.observe import log_registration as log_images
 
 from .io import warp_moving
-from .metrics import transform_points
 from .types import Registration
 
 __all__ = ["batch_blueprint", "log_batch_row", "log_batch_summary", "log_registration", "register_blueprint"]
@@ -36,10 +36,11 @@ def log_registration(observer: Observer, fixed: np.ndarray, moving: np.ndarray, 
     log_images(obs, fixed, moving, warp_moving(moving, result), (result.fixed_xy, result.moving_xy), metrics)
     h, w = result.moving_size
     x, y = w - 0.5, h - 0.5
-    border = np.float64([[-0.5, -0.5], [x, -0.5], [x, y], [-0.5, y], [-0.5, -0.5]])
-    obs.lines(
-        "fixed/outline", [transform_points(result.matrix, border).astype(np.float32)], colors=OUTLINE_RGB
-    )
+    corners = np.float64([[-0.5, -0.5], [x, -0.5], [x, y], [-0.5, y], [-0.5, -0.5]])
+    # Each side as 32 segments, so that a spline's bending shows (a 3x3 model keeps them straight).
+    t = np.linspace(0.0, 1.0, 33)[:-1, None]
+    border = np.vstack([a + t * (b - a) for a, b in itertools.pairwise(corners)] + [corners[:1]])
+    obs.lines("fixed/outline", [result.map_points(border).astype(np.float32)], colors=OUTLINE_RGB)
     lines = [
         f"**{result.status}** ({result.modality} modality, from {result.hypothesis}): {result.model}, "
         f"{result.inliers} inliers, {result.matches} ratio-test matches, RMSE {result.inlier_rmse:.2f} px",

@@ -466,13 +466,8 @@ def adopt_process(process: subprocess.Popen[bytes] | None) -> None:
     """Log through ``process``, a logging process started earlier with :func:`ahfd.rerun_worker.launch`
     (``cli.py`` starts one before its own imports when ``--rerun`` asks for logging, so that rerun's
     import overlaps them); None does nothing."""
-    if process is None:
+    if process is None or _Worker.get(process)._process is process:
         return
-    with _Worker._lock:
-        if _Worker._current is None or not _Worker._current.alive:
-            _Worker._current = _Worker(process)
-            atexit.register(_Worker._current.stop)
-            return
     if process.stdin is not None:  # one is running already: this one ends at the end of its input
         process.stdin.close()
     process.wait()
@@ -485,12 +480,13 @@ class _Worker:
     _lock = threading.Lock()
 
     @classmethod
-    def get(cls) -> _Worker:
-        """The running worker, started when there is none (or it died, or this is a forked child)."""
+    def get(cls, process: subprocess.Popen[bytes] | None = None) -> _Worker:
+        """The running worker; when there is none (or it died, or this is a forked child), one on
+        ``process`` or on a newly started process."""
         with cls._lock:
             worker = cls._current
             if worker is None or not worker.alive:
-                worker = cls._current = cls()
+                worker = cls._current = cls(process)
                 atexit.register(worker.stop)
             return worker
 

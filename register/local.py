@@ -30,6 +30,7 @@ from .metrics import transform_points
 __all__ = [
     "LocalFit",
     "LocalWarp",
+    "best_smoothing",
     "consistent",
     "cross_validate",
     "fit_tps",
@@ -288,6 +289,11 @@ def cross_validate(
             warp = warp_from(np.eye(3), q[train], r[train], s, scale, cell)
             held[s][test] = np.linalg.norm(r[test] - warp.displacement(q[test]), axis=1)
     return global_px, {s: float(np.median(v)) for s, v in held.items()}
+
+
+def best_smoothing(held_out: dict[float, float]) -> float:
+    """The smoothing of the smallest finite held-out error (the first one when none is finite)."""
+    return min(held_out, key=lambda s: held_out[s] if math.isfinite(held_out[s]) else math.inf)
 
 
 def local_wins(global_px: float, local_px: dict[float, float], relative: float, absolute: float) -> bool:

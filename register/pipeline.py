@@ -31,7 +31,16 @@ from ahfd.types import Features, Matches
 from .config import RegisterConfig
 from .errors import RegisterError
 from .intensity import refine_mi
-from .local import LocalFit, consistent, cross_validate, grid_step, local_wins, remap_maps, warp_from
+from .local import (
+    LocalFit,
+    best_smoothing,
+    consistent,
+    cross_validate,
+    grid_step,
+    local_wins,
+    remap_maps,
+    warp_from,
+)
 from .metrics import overlap, resize_matrix, transform_points, tre_mapped
 from .models import fit_lsq, fit_robust, residuals, select_model, select_model_gric
 from .represent import BY_MODALITY, REPRESENTATIONS, content_mask, luminance
@@ -552,7 +561,7 @@ def refine_local(
     cell = 100.0 / opts.cells
     q = transform_points(matrix, src)
     global_px, local_px = cross_validate(q, dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
-    guide = min(local_px, key=lambda s: local_px[s] if math.isfinite(local_px[s]) else math.inf)
+    guide = best_smoothing(local_px)
     best_px = local_px[guide]
     if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
         reason = (
@@ -589,7 +598,7 @@ def refine_local(
         return LocalFit(None, f"{len(d_src)} dense matches, too few for a spline", global_px, best_px)
     q = transform_points(matrix, d_src)
     _, dense_px = cross_validate(q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
-    smoothing = min(dense_px, key=lambda s: dense_px[s] if math.isfinite(dense_px[s]) else math.inf)
+    smoothing = best_smoothing(dense_px)
     warp = warp_from(matrix, q, d_dst - q, smoothing, scale, cell)
     reason = (
         f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a spline; "

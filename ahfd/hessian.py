@@ -97,61 +97,38 @@ def hessian_response(
 
     Notes
     -----
-    ``cv2.boxFilter`` (running sums, O(1) per pixel) gives the same box sums
-    as lookups in an integral image, and measured faster here than four
-    float64 lookups per box. On integer images the sums run in int32, exact
-    and about twice as fast as float32 input (which OpenCV sums in float64);
-    up to 2**24 they stay exact as float32, so Dxx, Dyy and Dxy are exact.
-    Temporaries live in per-thread scratch buffers.
+    Each box-filter derivative is separable: Dxx is a row of lobes
+    (+1, -2, +1, each L/3 wide) times a column of 2L/3 - 1 ones, Dyy its
+    transpose, and Dxy the product of two rows (+1 x L/3, 0, -1 x L/3). One
+    ``cv2.sepFilter2D`` per derivative measured twice as fast as box sums
+    (``cv2.boxFilter``, then shifting and adding the lobes), and it is O(L)
+    rather than O(1) per pixel only for filters far larger than these. On
+    integer images every sum is an exact integer below 2**24, so Dxy is
+    exact; Dxx and Dyy carry the normalisation in their kernels.
     """
-    lobe = size // 3
-    half = (lobe + 1) // 2
-    pad = lobe + half
     h, w = image.shape
-    hp, wp = h + 2 * pad, w + 2 * pad
-    padded = cv2.copyMakeBorder(
-        image,
-        pad,
-        pad,
-        pad,
-        pad,
-        cv2.BORDER_REPLICATE,
-        dst=scratch(f"hessian.padded.{image.dtype}", (hp, wp), image.dtype),
-    )
-    box = scratch("hessian.box", (hp, wp))
-    dxx, dyy, dxy, tmp = (scratch(f"hessian.{k}", (h, w)) for k in ("dxx", "dyy", "dxy", "tmp"))
     if out is None:
         out = np.empty((h, w), np.float32)
-
-    def view(b: np.ndarray, dy: int, dx: int) -> np.ndarray:
-        return b[pad + dy : pad + dy + h, pad + dx : pad + dx + w]
-
+    lobe = size // 3
     # Dxx and Dyy come out scaled by 1 / (L^2 unit), so that their product is normalised.
     s = 1.0 / (float(size) ** 2 * unit)
-    # A lobe is the same box moved by one lobe width: Dxx = B(x - l) + B(x + l) - 2 B(x).
-    cv2.boxFilter(padded, cv2.CV_32F, (lobe, 2 * lobe - 1), dst=box, normalize=False)
-    cv2.add(view(box, 0, -lobe), view(box, 0, lobe), dst=tmp)
-    cv2.addWeighted(tmp, s, view(box, 0, 0), -2.0 * s, 0.0, dst=dxx)
-    cv2.boxFilter(padded, cv2.CV_32F, (2 * lobe - 1, lobe), dst=box, normalize=False)
-    cv2.add(view(box, -lobe, 0), view(box, lobe, 0), dst=tmp)
-    cv2.addWeighted(tmp, s, view(box, 0, 0), -2.0 * s, 0.0, dst=dyy)
-    cv2.boxFilter(padded, cv2.CV_32F, (lobe, lobe), dst=box, normalize=False)
-    # Dxy = B(-h, -h) + B(h, h) - B(-h, h) - B(h, -h) is separable: a difference
-    # along x (on the rows the y difference needs), then one along y.
-    rows = box[pad - half : pad + half + h]
-    across = scratch("hessian.across", (h + 2 * half, w))
-    cv2.subtract(rows[:, pad - half : pad - half + w], rows[:, pad + half : pad + half + w], dst=across)
-    cv2.subtract(across[:h], across[2 * half :], dst=dxy)
+    lobes = np.repeat(np.array([s, -2.0 * s, s], np.float32), lobe)
+    ones = np.ones(2 * lobe - 1, np.float32)
+    signs = np.repeat(np.array([1.0, 0.0, -1.0], np.float32), [lobe, 1, lobe])
+    dxx, dyy, dxy = (scratch(f"hessian.{k}", (h, w)) for k in ("dxx", "dyy", "dxy"))
+    border = cv2.BORDER_REPLICATE
+    cv2.sepFilter2D(image, cv2.CV_32F, lobes, ones, dst=dxx, borderType=border)
+    cv2.sepFilter2D(image, cv2.CV_32F, ones, lobes, dst=dyy, borderType=border)
+    cv2.sepFilter2D(image, cv2.CV_32F, signs, signs, dst=dxy, borderType=border)
     # det = Dxx Dyy - 0.81 Dxy^2: the second term first, then the product accumulated onto it.
     cv2.multiply(dxy, dxy, dst=out, scale=-0.81 * s * s)
     cv2.accumulateProduct(dxx, dyy, out)
-    det = out
-    border = min((size - 1) // 2 + 1, h, w)
-    det[:border] = 0
-    det[-border:] = 0
-    det[:, :border] = 0
-    det[:, -border:] = 0
-    return det
+    border_px = min((size - 1) // 2 + 1, h, w)
+    out[:border_px] = 0
+    out[-border_px:] = 0
+    out[:, :border_px] = 0
+    out[:, -border_px:] = 0
+    return out
 
 
 def find_extrema(

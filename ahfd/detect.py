@@ -97,7 +97,9 @@ def dedupe(
         members = np.nonzero((band >= b) & (band <= b + reach))[0]
         if members.size < 2:
             return np.zeros((0, 2), np.int64)
-        found = cKDTree(xy[members]).query_pairs(radius * 2.0 ** (b + 1), output_type="ndarray")
+        # Midpoint splits build faster than median ones, and the pairs are the same.
+        tree = cKDTree(xy[members], balanced_tree=False, compact_nodes=False)
+        found = tree.query_pairs(radius * 2.0 ** (b + 1), output_type="ndarray")
         return members[found]
 
     pairs = [p for p in pmap(band_pairs, np.unique(band).tolist()) if p.size]

@@ -46,7 +46,8 @@ def test_partial_blocks_at_the_edges_are_included():
 
 
 @pytest.mark.parametrize("bins", [2, 5, 32, 256])
-@pytest.mark.parametrize(("shape", "size"), [((70, 90), 16), ((33, 47), 8)])
+# (260, 3) with blocks of 1 px: more than 256 block rows, the bincount fallback.
+@pytest.mark.parametrize(("shape", "size"), [((70, 90), 16), ((33, 47), 8), ((260, 3), 1)])
 def test_block_entropy_matches_a_per_block_histogram(rng, bins, shape, size):
     image = (rng.normal(128, 40, shape).clip(0, 255)).astype(np.uint8)
     result = block_entropy(image, size, bins)

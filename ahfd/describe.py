@@ -1,14 +1,12 @@
 """Paper 3.5: orientation and the (modified) SURF descriptor, batched over keypoints.
 
 Intensities are read from a half-octave pyramid: a keypoint of scale s
-reads the level whose pixel is about s wide. The descriptor samples it on a
-grid of spacing s that is rotated by the keypoint's angle; central differences
-on that patch are the Haar responses of SURF (span 2 s) already expressed in
-the keypoint's frame, so no per-sample rotation is needed. All patches of a
-level come from one ``cv2.remap`` call and the subregion sums are two small
-matrix products. The orientation, which needs no rotated grid, gathers the
-level's own Sobel responses around the keypoint's nearest pixel. No Python
-loop runs over keypoints.
+samples the level whose pixel is about s wide, on a grid of spacing s that is
+rotated by the keypoint's angle. Central differences on that patch are the
+Haar responses of SURF (span 2 s) already expressed in the keypoint's frame,
+so no per-sample rotation is needed. All patches of a level come from one
+``cv2.remap`` call and the subregion sums are two small matrix products: no
+Python loop runs over keypoints.
 """
 
 from __future__ import annotations
@@ -32,10 +30,8 @@ __all__ = [
     "surf_descriptors",
 ]
 
-# remap's maps are kept below SHRT_MAX rows; smaller runs keep both maps in a core's cache.
-_CHUNK = 8192
-#: Zero margin around :meth:`IntensityPyramid.gradients` (the orientation disc's radius).
-GRADIENT_MARGIN = 6
+# remap's maps are kept below SHRT_MAX rows.
+_CHUNK = 16384
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,7 +46,6 @@ class IntensityPyramid:
 
     image: np.ndarray
     _levels: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
-    _gradients: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -60,31 +55,6 @@ class IntensityPyramid:
         """Build the given levels now (so that threads only read)."""
         for k in sorted(int(k) for k in levels):
             self.level(k)
-
-    def build_gradients(self, levels: np.ndarray) -> None:
-        """Build the given levels' gradients now (so that threads only read)."""
-        for k in sorted(int(k) for k in levels):
-            self.gradients(k)
-
-    def gradients(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Sobel x and y derivatives of level k, with a zero margin of ``GRADIENT_MARGIN`` pixels.
-
-        Returns
-        -------
-        dx, dy : (h + 2 M, w + 2 M) float32
-            Level pixel (i, j) is at (i + M, j + M); outside the level both are 0.
-        """
-        if k not in self._gradients:
-            level = self.level(k)
-            h, w = level.shape
-            inner = (slice(GRADIENT_MARGIN, GRADIENT_MARGIN + h), slice(GRADIENT_MARGIN, GRADIENT_MARGIN + w))
-            pair = []
-            for order in ((1, 0), (0, 1)):
-                padded = np.zeros((h + 2 * GRADIENT_MARGIN, w + 2 * GRADIENT_MARGIN), np.float32)
-                cv2.Sobel(level, cv2.CV_32F, *order, dst=padded[inner], ksize=3)
-                pair.append(padded)
-            self._gradients[k] = (pair[0], pair[1])
-        return self._gradients[k]
 
     def level(self, k: int) -> np.ndarray:
         """Level k, (round(H / 2**(k/2)), round(W / 2**(k/2))) float32."""
@@ -186,10 +156,16 @@ def _haar(patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 # Orientation (Bay et al.): responses in a disc of radius 6 s at step s, Gaussian 2.5 s,
 # the longest vector sum in a sliding window of pi / 3.
-_ORI_GRID = np.arange(-7, 8, dtype=np.float32)  # offsets in s (level pixels)
+_ORI_GRID = np.arange(-7, 8, dtype=np.float32)  # 15 samples: 13 x 13 interior responses
 _ORI_R2 = (_ORI_GRID[:, None] ** 2 + _ORI_GRID[None, :] ** 2).ravel()
-_ORI_SEL = np.nonzero(_ORI_R2 < 36)[0]  # inside the disc: |u|, |v| <= 5 < GRADIENT_MARGIN
+_ORI_SEL = np.nonzero(_ORI_R2 < 36)[0]  # inside the disc, so never a patch border
 _ORI_WEIGHT = np.exp(-_ORI_R2[_ORI_SEL] / (2 * 2.5**2)).astype(np.float32)
+# The disc row by row: (row, first column, end column), in the order of _ORI_SEL.
+_ORI_ROWS = tuple(
+    (int(i), int(cols.min()), int(cols.max()) + 1)
+    for i in np.unique(_ORI_SEL // _ORI_GRID.size)
+    for cols in [_ORI_SEL[_ORI_SEL // _ORI_GRID.size == i] % _ORI_GRID.size]
+)
 _ORI_BINS = 36
 _ORI_WINDOW = 6  # pi / 3 of 36 bins
 
@@ -211,8 +187,15 @@ def orientations(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np
     n = xy.shape[0]
     if n == 0:
         return np.zeros(0, np.float32)
+    m = _ORI_GRID.size
+    patches, order = sample_patches(pyr, xy, scale, np.zeros(n, np.float32), _ORI_GRID)
+    dx, dy = _haar(patches)
+    # Disc samples of every keypoint straight from the side-by-side layout: (n, 109),
+    # one slice per disc row (sample (i, j) of keypoint p is [i, p, j] of (m, n, m)).
     k = _ORI_SEL.size
-    gx, gy, order = _disc_gradients(pyr, xy, scale)
+    dx3, dy3 = dx.reshape(m, n, m), dy.reshape(m, n, m)
+    gx = np.concatenate([dx3[i, :, a:b] for i, a, b in _ORI_ROWS], 1, out=scratch("ori.gx", (n, k)))
+    gy = np.concatenate([dy3[i, :, a:b] for i, a, b in _ORI_ROWS], 1, out=scratch("ori.gy", (n, k)))
     gx *= _ORI_WEIGHT
     gy *= _ORI_WEIGHT
     phase = cv2.phase(gx, gy, scratch("ori.phase", (n, k)), angleInDegrees=True)  # [0, 360)
@@ -230,44 +213,6 @@ def orientations(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np
     angle[order] = np.mod(np.degrees(np.arctan2(wy[rows, best], wx[rows, best])), 360.0)
     angle[angle >= 360.0] = 0.0  # float32 rounding of 359.99999...
     return angle
-
-
-def _disc_gradients(
-    pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sobel responses of each keypoint's orientation disc, read from its level's gradients.
-
-    The disc's samples are the level's pixels around the pixel nearest the
-    keypoint (a level pixel is s wide to within 2 ** +-0.25), as in OpenCV's
-    SURF, which also rounds the sample positions: no interpolation and no
-    per-keypoint filtering, only gathers from two precomputed images.
-
-    Returns
-    -------
-    gx, gy : (N, 109) float32
-        In the order ``order`` (keypoints sorted by level), disc samples in the
-        order of ``_ORI_SEL``.
-    order : (N,) int64
-    """
-    n, k = xy.shape[0], _ORI_SEL.size
-    levels = level_of(scale)
-    order = np.argsort(levels, kind="stable")
-    gx, gy = scratch("ori.gx", (n, k)), scratch("ori.gy", (n, k))
-    h, w = pyr.shape
-    u = (_ORI_SEL % _ORI_GRID.size + _ORI_GRID[0]).astype(np.int64)
-    v = (_ORI_SEL // _ORI_GRID.size + _ORI_GRID[0]).astype(np.int64)
-    bounds = np.concatenate([[0], np.flatnonzero(np.diff(levels[order])) + 1, [n]])
-    for lo, hi in itertools.pairwise(bounds):
-        run = order[lo:hi]
-        dx, dy = pyr.gradients(int(levels[run[0]]))
-        lh, lw = dx.shape[0] - 2 * GRADIENT_MARGIN, dx.shape[1] - 2 * GRADIENT_MARGIN
-        col = np.clip(np.rint((xy[run, 0] + 0.5) * (lw / w) - 0.5), 0, lw - 1).astype(np.int64)
-        row = np.clip(np.rint((xy[run, 1] + 0.5) * (lh / h) - 0.5), 0, lh - 1).astype(np.int64)
-        stride = dx.shape[1]
-        index = ((row + GRADIENT_MARGIN) * stride + col + GRADIENT_MARGIN)[:, None] + (v * stride + u)
-        np.take(dx.reshape(-1), index, out=gx[lo:hi])
-        np.take(dy.reshape(-1), index, out=gy[lo:hi])
-    return gx, gy, order
 
 
 def _window_sums(flat: np.ndarray, weights: np.ndarray, n: int, name: str) -> np.ndarray:

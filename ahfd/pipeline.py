@@ -109,10 +109,7 @@ def describe(
     """
     config = config or DescribeConfig()
     pyr = pyramid if pyramid is not None else IntensityPyramid(pre.image)
-    levels = np.unique(level_of(scale))
-    pyr.build(levels)  # before the threads share it
-    if not config.upright:
-        pyr.build_gradients(levels)
+    pyr.build(np.unique(level_of(scale)))  # before the threads share it
     if config.descriptor == "surf" and not config.upright:
         both = _per_chunk(_oriented_descriptors, pyr, (xy, scale))
         desc, angle = np.ascontiguousarray(both[:, :64]), both[:, 64]

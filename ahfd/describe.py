@@ -30,8 +30,9 @@ __all__ = [
     "surf_descriptors",
 ]
 
-# remap's maps are kept below SHRT_MAX rows.
-_CHUNK = 16384
+# remap's maps are kept below SHRT_MAX rows; runs of 8192 samples keep both maps in a
+# core's cache (measured 1-1.3 % faster extraction than 16384, one thread, same process).
+_CHUNK = 8192
 
 
 @dataclass(frozen=True, eq=False)

@@ -68,9 +68,7 @@ def estimate_noise(gray: np.ndarray) -> float:
     response = cv2.filter2D(
         gray, cv2.CV_32F, _IMMERKAER, dst=scratch("noise.response", (h, w)), borderType=cv2.BORDER_REFLECT
     )
-    inner = response[1:-1, 1:-1]
-    magnitude = np.abs(inner, out=scratch("noise.abs", inner.shape), dtype=np.float32)
-    total = float(magnitude.sum(dtype=np.float64))
+    total = cv2.norm(response[1:-1, 1:-1], cv2.NORM_L1)  # sum |.| in float64, one pass
     return float(np.sqrt(np.pi / 2.0) * total / (6.0 * (w - 2) * (h - 2)))
 
 

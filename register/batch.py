@@ -2,13 +2,15 @@
 
 Layout of ``out``: ``<pair name>/`` holds ``warped.png`` (``.tif`` for float images),
 ``transform.json`` and ``report.json``; ``summary.json`` and ``summary.md`` list every
-pair. A pair whose ``report.json`` exists with a status other than ``error`` is
-finished and not redone, so an interrupted run resumes where it stopped.
+pair. A pair whose ``report.json`` exists with a status other than ``error``, and
+records the same options and input files as this run's, is finished and not redone,
+so an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -138,12 +140,7 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
             warped=folder / _warped_name(moving),
             transform=folder / "transform.json",
             report=folder / "report.json",
-            extra={
-                "name": spec.name,
-                "kind": spec.kind,
-                "fixed": str(spec.fixed),
-                "moving": str(spec.moving),
-            },
+            extra={"name": spec.name, "kind": spec.kind, **_inputs(spec), "options": _options(config)},
         )
         row.update(
             status=result.status,
@@ -163,8 +160,25 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
     return row
 
 
-def finished(spec: PairSpec, out: Path) -> dict[str, Any] | None:
-    """The summary row of a pair already done in ``out`` (None: to do)."""
+def _inputs(spec: PairSpec) -> dict[str, str | None]:
+    """The files a pair's result depends on, as its report records them."""
+    paths = {"fixed": spec.fixed, "moving": spec.moving}
+    paths |= {"points_fixed": spec.points_fixed, "points_moving": spec.points_moving}
+    return {k: None if v is None else str(v) for k, v in paths.items()}
+
+
+def _options(config: RegisterConfig) -> dict[str, Any]:
+    """Every option of ``config`` as its report records them (JSON types: tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def finished(spec: PairSpec, out: Path, config: RegisterConfig | None = None) -> dict[str, Any] | None:
+    """The summary row of a pair already done in ``out`` (None: to do).
+
+    A pair counts as done only when its report records the same input files and, when
+    ``config`` is given, the same options: a re-run with other options or another
+    manifest entry under the same name redoes it.
+    """
     report = out / spec.name / "report.json"
     try:
         payload = json.loads(report.read_text())
@@ -172,6 +186,10 @@ def finished(spec: PairSpec, out: Path) -> dict[str, Any] | None:
         return None
     # Anything but a report this module wrote (a status, a dict of timings) is redone.
     if not isinstance(payload, dict) or payload.get("status") not in ("ok", "low_confidence", "failed"):
+        return None
+    if any(payload.get(k) != v for k, v in _inputs(spec).items()):
+        return None
+    if config is not None and payload.get("options") != _options(config):
         return None
     tre = payload.get("tre") if isinstance(payload.get("tre"), dict) else {}
     timings = payload.get("timings_s") if isinstance(payload.get("timings_s"), dict) else {}
@@ -230,7 +248,7 @@ def run_batch(
     """
     config = config or RegisterConfig()
     out = Path(out).resolve()  # workers may run elsewhere: give them absolute paths
-    rows = {s.name: r for s in specs if (r := finished(s, out)) is not None}
+    rows = {s.name: r for s in specs if (r := finished(s, out, config)) is not None}
     todo = [s for s in specs if s.name not in rows]
     done = len(rows)
     if progress is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import cv2
@@ -55,6 +56,21 @@ def test_batch_layout_errors_and_resume(manifest, tmp_path):
     assert "| synthetic | 2 | 1 | 0 | 0 | 1 | 1/1 |" in (out / "summary.md").read_text()
     again = run_batch(read_manifest(manifest), out, workers=1)
     assert again[0].get("resumed") and not again[1].get("resumed")  # errors are retried
+
+
+def test_resume_redoes_pairs_done_with_other_options_or_inputs(manifest, tmp_path):
+    out = tmp_path / "out"
+    specs = read_manifest(manifest)[:1]
+    run_batch(specs, out, workers=1)
+    other = register.RegisterConfig(ransac_threshold=4.0)
+    (row,) = run_batch(specs, out, other, workers=1)
+    assert not row.get("resumed")  # other options: redone, and the report now records them
+    assert json.loads((out / "good/1/report.json").read_text())["options"]["ransac_threshold"] == 4.0
+    (row,) = run_batch(specs, out, other, workers=1)
+    assert row.get("resumed")
+    moved = [dataclasses.replace(specs[0], points_fixed=None, points_moving=None)]
+    (row,) = run_batch(moved, out, other, workers=1)
+    assert not row.get("resumed") and "median_tre_px" not in row  # other inputs: redone
 
 
 def test_csv_manifest(tmp_path, camera):

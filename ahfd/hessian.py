@@ -1,8 +1,7 @@
 """SURF's Fast-Hessian blob detector (Bay et al. 2008), as array operations.
 
-The box-filter approximations of the second derivatives are built from one
-``cv2.boxFilter`` per derivative and shifted views of it: a lobe of Dxx is the
-same box moved by one lobe width, so Dxx = B(x - l) + B(x + l) - 2 B(x).
+The box-filter approximations of the second derivatives are separable, so each
+is one ``cv2.sepFilter2D`` (a row of lobes times a column of ones for Dxx).
 Extrema are found by 3x3x3 non-maximum suppression (``cv2.dilate`` on the
 layer, gathers from its neighbours) and refined to sub-pixel and sub-scale
 accuracy by a batched quadratic fit.
@@ -100,11 +99,13 @@ def hessian_response(
     Each box-filter derivative is separable: Dxx is a row of lobes
     (+1, -2, +1, each L/3 wide) times a column of 2L/3 - 1 ones, Dyy its
     transpose, and Dxy the product of two rows (+1 x L/3, 0, -1 x L/3). One
-    ``cv2.sepFilter2D`` per derivative measured twice as fast as box sums
-    (``cv2.boxFilter``, then shifting and adding the lobes), and it is O(L)
-    rather than O(1) per pixel only for filters far larger than these. On
-    integer images every sum is an exact integer below 2**24, so Dxy is
-    exact; Dxx and Dyy carry the normalisation in their kernels.
+    ``cv2.sepFilter2D`` per derivative took 0.5-0.6x the time of box sums
+    (``cv2.boxFilter``, then shifting and adding the lobes) on a lone layer,
+    and 0.87-0.95x inside :func:`ahfd.extract`, where memory traffic weighs
+    more. Its cost grows with L, unlike running box sums, but only filters far
+    larger than AHFD's make that matter. On integer images every sum of Dxy is
+    an exact integer below 2**24; Dxx and Dyy carry the normalisation in their
+    kernels.
     """
     h, w = image.shape
     if out is None:

@@ -140,7 +140,7 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
             warped=folder / _warped_name(moving),
             transform=folder / "transform.json",
             report=folder / "report.json",
-            extra={"name": spec.name, "kind": spec.kind, **_inputs(spec), "options": _options(config)},
+            extra={"name": spec.name, "kind": spec.kind, **_recorded(spec, config)},
         )
         row.update(
             status=result.status,
@@ -160,24 +160,28 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
     return row
 
 
-def _inputs(spec: PairSpec) -> dict[str, str | None]:
-    """The files a pair's result depends on, as its report records them."""
-    paths = {"fixed": spec.fixed, "moving": spec.moving}
-    paths |= {"points_fixed": spec.points_fixed, "points_moving": spec.points_moving}
-    return {k: None if v is None else str(v) for k, v in paths.items()}
+def _recorded(spec: PairSpec, config: RegisterConfig) -> dict[str, Any]:
+    """What a pair's result depends on, as its report records it: the input files and every option.
+
+    The options are the ``RegisterConfig`` in JSON types (tuples become lists), so that a
+    report read back compares equal.
+    """
+    paths = {
+        "fixed": spec.fixed,
+        "moving": spec.moving,
+        "points_fixed": spec.points_fixed,
+        "points_moving": spec.points_moving,
+    }
+    files = {k: None if v is None else str(v) for k, v in paths.items()}
+    return {**files, "options": json.loads(json.dumps(dataclasses.asdict(config)))}
 
 
-def _options(config: RegisterConfig) -> dict[str, Any]:
-    """Every option of ``config`` as its report records them (JSON types: tuples become lists)."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+def finished(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any] | None:
+    """The summary row of a pair already done in ``out`` with ``config`` (None: to do).
 
-
-def finished(spec: PairSpec, out: Path, config: RegisterConfig | None = None) -> dict[str, Any] | None:
-    """The summary row of a pair already done in ``out`` (None: to do).
-
-    A pair counts as done only when its report records the same input files and, when
-    ``config`` is given, the same options: a re-run with other options or another
-    manifest entry under the same name redoes it.
+    A pair counts as done only when its report records the same input files and the
+    same options: a re-run with other options or another manifest entry under the same
+    name redoes it.
     """
     report = out / spec.name / "report.json"
     try:
@@ -187,9 +191,7 @@ def finished(spec: PairSpec, out: Path, config: RegisterConfig | None = None) ->
     # Anything but a report this module wrote (a status, a dict of timings) is redone.
     if not isinstance(payload, dict) or payload.get("status") not in ("ok", "low_confidence", "failed"):
         return None
-    if any(payload.get(k) != v for k, v in _inputs(spec).items()):
-        return None
-    if config is not None and payload.get("options") != _options(config):
+    if any(payload.get(k) != v for k, v in _recorded(spec, config).items()):
         return None
     tre = payload.get("tre") if isinstance(payload.get("tre"), dict) else {}
     timings = payload.get("timings_s") if isinstance(payload.get("timings_s"), dict) else {}

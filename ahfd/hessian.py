@@ -2,9 +2,8 @@
 
 The box-filter approximations of the second derivatives are separable, so each
 is one ``cv2.sepFilter2D`` (a row of lobes times a column of ones for Dxx).
-Extrema are found by 3x3x3 non-maximum suppression (``cv2.dilate`` on the
-layer, gathers from its neighbours) and refined to sub-pixel and sub-scale
-accuracy by a batched quadratic fit.
+Extrema are found by 3x3x3 non-maximum suppression and refined to sub-pixel
+and sub-scale accuracy by a quadratic fit, in one compiled pass per layer.
 """
 
 from __future__ import annotations
@@ -26,8 +25,6 @@ __all__ = [
     "pyramid_hessian",
     "surf_layer_sizes",
 ]
-
-_KERNEL3 = np.ones((3, 3), np.uint8)
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,14 +155,11 @@ def find_extrema(
     -------
     Blobs
     """
+    stack = np.ascontiguousarray(stack, np.float32)
     n, h, w = stack.shape
     if n < 3 or h < 3 or w < 3:
         return Blobs.empty()
     return Blobs.concat([_layer_extrema(stack, m, sizes, threshold, step, factor) for m in range(1, n - 1)])
-
-
-# (dy, dx) of a 3x3 neighbourhood.
-_NEIGHBOURS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
 
 
 def _float32_above(threshold: float) -> float:
@@ -182,110 +176,28 @@ def _layer_extrema(
     step: int,
     factor: float,
 ) -> Blobs:
-    """Extrema of layer ``m`` against its 3x3x3 neighbourhood.
+    """Extrema of layer ``m`` against its 3x3x3 neighbourhood, interpolated.
 
-    Maxima of the layer's own 3x3 neighbourhood above the threshold are found
-    densely; the few thousand of them are then checked against the 3x3
-    neighbourhoods of the layers below and above by gathers (the same test as
-    dilating those layers, without two full-size passes each).
+    One pass of a compiled kernel (:func:`ahfd._kernels.layer_extrema`): each
+    pixel is tested against its own layer first, and the few that pass against
+    the layers below and above.
     """
-    h, w = stack.shape[1:]
-    layer = stack[m]
-    dilated = cv2.dilate(layer, _KERNEL3, dst=scratch("extrema.dilated", (h, w)))
-    # value >= its 3x3 maximum and > threshold: value >= max(3x3 maximum, next float32 above threshold).
-    cv2.max(dilated, _float32_above(threshold), dst=dilated)
-    candidate = cv2.compare(layer, dilated, cv2.CMP_GE, dst=scratch("extrema.candidate", (h, w), np.uint8))
+    from ._kernels import layer_extrema  # compiled on first use
+
     # The layer above has the widest filter: stay where it is valid (and >= 1 px from the edge).
     border = max(1, -(-((sizes[m + 1] - 1) // 2 + 1) // step))
-    candidate[:border] = 0
-    candidate[-border:] = 0
-    candidate[:, :border] = 0
-    candidate[:, -border:] = 0
-    points = cv2.findNonZero(candidate)
-    if points is None:
-        return Blobs.empty()
-    points = points.reshape(-1, 2).astype(np.int64)
-    flat = points[:, 1] * w + points[:, 0]
-    value = layer.reshape(-1)[flat]
-    keep = (value >= _neighbourhood_max(stack[m - 1], flat, w)) & (
-        value >= _neighbourhood_max(stack[m + 1], flat, w)
+    x, y, scale, response = layer_extrema(
+        stack[m - 1],
+        stack[m],
+        stack[m + 1],
+        np.float32(_float32_above(threshold)),
+        border,
+        step,
+        float(factor),
+        float(sizes[m]),
+        float(sizes[m + 1]),
     )
-    points = points[keep]
-    if points.shape[0] == 0:
-        return Blobs.empty()
-    return _interpolate(stack, m, points[:, 1], points[:, 0], sizes, step, factor)
-
-
-def _neighbourhood_max(layer: np.ndarray, flat: np.ndarray, w: int) -> np.ndarray:
-    """Maximum of the 3x3 neighbourhood of each flat index (all inside the layer).
-
-    Nine 1-D gathers folded with ``np.maximum``: measured 6x faster than one
-    (K, 9) gather reduced along its short axis.
-    """
-    values = layer.reshape(-1)
-    dy, dx = _NEIGHBOURS[0]
-    best = np.take(values, flat + (dy * w + dx))
-    for dy, dx in _NEIGHBOURS[1:]:
-        np.maximum(best, np.take(values, flat + (dy * w + dx)), out=best)
-    return best
-
-
-def _interpolate(
-    stack: np.ndarray, m: int, ys: np.ndarray, xs: np.ndarray, sizes: Sequence[int], step: int, factor: float
-) -> Blobs:
-    """Fit a 3-D quadratic around each candidate and move to its vertex."""
-    w = stack.shape[2]
-    idx = ys * w + xs
-
-    def at(layer: np.ndarray, dy: int, dx: int) -> np.ndarray:
-        return np.take(layer.reshape(-1), idx + (dy * w + dx))
-
-    c, lo, hi = stack[m], stack[m - 1], stack[m + 1]
-    v = at(c, 0, 0)
-    c_r, c_l, c_d, c_u = at(c, 0, 1), at(c, 0, -1), at(c, 1, 0), at(c, -1, 0)
-    hi_c, lo_c = at(hi, 0, 0), at(lo, 0, 0)
-    gx = (c_r - c_l) * 0.5
-    gy = (c_d - c_u) * 0.5
-    gs = (hi_c - lo_c) * 0.5
-    hxx = c_r + c_l - 2 * v
-    hyy = c_d + c_u - 2 * v
-    hss = hi_c + lo_c - 2 * v
-    hxy = (at(c, 1, 1) - at(c, 1, -1) - at(c, -1, 1) + at(c, -1, -1)) * 0.25
-    hxs = (at(hi, 0, 1) - at(hi, 0, -1) - at(lo, 0, 1) + at(lo, 0, -1)) * 0.25
-    hys = (at(hi, 1, 0) - at(hi, -1, 0) - at(lo, 1, 0) + at(lo, -1, 0)) * 0.25
-    # Solve hess @ offset = -grad for every candidate at once (Cramer's rule on
-    # the symmetric 3x3 system; np.linalg.solve on stacks is several times slower).
-    hxx, hyy, hss, hxy, hxs, hys = (a.astype(np.float64) for a in (hxx, hyy, hss, hxy, hxs, hys))
-    c00 = hyy * hss - hys * hys
-    c01 = hxs * hys - hxy * hss
-    c02 = hxy * hys - hxs * hyy
-    det = hxx * c00 + hxy * c01 + hxs * c02
-    ok = np.abs(det) > 1e-30
-    inv = np.divide(-1.0, det, out=np.zeros_like(det), where=ok)
-    c11 = hxx * hss - hxs * hxs
-    c12 = hxy * hxs - hxx * hys
-    c22 = hxx * hyy - hxy * hxy
-    grad = np.stack([gx, gy, gs], -1).astype(np.float64)
-    offset = np.stack(
-        [
-            (c00 * gx + c01 * gy + c02 * gs) * inv,
-            (c01 * gx + c11 * gy + c12 * gs) * inv,
-            (c02 * gx + c12 * gy + c22 * gs) * inv,
-        ],
-        -1,
-    )
-    # Bay et al. keep an extremum when the vertex stays within one sample.
-    ok &= np.all(np.abs(offset) <= 1.0, axis=1)
-    offset, ys, xs, v, grad = offset[ok], ys[ok], xs[ok], v[ok], grad[ok]
-    x = ((xs + offset[:, 0]) * step + 0.5) * factor - 0.5
-    y = ((ys + offset[:, 1]) * step + 0.5) * factor - 0.5
-    size = sizes[m] + offset[:, 2] * (sizes[m + 1] - sizes[m])
-    response = v + 0.5 * np.einsum("ij,ij->i", grad, offset)
-    return Blobs(
-        np.stack([x, y], -1).astype(np.float32),
-        (1.2 / 9.0 * size * factor).astype(np.float32),
-        response.astype(np.float32),
-    )
+    return Blobs(np.stack([x, y], -1), scale, response)
 
 
 def pyramid_hessian(image: np.ndarray, octaves: int, threshold: float) -> Blobs:

@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable
-from typing import Any
-
 import cv2
 import numpy as np
 
-from ._parallel import pmap, single_threaded_blas, submit, threads
+from ._parallel import single_threaded_blas, submit
 from .config import AHFDConfig, DescribeConfig
 from .describe import (
     MSURF,
     IntensityPyramid,
     binary_descriptors,
-    level_of,
     orientations,
+    oriented_descriptors,
     surf_descriptors,
 )
 from .detect import Detections, detect
@@ -37,43 +33,6 @@ def _adaptive(pre: Preprocessed, det: Detections | None) -> Adaptive:
         blocks_selected=int(det.selected.sum()) if det is not None else 0,
         blocks_total=int(det.selected.size) if det is not None else 0,
     )
-
-
-# Keypoints per task of the describe stage when it runs serially: small enough that a
-# chunk's patches and their responses (22 x 22 floats per keypoint, several arrays)
-# stay in a core's cache.
-_CHUNK_KEYPOINTS = 1024
-
-
-def _per_chunk(
-    fn: Callable[..., np.ndarray], pyr: IntensityPyramid, arrays: tuple[np.ndarray, ...], *extra: Any
-) -> np.ndarray:
-    """``fn(pyr, *arrays, *extra)`` on slices of the keypoint ``arrays``, spread over the pool, concatenated.
-
-    One slice per thread; on one thread, slices of about ``_CHUNK_KEYPOINTS``
-    (measured faster). With several threads, more and smaller slices measured
-    slower: each is many short numpy calls, and the threads queue for the GIL
-    between them. Each keypoint's result does not depend on the slicing.
-    """
-    n = arrays[0].shape[0]
-    wanted = threads() if threads() > 1 else -(-n // _CHUNK_KEYPOINTS)
-    parts = max(1, min(wanted, n // 256))
-    bounds = np.linspace(0, n, parts + 1).astype(int)
-    chunks = [tuple(a[lo:hi] for a in arrays) for lo, hi in itertools.pairwise(bounds)]
-    return np.concatenate(pmap(lambda c: fn(pyr, *c, *extra), chunks))
-
-
-def _oriented_descriptors(pyr: IntensityPyramid, xy: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """Orientation and M-SURF descriptor of each keypoint: (N, 65) float32, angle last.
-
-    One task does both for its keypoints, so the threads meet once, not twice.
-    """
-    angle = orientations(pyr, xy, scale)
-    return np.concatenate([surf_descriptors(pyr, xy, scale, angle, MSURF), angle[:, None]], 1)
-
-
-#: Pyramid levels that :func:`extract` builds beside detection (scales up to about 45 px).
-_PREBUILT_LEVELS = np.arange(11)
 
 
 def describe(
@@ -98,8 +57,8 @@ def describe(
     adaptive : Adaptive, optional
         Carried into the result.
     pyramid : IntensityPyramid, optional
-        ``IntensityPyramid(pre.image)``, perhaps with levels built already
-        (no other thread may be building it).
+        ``IntensityPyramid(pre.image)``, perhaps built already (no other thread
+        may be building it).
 
     Returns
     -------
@@ -109,23 +68,17 @@ def describe(
     """
     config = config or DescribeConfig()
     pyr = pyramid if pyramid is not None else IntensityPyramid(pre.image)
-    pyr.build(np.unique(level_of(scale)))  # before the threads share it
     if config.descriptor == "surf" and not config.upright:
-        both = _per_chunk(_oriented_descriptors, pyr, (xy, scale))
-        desc, angle = np.ascontiguousarray(both[:, :64]), both[:, 64]
+        angle, desc = oriented_descriptors(pyr, xy, scale, MSURF)
         norm = cv2.NORM_L2
     else:
-        angle = (
-            np.zeros(xy.shape[0], np.float32)
-            if config.upright
-            else _per_chunk(orientations, pyr, (xy, scale))
-        )
+        angle = np.zeros(xy.shape[0], np.float32) if config.upright else orientations(pyr, xy, scale)
         if config.descriptor == "binary":
             kept, desc = binary_descriptors(pre.image_u8, xy, scale, angle, config.binary_bits)
             xy, scale, angle, response, branch = (a[kept] for a in (xy, scale, angle, response, branch))
             norm = cv2.NORM_HAMMING
         else:
-            desc = _per_chunk(surf_descriptors, pyr, (xy, scale, angle), MSURF)
+            desc = surf_descriptors(pyr, xy, scale, angle, MSURF)
             norm = cv2.NORM_L2
     return Features(
         xy=np.ascontiguousarray(xy, np.float32),
@@ -179,7 +132,7 @@ def extract(
         log_preprocessed(observer, gray, pre)
         # The descriptor's pyramid is built in the pool while detection runs.
         pyramid = IntensityPyramid(pre.image)
-        pyramid_job = submit(pyramid.build, _PREBUILT_LEVELS)
+        pyramid_job = submit(pyramid.build)
         blob_image = pre.image_u8 if pre.exact_u8 else pre.image
         det = detect(blob_image, pre.image_u8, config.detect, config.entropy, valid_mask)
         log_detections(observer, det, gray.shape)

@@ -282,18 +282,6 @@ def test_fused_orientation_and_descriptor_tasks_equal_the_separate_stages(camera
     np.testing.assert_array_equal(f.descriptors, surf_descriptors(pyr, det.xy, det.scale, angle))
 
 
-def test_serial_describe_in_small_chunks_equals_one_chunk(camera, features, restore_threads, monkeypatch):
-    from ahfd import pipeline
-
-    cv2.setNumThreads(1)
-    monkeypatch.setattr(pipeline, "_CHUNK_KEYPOINTS", 300)
-    chunked = ahfd.extract(camera)
-    monkeypatch.setattr(pipeline, "_CHUNK_KEYPOINTS", 10**9)
-    whole = ahfd.extract(camera)
-    for name in FIELDS:
-        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
-
-
 def test_contrast_none_runs_the_blob_branch_on_the_float_image(camera):
     f = ahfd.extract(camera, ahfd.AHFDConfig.from_options(contrast="none"))
     assert len(f) > 100

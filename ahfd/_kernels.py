@@ -1,0 +1,362 @@
+"""Compiled (numba) kernels for the two stages that numpy cannot batch well.
+
+Orientation and description read a few hundred samples around each keypoint,
+and the Hessian's non-maximum suppression tests a 3x3x3 neighbourhood at each
+pixel. As array operations both were chains of large temporaries (side-by-side
+patches, their Sobel responses, histogram bins) that leave the cache and, on
+several threads, queue for the GIL between numpy calls. Here each keypoint or
+pixel is finished while its data is in registers, and the kernels release the
+GIL (``nogil``), so the pool's threads run them side by side.
+
+The arithmetic follows the array versions these kernels replaced, operation
+for operation in float32 (``cv2.remap``'s bilinear sampling, ``cv2.Sobel``,
+``cv2.phase``'s polynomial arctangent, the float64 histogram and quadratic
+fit), so the features are those of the array code to float rounding. Compiled
+code is cached beside this file (``cache=True``); the first run compiles it once.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# float32 constants: a Python float in numba arithmetic would widen float32 to float64.
+_F0 = np.float32(0.0)
+_F1 = np.float32(1.0)
+_F2 = np.float32(2.0)
+_HALF = np.float32(0.5)
+_QUARTER = np.float32(0.25)
+_DEG = np.float32(np.pi / 180.0)
+
+# cv2.phase's arctangent (OpenCV's atan_f32): a 7th-order polynomial in degrees, about 0.01 deg.
+_ATAN_P1 = np.float32(0.9997878412794807 * 180.0 / np.pi)
+_ATAN_P3 = np.float32(-0.3258083974640975 * 180.0 / np.pi)
+_ATAN_P5 = np.float32(0.1555786518463281 * 180.0 / np.pi)
+_ATAN_P7 = np.float32(-0.04432655554792128 * 180.0 / np.pi)
+_ATAN_EPS = np.float32(np.finfo(np.float64).eps)
+
+#: Orientation histogram: 36 bins of 10 degrees, windows of pi / 3.
+ORI_BINS = 36
+ORI_WINDOW = 6
+
+
+@njit(inline="always")
+def _phase_degrees(y, x):
+    ax, ay = abs(x), abs(y)
+    if ax >= ay:
+        c = ay / (ax + _ATAN_EPS)
+        c2 = c * c
+        a = (((_ATAN_P7 * c2 + _ATAN_P5) * c2 + _ATAN_P3) * c2 + _ATAN_P1) * c
+    else:
+        c = ax / (ay + _ATAN_EPS)
+        c2 = c * c
+        a = np.float32(90.0) - (((_ATAN_P7 * c2 + _ATAN_P5) * c2 + _ATAN_P3) * c2 + _ATAN_P1) * c
+    if x < _F0:
+        a = np.float32(180.0) - a
+    if y < _F0:
+        a = np.float32(360.0) - a
+    return a
+
+
+@njit(inline="always")
+def _pixel(flat, h, w, y, x):
+    if y < 0 or x < 0 or y >= h or x >= w:
+        return _F0
+    return flat[y * w + x]
+
+
+@njit(inline="always")
+def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out):
+    """Bilinear samples at ``(x, y) + s R(angle) (grid[j], grid[i])`` into ``out[i, j]``.
+
+    ``(x, y)`` are full-resolution pixels and ``rx, ry`` the level's size over the
+    full size; outside the level the intensity is 0 (``cv2.remap`` with
+    ``BORDER_CONSTANT``).
+    """
+    h, w = img.shape
+    flat = img.ravel()
+    x0 = (x + _HALF) * rx - _HALF
+    y0 = (y + _HALF) * ry - _HALF
+    c = cos_a * s
+    si = sin_a * s
+    ux = c * rx
+    uy = si * ry
+    m = grid.size
+    for i in range(m):
+        bx = x0 - grid[i] * (si * rx)
+        by = y0 + grid[i] * (c * ry)
+        # A row is a straight segment: when both ends have their 2x2 pixels inside,
+        # every sample between does and the border checks can go.
+        xa, xb = bx + ux * grid[0], bx + ux * grid[m - 1]
+        ya, yb = by + uy * grid[0], by + uy * grid[m - 1]
+        inside = min(xa, xb) >= 0 and min(ya, yb) >= 0 and max(xa, xb) < w - 1 and max(ya, yb) < h - 1
+        for j in range(m):
+            px = bx + ux * grid[j]
+            py = by + uy * grid[j]
+            fx = np.floor(px)
+            fy = np.floor(py)
+            ax = px - fx
+            ay = py - fy
+            ix, iy = int(fx), int(fy)
+            if inside:
+                o = iy * w + ix
+                p00, p01, p10, p11 = flat[o], flat[o + 1], flat[o + w], flat[o + w + 1]
+            else:
+                p00 = _pixel(flat, h, w, iy, ix)
+                p01 = _pixel(flat, h, w, iy, ix + 1)
+                p10 = _pixel(flat, h, w, iy + 1, ix)
+                p11 = _pixel(flat, h, w, iy + 1, ix + 1)
+            out[i, j] = (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
+
+
+@njit(inline="always")
+def _sobel(p, m, dx, dy):
+    """3x3 Sobel responses of the top-left m x m of ``p`` (interior only)."""
+    for i in range(1, m - 1):
+        for j in range(1, m - 1):
+            dx[i, j] = (
+                (p[i - 1, j + 1] - p[i - 1, j - 1])
+                + _F2 * (p[i, j + 1] - p[i, j - 1])
+                + (p[i + 1, j + 1] - p[i + 1, j - 1])
+            )
+            dy[i, j] = (
+                (p[i + 1, j - 1] - p[i - 1, j - 1])
+                + _F2 * (p[i + 1, j] - p[i - 1, j])
+                + (p[i + 1, j + 1] - p[i - 1, j + 1])
+            )
+
+
+@njit(nogil=True, cache=True)
+def describe_keypoints(
+    levels,
+    rx,
+    ry,
+    xy,
+    scale,
+    level,
+    angle,
+    orient,
+    ori_grid,
+    ori_rows,
+    ori_cols,
+    ori_weight,
+    grid,
+    weights,
+    spans,
+    region_weight,
+    out,
+):
+    """Orientation (when ``orient``) and, when ``out`` has rows, the descriptor of each keypoint.
+
+    Parameters
+    ----------
+    levels : tuple of (h_k, w_k) float32
+        The intensity pyramid; ``rx[k], ry[k]`` are level k's width and height
+        over level 0's.
+    xy : (N, 2) float32
+    scale : (N,) float32
+    level : (N,) int64
+        Pyramid level each keypoint samples.
+    angle : (N,) float32
+        Degrees; written when ``orient``, read otherwise.
+    ori_grid : (mo,) float32
+        Orientation sample positions along each axis, in units of s.
+    ori_rows, ori_cols : (K,) int64
+        The disc's responses in that grid; ``ori_weight`` (K,) float32 their Gaussian.
+    grid : (md,) float32
+        Descriptor sample positions (one of border each side).
+    weights : (4, md) float32
+        Each subregion's weight along one axis; ``spans`` (4, 2) int64 the range
+        where it is non-zero.
+    region_weight : (4, 4) float32
+    out : (N, 64) or (0, 64) float32
+        Unit-length descriptors (zero where all responses are zero).
+    """
+    n = xy.shape[0]
+    mo, md = ori_grid.size, grid.size
+    side = max(mo, md)
+    patch = np.empty((side, side), np.float32)
+    dx = np.zeros((side, side), np.float32)
+    dy = np.zeros((side, side), np.float32)
+    abs_x = np.empty(md, np.float32)
+    abs_y = np.empty(md, np.float32)
+    cols = np.empty((md, 4, 4), np.float32)
+    # Cumulative histograms: a leading zero, 36 bins, then the first window again (wrap-around).
+    cum_x = np.empty(1 + ORI_BINS + ORI_WINDOW, np.float64)
+    cum_y = np.empty(1 + ORI_BINS + ORI_WINDOW, np.float64)
+    describe = out.shape[0] > 0
+    for q in range(n):
+        img = levels[level[q]]
+        x, y, s = xy[q, 0], xy[q, 1], scale[q]
+        kx, ky = rx[level[q]], ry[level[q]]
+        if orient:
+            _sample_grid(img, x, y, s, _F1, _F0, kx, ky, ori_grid, patch)
+            _sobel(patch, mo, dx, dy)
+            cum_x[:] = 0.0
+            cum_y[:] = 0.0
+            for t in range(ori_rows.size):
+                gx = dx[ori_rows[t], ori_cols[t]] * ori_weight[t]
+                gy = dy[ori_rows[t], ori_cols[t]] * ori_weight[t]
+                b = int(np.rint(_phase_degrees(gy, gx) * np.float32(ORI_BINS / 360.0)))
+                if b == ORI_BINS:  # nearest bin centre: 355-360 degrees is bin 0
+                    b = 0
+                cum_x[1 + b] += gx
+                cum_y[1 + b] += gy
+            for b in range(ORI_WINDOW):
+                cum_x[1 + ORI_BINS + b] = cum_x[1 + b]
+                cum_y[1 + ORI_BINS + b] = cum_y[1 + b]
+            for b in range(1, cum_x.size):
+                cum_x[b] += cum_x[b - 1]
+                cum_y[b] += cum_y[b - 1]
+            best, bx, by = -1.0, 0.0, 0.0
+            for w in range(ORI_BINS):  # the first longest window
+                wx = cum_x[w + ORI_WINDOW] - cum_x[w]
+                wy = cum_y[w + ORI_WINDOW] - cum_y[w]
+                strength = wx * wx + wy * wy
+                if strength > best:
+                    best, bx, by = strength, wx, wy
+            a = np.float32(math.degrees(math.atan2(by, bx)) % 360.0)
+            angle[q] = _F0 if a >= np.float32(360.0) else a  # float32 rounding of 359.99999...
+        if not describe:
+            continue
+        theta = angle[q] * _DEG
+        cos_a, sin_a = np.float32(math.cos(theta)), np.float32(math.sin(theta))
+        _sample_grid(img, x, y, s, cos_a, sin_a, kx, ky, grid, patch)
+        _sobel(patch, md, dx, dy)
+        # cols[i, b, f] = sum_j weights[b, j] f[i, j] for f in dx, dy, |dx|, |dy|.
+        for i in range(1, md - 1):
+            for j in range(1, md - 1):
+                abs_x[j] = abs(dx[i, j])
+                abs_y[j] = abs(dy[i, j])
+            for b in range(4):
+                s0 = s1 = s2 = s3 = _F0
+                for j in range(spans[b, 0], spans[b, 1]):
+                    wb = weights[b, j]
+                    s0 += wb * dx[i, j]
+                    s1 += wb * dy[i, j]
+                    s2 += wb * abs_x[j]
+                    s3 += wb * abs_y[j]
+                cols[i, b, 0], cols[i, b, 1], cols[i, b, 2], cols[i, b, 3] = s0, s1, s2, s3
+        norm2 = _F0
+        for a_ in range(4):
+            for b in range(4):
+                for f in range(4):
+                    acc = _F0
+                    for i in range(spans[a_, 0], spans[a_, 1]):
+                        acc += weights[a_, i] * cols[i, b, f]
+                    v = acc * region_weight[a_, b]
+                    out[q, 16 * a_ + 4 * b + f] = v
+                    norm2 += v * v
+        norm = np.float32(math.sqrt(norm2))
+        for t in range(64):
+            out[q, t] = out[q, t] / norm if norm > _F0 else _F0
+
+
+@njit(nogil=True, cache=True)
+def layer_extrema(below, layer, above, threshold, border, step, factor, size, next_size):
+    """3x3x3 maxima of ``layer`` above ``threshold``, moved to their quadratic vertex.
+
+    Parameters
+    ----------
+    below, layer, above : (h, w) float32
+        Three neighbouring determinant layers.
+    threshold : float32
+        A pixel qualifies when its value is >= this (the caller passes the float32
+        just above the user's threshold) and >= all 26 neighbours.
+    border : int
+        Pixels from each edge that are skipped (>= 1).
+    step, factor : int, float
+        Grid (i, j) maps to full-resolution x = (j * step + 0.5) * factor - 0.5.
+    size, next_size : float
+        Filter sides of ``layer`` and ``above``.
+
+    Returns
+    -------
+    x, y, scale, response : (N,) float32
+        In row-major order of the maxima; a maximum whose vertex lies more than
+        one sample away, or whose fit is singular, is dropped (Bay et al.).
+    """
+    h, w = layer.shape
+    cap = 1024
+    ys = np.empty(cap, np.int64)
+    xs = np.empty(cap, np.int64)
+    k = 0
+    flag = np.empty(w, np.bool_)
+    for y in range(border, h - border):
+        r0, r1, r2 = layer[y - 1], layer[y], layer[y + 1]
+        # The layer's own 3x3 test, branch-free over the row (most pixels fail it) ...
+        for x in range(border, w - border):
+            v = r1[x]
+            flag[x] = (
+                (v >= threshold)
+                & (v >= r0[x - 1])
+                & (v >= r0[x])
+                & (v >= r0[x + 1])
+                & (v >= r1[x - 1])
+                & (v >= r1[x + 1])
+                & (v >= r2[x - 1])
+                & (v >= r2[x])
+                & (v >= r2[x + 1])
+            )
+        # ... then the layers below and above for the few that pass.
+        for x in range(border, w - border):
+            if not flag[x]:
+                continue
+            v = r1[x]
+            ok = True
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    if v < below[y + dy, x + dx] or v < above[y + dy, x + dx]:
+                        ok = False
+            if not ok:
+                continue
+            if k == cap:
+                cap *= 2
+                ys = np.concatenate((ys, np.empty(cap - k, np.int64)))
+                xs = np.concatenate((xs, np.empty(cap - k, np.int64)))
+            ys[k] = y
+            xs[k] = x
+            k += 1
+    out_x = np.empty(k, np.float32)
+    out_y = np.empty(k, np.float32)
+    out_scale = np.empty(k, np.float32)
+    out_response = np.empty(k, np.float32)
+    n = 0
+    for t in range(k):
+        y, x = ys[t], xs[t]
+        c, lo, hi = layer, below, above
+        v = c[y, x]
+        # Derivatives in float32 as the samples are; the 3x3 solve (Cramer's rule) in float64.
+        gx = (c[y, x + 1] - c[y, x - 1]) * _HALF
+        gy = (c[y + 1, x] - c[y - 1, x]) * _HALF
+        gs = (hi[y, x] - lo[y, x]) * _HALF
+        hxx = np.float64(c[y, x + 1] + c[y, x - 1] - _F2 * v)
+        hyy = np.float64(c[y + 1, x] + c[y - 1, x] - _F2 * v)
+        hss = np.float64(hi[y, x] + lo[y, x] - _F2 * v)
+        hxy = np.float64((c[y + 1, x + 1] - c[y + 1, x - 1] - c[y - 1, x + 1] + c[y - 1, x - 1]) * _QUARTER)
+        hxs = np.float64((hi[y, x + 1] - hi[y, x - 1] - lo[y, x + 1] + lo[y, x - 1]) * _QUARTER)
+        hys = np.float64((hi[y + 1, x] - hi[y - 1, x] - lo[y + 1, x] + lo[y - 1, x]) * _QUARTER)
+        c00 = hyy * hss - hys * hys
+        c01 = hxs * hys - hxy * hss
+        c02 = hxy * hys - hxs * hyy
+        det = hxx * c00 + hxy * c01 + hxs * c02
+        if not abs(det) > 1e-30:
+            continue
+        inv = -1.0 / det
+        c11 = hxx * hss - hxs * hxs
+        c12 = hxy * hxs - hxx * hys
+        c22 = hxx * hyy - hxy * hxy
+        g0, g1, g2 = np.float64(gx), np.float64(gy), np.float64(gs)
+        o0 = (c00 * g0 + c01 * g1 + c02 * g2) * inv
+        o1 = (c01 * g0 + c11 * g1 + c12 * g2) * inv
+        o2 = (c02 * g0 + c12 * g1 + c22 * g2) * inv
+        if abs(o0) > 1.0 or abs(o1) > 1.0 or abs(o2) > 1.0:
+            continue
+        out_x[n] = np.float32(((x + o0) * step + 0.5) * factor - 0.5)
+        out_y[n] = np.float32(((y + o1) * step + 0.5) * factor - 0.5)
+        out_scale[n] = np.float32(1.2 / 9.0 * (size + o2 * (next_size - size)) * factor)
+        out_response[n] = np.float32(v + 0.5 * (g0 * o0 + g1 * o1 + g2 * o2))
+        n += 1
+    return out_x[:n], out_y[:n], out_scale[:n], out_response[:n]

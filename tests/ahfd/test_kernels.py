@@ -1,0 +1,51 @@
+"""The compiled kernels against the OpenCV operations they stand in for."""
+
+import cv2
+import numpy as np
+import pytest
+
+from ahfd import _kernels
+
+
+def test_phase_matches_cv2_phase(rng):
+    x = rng.normal(size=2000).astype(np.float32)
+    y = rng.normal(size=2000).astype(np.float32)
+    x[:4], y[:4] = [0, 1, 0, -1], [1, 0, -1, 0]  # the axes
+    expected = cv2.phase(x[None], y[None], angleInDegrees=True)[0]
+    got = np.array([_kernels._phase_degrees(b, a) for a, b in zip(x, y, strict=True)], np.float32)
+    np.testing.assert_allclose(got, expected, atol=1e-3)
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 135.0, 271.0])
+@pytest.mark.parametrize("centre", [(40.3, 30.7), (2.2, 3.9), (77.5, 58.1)], ids=["inside", "corner", "edge"])
+def test_grid_samples_equal_cv2_remap(rng, angle, centre):
+    image = rng.random((60, 80), dtype=np.float32)
+    grid = (np.arange(22) - 10.5).astype(np.float32)
+    s, theta = np.float32(1.7), np.radians(angle)
+    cos_a, sin_a = np.float32(np.cos(theta)), np.float32(np.sin(theta))
+    got = np.empty((22, 22), np.float32)
+    x, y = np.float32(centre[0]), np.float32(centre[1])
+    _kernels._sample_grid(image, x, y, s, cos_a, sin_a, np.float32(1), np.float32(1), grid, got)
+    u, v = np.meshgrid(grid, grid)  # u along columns j, v along rows i
+    px = (x + s * (cos_a * u - sin_a * v)).astype(np.float32)
+    py = (y + s * (sin_a * u + cos_a * v)).astype(np.float32)
+    expected = cv2.remap(image, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_layer_extrema_finds_an_isolated_peak_and_respects_the_neighbour_layers():
+    layers = np.zeros((3, 20, 20), np.float32)
+    layers[1, 8, 11] = 1.0
+    layers[1, 8, 10] = layers[1, 8, 12] = layers[1, 7, 11] = layers[1, 9, 11] = 0.5
+    layers[0, 8, 11] = layers[2, 8, 11] = 0.5
+    x, y, scale, response = _kernels.layer_extrema(*layers, np.float32(0.1), 2, 1, 1.0, 15.0, 21.0)
+    np.testing.assert_allclose([x[0], y[0]], [11, 8])  # symmetric: the vertex is the pixel
+    assert scale[0] == np.float32(1.2 / 9.0 * 15.0) and response[0] == 1.0
+    layers[2, 7, 12] = 1.5  # a larger neighbour in the layer above
+    assert _kernels.layer_extrema(*layers, np.float32(0.1), 2, 1, 1.0, 15.0, 21.0)[0].size == 0
+
+
+def test_layer_extrema_of_an_empty_layer_is_empty():
+    layers = np.zeros((3, 16, 16), np.float32)
+    out = _kernels.layer_extrema(*layers, np.float32(1e-6), 2, 1, 1.0, 9.0, 15.0)
+    assert all(a.shape == (0,) and a.dtype == np.float32 for a in out)

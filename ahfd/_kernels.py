@@ -360,3 +360,102 @@ def layer_extrema(below, layer, above, threshold, border, step, factor, size, ne
         out_response[n] = np.float32(v + 0.5 * (g0 * o0 + g1 * o1 + g2 * o2))
         n += 1
     return out_x[:n], out_y[:n], out_scale[:n], out_response[:n]
+
+
+@njit(nogil=True, cache=True)
+def integral_u32(image, out):
+    """Integral image of a uint8 or uint16 image, modulo 2**32.
+
+    ``out[y, x]`` is the sum of ``image[:y, :x]`` (``(H + 1, W + 1)`` uint32). The
+    sums wrap for very large images, but every box sum taken from them as a
+    difference modulo 2**32 is exact while the box's own sum stays below 2**31.
+    """
+    h, w = image.shape
+    out[0, :] = 0
+    for y in range(h):
+        prev, cur, row = out[y], out[y + 1], image[y]
+        cur[0] = 0
+        acc = np.uint32(0)
+        for x in range(w):
+            acc = np.uint32(acc + row[x])
+            cur[x + 1] = prev[x + 1] + acc
+    return out
+
+
+@njit(nogil=True, cache=True)
+def hessian_layer(integral, size, scale, modular, out):
+    """Box-filter Hessian determinant of filter side ``size`` from an integral image.
+
+    Parameters
+    ----------
+    integral : (H + 1, W + 1) uint32 or float64
+        :func:`integral_u32` of an integer image (``modular``), or a float64
+        integral image (``cv2.integral``).
+    size : int
+        Filter side L (9, 15, 21, ...): lobes L / 3 wide.
+    scale : float
+        Each derivative is multiplied by it (1 / (L^2 unit)).
+    out : (H, W) float32
+        ``Dxx Dyy - 0.81 Dxy^2`` (derivatives scaled), zero within ``(L - 1) / 2 + 1``
+        pixels of the edges, where the filter would leave the image.
+
+    Notes
+    -----
+    Each box sum is four reads of the integral image. The reads of a row are
+    taken from column views that start at their offset, so the inner loop runs
+    over one index from 0 and compiles to vector instructions.
+    """
+    h, w = out.shape
+    lobe = size // 3
+    r = (size - 1) // 2  # half width of Dxx's three lobes
+    m = (lobe - 1) // 2  # half width of the middle lobe
+    v = lobe - 1  # half height of Dxx's lobes
+    b = min(r + 1, h, w)
+    n = w - 2 * b
+    s = np.float32(scale)
+    k = np.float32(-0.81)
+    for y in range(h):
+        row = out[y]
+        if y < b or y >= h - b or n <= 0:
+            row[:] = 0
+            continue
+        row[:b] = 0
+        row[w - b :] = 0
+        o = row[b : w - b]
+        # Rows: Dxx spans y - v .. y + v; Dyy spans y - r .. y + r with its middle lobe
+        # y - m .. y + m; Dxy's quadrants span y - lobe .. y - 1 and y + 1 .. y + lobe.
+        a0, a1 = integral[y - v], integral[y + v + 1]
+        b0, b1 = integral[y - r], integral[y + r + 1]
+        c0, c1 = integral[y - m], integral[y + m + 1]
+        q0, q1, q2, q3 = integral[y - lobe], integral[y], integral[y + 1], integral[y + lobe + 1]
+        # Dxx: all three lobes (x - r .. x + r) minus 3 x the middle one (x - m .. x + m).
+        xx_w = (a1[b + r + 1 :], a0[b + r + 1 :], a1[b - r :], a0[b - r :])
+        xx_m = (a1[b + m + 1 :], a0[b + m + 1 :], a1[b - m :], a0[b - m :])
+        # Dyy: the same, transposed (columns x - v .. x + v).
+        yy_w = (b1[b + v + 1 :], b0[b + v + 1 :], b1[b - v :], b0[b - v :])
+        yy_m = (c1[b + v + 1 :], c0[b + v + 1 :], c1[b - v :], c0[b - v :])
+        # Dxy: top-left + bottom-right - top-right - bottom-left lobe x lobe quadrants.
+        tl = (q1[b:], q0[b:], q1[b - lobe :], q0[b - lobe :])
+        br = (q3[b + lobe + 1 :], q2[b + lobe + 1 :], q3[b + 1 :], q2[b + 1 :])
+        tr = (q1[b + lobe + 1 :], q0[b + lobe + 1 :], q1[b + 1 :], q0[b + 1 :])
+        bl = (q3[b:], q2[b:], q3[b - lobe :], q2[b - lobe :])
+        for t in range(n):
+            whole = (xx_w[0][t] - xx_w[1][t]) - (xx_w[2][t] - xx_w[3][t])
+            mid = (xx_m[0][t] - xx_m[1][t]) - (xx_m[2][t] - xx_m[3][t])
+            whole_y = (yy_w[0][t] - yy_w[1][t]) - (yy_w[2][t] - yy_w[3][t])
+            mid_y = (yy_m[0][t] - yy_m[1][t]) - (yy_m[2][t] - yy_m[3][t])
+            cross = (
+                ((tl[0][t] - tl[1][t]) - (tl[2][t] - tl[3][t]))
+                + ((br[0][t] - br[1][t]) - (br[2][t] - br[3][t]))
+                - ((tr[0][t] - tr[1][t]) - (tr[2][t] - tr[3][t]))
+                - ((bl[0][t] - bl[1][t]) - (bl[2][t] - bl[3][t]))
+            )
+            if modular:  # differences of wrapped sums: exact once truncated to 32 bits
+                dxx = np.float32(np.int32(whole - 3 * mid))
+                dyy = np.float32(np.int32(whole_y - 3 * mid_y))
+                dxy = np.float32(np.int32(cross))
+            else:
+                dxx = np.float32(whole - 3 * mid)
+                dyy = np.float32(whole_y - 3 * mid_y)
+                dxy = np.float32(cross)
+            o[t] = (dxx * s) * (dyy * s) + k * ((dxy * s) * (dxy * s))

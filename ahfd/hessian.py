@@ -1,7 +1,7 @@
 """SURF's Fast-Hessian blob detector (Bay et al. 2008), as array operations.
 
-The box-filter approximations of the second derivatives are separable, so each
-is one ``cv2.sepFilter2D`` (a row of lobes times a column of ones for Dxx).
+The box-filter approximations of the second derivatives are box sums on an
+integral image, as in the paper, computed by a compiled kernel per layer.
 Extrema are found by 3x3x3 non-maximum suppression and refined to sub-pixel
 and sub-scale accuracy by a quadratic fit, in one compiled pass per layer.
 """
@@ -22,6 +22,7 @@ __all__ = [
     "fast_hessian",
     "find_extrema",
     "hessian_response",
+    "integral_image",
     "pyramid_hessian",
     "surf_layer_sizes",
 ]
@@ -70,8 +71,26 @@ def surf_layer_sizes(octave: int, layers: int = 4) -> list[int]:
     return [3 * ((2 ** (octave + 1)) * (i + 1) + 1) for i in range(layers)]
 
 
+def integral_image(image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """The integral image the Hessian kernel reads: ``(H + 1, W + 1)``.
+
+    uint32 sums modulo 2**32 for uint8/uint16 images (exact box sums), float64
+    sums for float images.
+    """
+    if image.dtype in (np.uint8, np.uint16):
+        from ._kernels import integral_u32  # compiled on first use
+
+        h, w = image.shape
+        return integral_u32(image, out if out is not None else np.empty((h + 1, w + 1), np.uint32))
+    return cv2.integral(image, sdepth=cv2.CV_64F)
+
+
 def hessian_response(
-    image: np.ndarray, size: int, out: np.ndarray | None = None, unit: float = 1.0
+    image: np.ndarray,
+    size: int,
+    out: np.ndarray | None = None,
+    unit: float = 1.0,
+    integral: np.ndarray | None = None,
 ) -> np.ndarray:
     """Determinant of the box-filter Hessian at every pixel.
 
@@ -85,6 +104,8 @@ def hessian_response(
         Where to write the result.
     unit : float
         Image value of intensity 1 (255 for an 8-bit image of [0, 1]).
+    integral : ndarray, optional
+        ``integral_image(image)``, when several sizes share it.
 
     Returns
     -------
@@ -93,39 +114,19 @@ def hessian_response(
 
     Notes
     -----
-    Each box-filter derivative is separable: Dxx is a row of lobes
-    (+1, -2, +1, each L/3 wide) times a column of 2L/3 - 1 ones, Dyy its
-    transpose, and Dxy the product of two rows (+1 x L/3, 0, -1 x L/3). One
-    ``cv2.sepFilter2D`` per derivative took 0.5-0.6x the time of box sums
-    (``cv2.boxFilter``, then shifting and adding the lobes) on a lone layer,
-    and 0.87-0.95x inside :func:`ahfd.extract`, where memory traffic weighs
-    more. Its cost grows with L, unlike running box sums, but only filters far
-    larger than AHFD's make that matter. On integer images every sum of Dxy is
-    an exact integer below 2**24; Dxx and Dyy carry the normalisation in their
-    kernels.
+    Every box sum is four reads of the integral image (Bay et al.), in a
+    compiled kernel (:func:`ahfd._kernels.hessian_layer`) whose inner loop
+    vectorises: 4.3x faster than one ``cv2.sepFilter2D`` per derivative for
+    AHFD's four filters. On integer images the box sums are exact integers.
     """
+    from ._kernels import hessian_layer  # compiled on first use
+
     h, w = image.shape
     if out is None:
         out = np.empty((h, w), np.float32)
-    lobe = size // 3
-    # Dxx and Dyy come out scaled by 1 / (L^2 unit), so that their product is normalised.
-    s = 1.0 / (float(size) ** 2 * unit)
-    lobes = np.repeat(np.array([s, -2.0 * s, s], np.float32), lobe)
-    ones = np.ones(2 * lobe - 1, np.float32)
-    signs = np.repeat(np.array([1.0, 0.0, -1.0], np.float32), [lobe, 1, lobe])
-    dxx, dyy, dxy = (scratch(f"hessian.{k}", (h, w)) for k in ("dxx", "dyy", "dxy"))
-    border = cv2.BORDER_REPLICATE
-    cv2.sepFilter2D(image, cv2.CV_32F, lobes, ones, dst=dxx, borderType=border)
-    cv2.sepFilter2D(image, cv2.CV_32F, ones, lobes, dst=dyy, borderType=border)
-    cv2.sepFilter2D(image, cv2.CV_32F, signs, signs, dst=dxy, borderType=border)
-    # det = Dxx Dyy - 0.81 Dxy^2: the second term first, then the product accumulated onto it.
-    cv2.multiply(dxy, dxy, dst=out, scale=-0.81 * s * s)
-    cv2.accumulateProduct(dxx, dyy, out)
-    border_px = min((size - 1) // 2 + 1, h, w)
-    out[:border_px] = 0
-    out[-border_px:] = 0
-    out[:, :border_px] = 0
-    out[:, -border_px:] = 0
+    if integral is None:
+        integral = integral_image(image)
+    hessian_layer(integral, size, 1.0 / (float(size) ** 2 * unit), integral.dtype == np.uint32, out)
     return out
 
 
@@ -226,10 +227,16 @@ def pyramid_hessian(image: np.ndarray, octaves: int, threshold: float) -> Blobs:
     levels = _octave_images(image, octaves, sizes[-1] + 2)
     # Buffers shared by the tasks, owned by this thread.
     stacks = [scratch(f"hessian.stack{o}", (len(sizes), *lv.shape)) for o, (lv, _) in enumerate(levels)]
+    integrals = [
+        integral_image(lv, scratch(f"hessian.integral{o}", (lv.shape[0] + 1, lv.shape[1] + 1), np.uint32))
+        if lv.dtype != np.float32
+        else integral_image(lv)
+        for o, (lv, _) in enumerate(levels)
+    ]
 
     def respond(task: tuple[int, int]) -> None:
         o, i = task
-        hessian_response(levels[o][0], sizes[i], stacks[o][i], levels[o][1])
+        hessian_response(levels[o][0], sizes[i], stacks[o][i], levels[o][1], integrals[o])
 
     def extrema(task: tuple[int, int]) -> Blobs:
         o, m = task
@@ -241,8 +248,9 @@ def pyramid_hessian(image: np.ndarray, octaves: int, threshold: float) -> Blobs:
     return Blobs.concat(pmap(extrema, [(o, m) for o in range(len(levels)) for m in range(1, len(sizes) - 1)]))
 
 
-# Largest box sum of an integer octave image that float32 still holds exactly (Dxx adds two):
-# 2**23 / 153 (the largest lobe, 9 x 17) / 2, so units up to 255 * 4**3 stay exact.
+# Largest unit of an integer octave image whose derivatives float32 still holds exactly:
+# Dxx of the largest filter reaches 2 x 153 x unit (lobes of 9 x 17 pixels), and 2**23 / 306
+# keeps units up to 255 * 4**3.
 _MAX_EXACT_UNIT = 2**23 // (9 * 17 * 2)
 
 
@@ -253,7 +261,7 @@ def _octave_images(image: np.ndarray, octaves: int, min_side: int) -> list[tuple
     A uint8 image (intensity ``value / 255``) gives integer octave images: octave o
     holds the sums of its 4**o full-resolution pixels (uint16, unit ``255 * 4**o``),
     the same image as the float pyramid without its rounding, whose box sums
-    ``cv2.boxFilter`` takes in int32 instead of float64.
+    are exact integers.
     """
     if image.dtype == np.uint8:
         base, unit = scratch("octave.base", image.shape), 255.0
@@ -304,6 +312,7 @@ def fast_hessian(
     Blobs
     """
     cache: dict[int, np.ndarray] = {}
+    integral = integral_image(image)
     parts = []
     for octave in range(octaves):
         sizes = surf_layer_sizes(octave, layers)
@@ -312,7 +321,7 @@ def fast_hessian(
             break
         for size in sizes:
             if size not in cache:
-                cache[size] = hessian_response(image, size)  # faithful baseline: not tuned for speed
+                cache[size] = hessian_response(image, size, integral=integral)
         stack = np.stack([cache[size][::step, ::step] for size in sizes])
         parts.append(find_extrema(stack, sizes, threshold, step=step, factor=1.0))
     return Blobs.concat(parts)

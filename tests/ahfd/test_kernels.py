@@ -49,3 +49,20 @@ def test_layer_extrema_of_an_empty_layer_is_empty():
     layers = np.zeros((3, 16, 16), np.float32)
     out = _kernels.layer_extrema(*layers, np.float32(1e-6), 2, 1, 1.0, 9.0, 15.0)
     assert all(a.shape == (0,) and a.dtype == np.float32 for a in out)
+
+
+def test_integral_equals_cv2_integral(rng):
+    image = rng.integers(0, 256, (37, 53)).astype(np.uint8)
+    got = _kernels.integral_u32(image, np.empty((38, 54), np.uint32))
+    np.testing.assert_array_equal(got, cv2.integral(image, sdepth=cv2.CV_64F))
+
+
+def test_hessian_box_sums_stay_exact_when_the_integral_wraps(rng):
+    from ahfd.hessian import hessian_response
+
+    # 300 x 300 pixels near 65535 sum to about 5.5e9 > 2**32: the uint32 integral wraps.
+    image = rng.integers(60000, 65536, (300, 300)).astype(np.uint16)
+    assert image.astype(np.int64).sum() > 2**32
+    wrapped = hessian_response(image, 15, unit=65535.0)
+    exact = hessian_response(image.astype(np.float64) / 65535.0, 15)  # float64 integral
+    np.testing.assert_allclose(wrapped, exact, rtol=0, atol=1e-6 * np.abs(exact).max())

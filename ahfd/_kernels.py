@@ -44,20 +44,14 @@ ORI_WINDOW = 6
 
 @njit(inline="always")
 def _phase_degrees(y, x):
+    # Branch-free (selects), so that a loop over samples vectorises.
     ax, ay = abs(x), abs(y)
-    if ax >= ay:
-        c = ay / (ax + _ATAN_EPS)
-        c2 = c * c
-        a = (((_ATAN_P7 * c2 + _ATAN_P5) * c2 + _ATAN_P3) * c2 + _ATAN_P1) * c
-    else:
-        c = ax / (ay + _ATAN_EPS)
-        c2 = c * c
-        a = np.float32(90.0) - (((_ATAN_P7 * c2 + _ATAN_P5) * c2 + _ATAN_P3) * c2 + _ATAN_P1) * c
-    if x < _F0:
-        a = np.float32(180.0) - a
-    if y < _F0:
-        a = np.float32(360.0) - a
-    return a
+    c = min(ax, ay) / (max(ax, ay) + _ATAN_EPS)
+    c2 = c * c
+    a = (((_ATAN_P7 * c2 + _ATAN_P5) * c2 + _ATAN_P3) * c2 + _ATAN_P1) * c
+    a = a if ax >= ay else np.float32(90.0) - a
+    a = np.float32(180.0) - a if x < _F0 else a
+    return np.float32(360.0) - a if y < _F0 else a
 
 
 @njit(inline="always")
@@ -84,6 +78,8 @@ def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out):
     ux = c * rx
     uy = si * ry
     m = grid.size
+    one, uw = np.uintp(1), np.uintp(w)
+    uw1 = uw + one
     for i in range(m):
         bx = x0 - grid[i] * (si * rx)
         by = y0 + grid[i] * (c * ry)
@@ -92,23 +88,32 @@ def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out):
         xa, xb = bx + ux * grid[0], bx + ux * grid[m - 1]
         ya, yb = by + uy * grid[0], by + uy * grid[m - 1]
         inside = min(xa, xb) >= 0 and min(ya, yb) >= 0 and max(xa, xb) < w - 1 and max(ya, yb) < h - 1
-        for j in range(m):
-            px = bx + ux * grid[j]
-            py = by + uy * grid[j]
-            fx = np.floor(px)
-            fy = np.floor(py)
-            ax = px - fx
-            ay = py - fy
-            ix, iy = int(fx), int(fy)
-            if inside:
-                o = iy * w + ix
-                p00, p01, p10, p11 = flat[o], flat[o + 1], flat[o + w], flat[o + w + 1]
-            else:
+        o = out[i]
+        if inside:
+            for j in range(m):
+                px = bx + ux * grid[j]
+                py = by + uy * grid[j]
+                fx = np.floor(px)
+                fy = np.floor(py)
+                ax = px - fx
+                ay = py - fy
+                k = np.uintp(int(fy) * w + int(fx))
+                p00, p01, p10, p11 = flat[k], flat[k + one], flat[k + uw], flat[k + uw1]
+                o[j] = (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
+        else:
+            for j in range(m):
+                px = bx + ux * grid[j]
+                py = by + uy * grid[j]
+                fx = np.floor(px)
+                fy = np.floor(py)
+                ax = px - fx
+                ay = py - fy
+                ix, iy = int(fx), int(fy)
                 p00 = _pixel(flat, h, w, iy, ix)
                 p01 = _pixel(flat, h, w, iy, ix + 1)
                 p10 = _pixel(flat, h, w, iy + 1, ix)
                 p11 = _pixel(flat, h, w, iy + 1, ix + 1)
-            out[i, j] = (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
+                o[j] = (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
 
 
 @njit(inline="always")
@@ -139,8 +144,7 @@ def describe_keypoints(
     angle,
     orient,
     ori_grid,
-    ori_rows,
-    ori_cols,
+    ori_segments,
     ori_weight,
     grid,
     weights,
@@ -163,8 +167,10 @@ def describe_keypoints(
         Degrees; written when ``orient``, read otherwise.
     ori_grid : (mo,) float32
         Orientation sample positions along each axis, in units of s.
-    ori_rows, ori_cols : (K,) int64
-        The disc's responses in that grid; ``ori_weight`` (K,) float32 their Gaussian.
+    ori_segments : (R, 4) int64
+        The disc's responses in that grid, row by row: (row, first column, end
+        column, index of the first in ``ori_weight``); ``ori_weight`` (K,)
+        float32 holds their Gaussian weights in that order.
     grid : (md,) float32
         Descriptor sample positions (one of border each side).
     weights : (4, md) float32
@@ -180,13 +186,14 @@ def describe_keypoints(
     patch = np.empty((side, side), np.float32)
     dx = np.zeros((side, side), np.float32)
     dy = np.zeros((side, side), np.float32)
-    abs_x = np.empty(md, np.float32)
-    abs_y = np.empty(md, np.float32)
-    cols = np.empty((md, 4, 4), np.float32)
+    rows = np.empty((4, 4, md - 2), np.float32)
     # Cumulative histograms: a leading zero, 36 bins, then the first window again (wrap-around).
     cum_x = np.empty(1 + ORI_BINS + ORI_WINDOW, np.float64)
     cum_y = np.empty(1 + ORI_BINS + ORI_WINDOW, np.float64)
     describe = out.shape[0] > 0
+    gxs = np.empty(ori_weight.size, np.float32)
+    gys = np.empty(ori_weight.size, np.float32)
+    bins = np.empty(ori_weight.size, np.int64)
     for q in range(n):
         img = levels[level[q]]
         x, y, s = xy[q, 0], xy[q, 1], scale[q]
@@ -196,14 +203,19 @@ def describe_keypoints(
             _sobel(patch, mo, dx, dy)
             cum_x[:] = 0.0
             cum_y[:] = 0.0
-            for t in range(ori_rows.size):
-                gx = dx[ori_rows[t], ori_cols[t]] * ori_weight[t]
-                gy = dy[ori_rows[t], ori_cols[t]] * ori_weight[t]
-                b = int(np.rint(_phase_degrees(gy, gx) * np.float32(ORI_BINS / 360.0)))
-                if b == ORI_BINS:  # nearest bin centre: 355-360 degrees is bin 0
-                    b = 0
-                cum_x[1 + b] += gx
-                cum_y[1 + b] += gy
+            for r in range(ori_segments.shape[0]):
+                i, j0, j1, t0 = ori_segments[r, 0], ori_segments[r, 1], ori_segments[r, 2], ori_segments[r, 3]
+                rdx, rdy, ww = dx[i, j0:j1], dy[i, j0:j1], ori_weight[t0 : t0 + j1 - j0]
+                ox, oy = gxs[t0 : t0 + j1 - j0], gys[t0 : t0 + j1 - j0]
+                for u in range(j1 - j0):
+                    ox[u] = rdx[u] * ww[u]
+                    oy[u] = rdy[u] * ww[u]
+            for t in range(gxs.size):
+                bins[t] = np.int64(np.rint(_phase_degrees(gys[t], gxs[t]) * np.float32(ORI_BINS / 360.0)))
+            for t in range(gxs.size):
+                b = bins[t] if bins[t] != ORI_BINS else 0  # nearest bin centre: 355-360 degrees is bin 0
+                cum_x[1 + b] += gxs[t]
+                cum_y[1 + b] += gys[t]
             for b in range(ORI_WINDOW):
                 cum_x[1 + ORI_BINS + b] = cum_x[1 + b]
                 cum_y[1 + ORI_BINS + b] = cum_y[1 + b]
@@ -225,27 +237,26 @@ def describe_keypoints(
         cos_a, sin_a = np.float32(math.cos(theta)), np.float32(math.sin(theta))
         _sample_grid(img, x, y, s, cos_a, sin_a, kx, ky, grid, patch)
         _sobel(patch, md, dx, dy)
-        # cols[i, b, f] = sum_j weights[b, j] f[i, j] for f in dx, dy, |dx|, |dy|.
-        for i in range(1, md - 1):
-            for j in range(1, md - 1):
-                abs_x[j] = abs(dx[i, j])
-                abs_y[j] = abs(dy[i, j])
-            for b in range(4):
-                s0 = s1 = s2 = s3 = _F0
-                for j in range(spans[b, 0], spans[b, 1]):
-                    wb = weights[b, j]
-                    s0 += wb * dx[i, j]
-                    s1 += wb * dy[i, j]
-                    s2 += wb * abs_x[j]
-                    s3 += wb * abs_y[j]
-                cols[i, b, 0], cols[i, b, 1], cols[i, b, 2], cols[i, b, 3] = s0, s1, s2, s3
+        # rows[a, f, j] = sum_i weights[a, i] f[i, j] for f in dx, dy, |dx|, |dy|: sums along
+        # the columns j, so that the inner loop is an independent update per j (vectorised).
+        rows[:] = 0.0
+        for a_ in range(4):
+            for i in range(spans[a_, 0], spans[a_, 1]):
+                wa = weights[a_, i]
+                rx_, ry_ = dx[i, 1 : md - 1], dy[i, 1 : md - 1]
+                o0, o1, o2, o3 = rows[a_, 0], rows[a_, 1], rows[a_, 2], rows[a_, 3]
+                for j in range(md - 2):
+                    o0[j] += wa * rx_[j]
+                    o1[j] += wa * ry_[j]
+                    o2[j] += wa * abs(rx_[j])
+                    o3[j] += wa * abs(ry_[j])
         norm2 = _F0
         for a_ in range(4):
             for b in range(4):
                 for f in range(4):
                     acc = _F0
-                    for i in range(spans[a_, 0], spans[a_, 1]):
-                        acc += weights[a_, i] * cols[i, b, f]
+                    for j in range(spans[b, 0], spans[b, 1]):
+                        acc += weights[b, j] * rows[a_, f, j - 1]
                     v = acc * region_weight[a_, b]
                     out[q, 16 * a_ + 4 * b + f] = v
                     norm2 += v * v

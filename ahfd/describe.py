@@ -83,6 +83,14 @@ _ORI_GRID = np.arange(-7, 8, dtype=np.float32)  # 15 samples: 13 x 13 interior r
 _ORI_R2 = _ORI_GRID[:, None] ** 2 + _ORI_GRID[None, :] ** 2
 _ORI_ROWS, _ORI_COLS = np.nonzero(_ORI_R2 < 36)  # inside the disc, so never a patch border
 _ORI_WEIGHT = np.exp(-_ORI_R2[_ORI_ROWS, _ORI_COLS] / (2 * 2.5**2)).astype(np.float32)
+# The disc row by row, in the order of _ORI_WEIGHT: (row, first column, end column, first index).
+_ORI_SEGMENTS = np.array(
+    [
+        [i, _ORI_COLS[first], _ORI_COLS[first] + count, first]
+        for i, first, count in zip(*np.unique(_ORI_ROWS, return_index=True, return_counts=True), strict=True)
+    ],
+    np.int64,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,8 +195,7 @@ def _run(
             angle[lo:hi],
             orient,
             _ORI_GRID,
-            _ORI_ROWS,
-            _ORI_COLS,
+            _ORI_SEGMENTS,
             _ORI_WEIGHT,
             grid,
             weights,

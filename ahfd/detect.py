@@ -5,9 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from ._parallel import pmap, submit
+from ._parallel import submit
 from .config import DetectConfig, EntropyConfig
 from .corners import detect_corners
 from .entropy import (
@@ -85,36 +84,19 @@ def dedupe(
     n = xy.shape[0]
     if n < 2 or radius <= 0:
         return np.arange(n, dtype=np.int64)
-    # Candidate pairs by octave band b (scales in [2**b, 2**(b+1))): a pair whose
-    # scales differ by less than scale_ratio spans at most `reach` bands above
-    # its smaller scale's band b, and that smaller scale, which sets the radius,
-    # is below 2**(b+1). Pairs whose smaller scale is in a higher band are found
-    # when that band's turn comes.
+    from ._kernels import duplicate_losers  # compiled on first use
+
     band = np.floor(np.log2(np.maximum(scale, 1e-6))).astype(np.int64)
     reach = max(1, int(np.ceil(np.log2(scale_ratio))))  # bands a similar pair can span
-
-    def band_pairs(b: int) -> np.ndarray:
-        members = np.nonzero((band >= b) & (band <= b + reach))[0]
-        if members.size < 2:
-            return np.zeros((0, 2), np.int64)
-        # Midpoint splits build faster than median ones, and the pairs are the same.
-        tree = cKDTree(xy[members], balanced_tree=False, compact_nodes=False)
-        found = tree.query_pairs(radius * 2.0 ** (b + 1), output_type="ndarray")
-        return members[found]
-
-    pairs = [p for p in pmap(band_pairs, np.unique(band).tolist()) if p.size]
-    if not pairs:
-        return np.arange(n, dtype=np.int64)
-    i, j = np.concatenate(pairs).T  # a pair may appear twice: harmless
-    si, sj = scale[i], scale[j]
-    d = xy[i] - xy[j]
-    close = np.einsum("ij,ij->i", d, d) < (radius * np.minimum(si, sj)) ** 2
-    similar = np.maximum(si, sj) < scale_ratio * np.minimum(si, sj)
-    i, j = i[close & similar], j[close & similar]
-    # Each duplicate pair drops its weaker member.
-    j_wins = (strength[j] > strength[i]) | ((strength[j] == strength[i]) & (j < i))
-    dropped = np.zeros(n, bool)
-    dropped[np.where(j_wins, i, j)] = True
+    dropped = duplicate_losers(
+        np.ascontiguousarray(xy, np.float32),
+        np.ascontiguousarray(scale, np.float32),
+        np.ascontiguousarray(strength, np.float32),
+        float(radius),
+        float(scale_ratio),
+        band,
+        reach,
+    )
     return np.nonzero(~dropped)[0]
 
 

@@ -294,26 +294,32 @@ def layer_extrema(below, layer, above, threshold, border, step, factor, size, ne
     ys = np.empty(cap, np.int64)
     xs = np.empty(cap, np.int64)
     k = 0
-    flag = np.empty(w, np.bool_)
+    n = w - 2 * border
+    flag = np.empty(max(n, 0), np.bool_)
     for y in range(border, h - border):
         r0, r1, r2 = layer[y - 1], layer[y], layer[y + 1]
-        # The layer's own 3x3 test, branch-free over the row (most pixels fail it) ...
-        for x in range(border, w - border):
-            v = r1[x]
-            flag[x] = (
+        # The layer's own 3x3 test, branch-free over the row (most pixels fail it), on views
+        # that start at each neighbour's column so that the loop index starts at 0 (vectorised) ...
+        c = r1[border:]
+        ul, um, ur = r0[border - 1 :], r0[border:], r0[border + 1 :]
+        ml, mr = r1[border - 1 :], r1[border + 1 :]
+        dl, dm, dr = r2[border - 1 :], r2[border:], r2[border + 1 :]
+        for t in range(n):
+            v = c[t]
+            flag[t] = (
                 (v >= threshold)
-                & (v >= r0[x - 1])
-                & (v >= r0[x])
-                & (v >= r0[x + 1])
-                & (v >= r1[x - 1])
-                & (v >= r1[x + 1])
-                & (v >= r2[x - 1])
-                & (v >= r2[x])
-                & (v >= r2[x + 1])
+                & (v >= ul[t])
+                & (v >= um[t])
+                & (v >= ur[t])
+                & (v >= ml[t])
+                & (v >= mr[t])
+                & (v >= dl[t])
+                & (v >= dm[t])
+                & (v >= dr[t])
             )
         # ... then the layers below and above for the few that pass.
         for x in range(border, w - border):
-            if not flag[x]:
+            if not flag[x - border]:
                 continue
             v = r1[x]
             ok = True

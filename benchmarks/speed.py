@@ -98,7 +98,12 @@ def main(argv: list[str] | None = None) -> None:
     if sift:
         per_image = np.array(best["ahfd"]) / np.array(best["sift"]) if "ahfd" in best else None
         if per_image is not None:
-            print(f"ahfd/sift per image: median {np.median(per_image):.2f}, worst {per_image.max():.2f}")
+            worst = int(np.argmax(per_image))
+            print(
+                f"ahfd/sift per image: median {np.median(per_image):.2f}, "
+                f"worst {per_image[worst]:.2f} ({images[worst][0]}: {best['ahfd'][worst] * 1e3:.1f} ms "
+                f"against {best['sift'][worst] * 1e3:.1f} ms)"
+            )
 
 
 if __name__ == "__main__":

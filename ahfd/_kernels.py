@@ -512,10 +512,14 @@ def duplicate_losers(xy, scale, strength, radius, scale_ratio, band, reach):
     members = np.empty(n, np.int64)
     cells = np.empty(n, np.int64)
     by_cell = np.empty(n, np.int64)
-    x_max, y_max = np.max(xy[:, 0]), np.max(xy[:, 1])
+    # Grid coordinates from the smallest x and y, so any finite coordinates work.
+    x_min, y_min = np.float64(np.min(xy[:, 0])), np.float64(np.min(xy[:, 1]))
+    x_span, y_span = np.max(xy[:, 0]) - x_min, np.max(xy[:, 1]) - y_min
     for b in np.unique(band):
-        # Cells at least 8 px wide keep the grid small for the smallest scales.
-        cell = max(radius * 2.0 ** (b + 1), 8.0)
+        # Cells at least 8 px wide keep the grid small for the smallest scales, and at
+        # most about 4 cells per keypoint keep it small for keypoints spread far apart
+        # (a cell may be wider than the largest pair distance, never narrower).
+        cell = max(radius * 2.0 ** (b + 1), 8.0, math.sqrt((x_span + 1.0) * (y_span + 1.0) / (4.0 * n)))
         k = 0
         for p in range(n):
             if b <= band[p] <= b + reach:
@@ -524,12 +528,13 @@ def duplicate_losers(xy, scale, strength, radius, scale_ratio, band, reach):
         if k < 2:
             continue
         # A counting sort of the members by cell; one margin cell on every side.
-        nx = np.int64(np.floor(x_max / cell)) + 3
-        ny = np.int64(np.floor(y_max / cell)) + 3
+        nx = np.int64(np.floor(x_span / cell)) + 3
+        ny = np.int64(np.floor(y_span / cell)) + 3
         start = np.zeros(nx * ny + 1, np.int64)
         for t in range(k):
             p = members[t]
-            row, col = np.int64(np.floor(xy[p, 1] / cell)), np.int64(np.floor(xy[p, 0] / cell))
+            row = np.int64(np.floor((xy[p, 1] - y_min) / cell))
+            col = np.int64(np.floor((xy[p, 0] - x_min) / cell))
             cells[t] = (row + 1) * nx + col + 1
             start[cells[t] + 1] += 1
         for c in range(nx * ny):
@@ -563,7 +568,9 @@ def duplicate_losers(xy, scale, strength, radius, scale_ratio, band, reach):
 
 @njit(inline="always")
 def _reflect101(i, n):
-    # OpenCV's BORDER_REFLECT_101 for one step beyond an edge: -1 -> 1, n -> n - 2.
+    # OpenCV's BORDER_REFLECT_101 for one step beyond an edge: -1 -> 1, n -> n - 2 (0 when n = 1).
+    if n == 1:
+        return 0
     if i < 0:
         return -i
     if i >= n:
@@ -584,7 +591,7 @@ def harris_response(image, k, out):
 
     Parameters
     ----------
-    image : (H, W) uint8, H and W >= 2
+    image : (H, W) uint8
     k : float
     out : (H, W) float32
     """
@@ -621,7 +628,7 @@ def harris_response(image, k, out):
             prod[2, x + 1] = dy[x] * dy[x]
         for c in range(3):  # reflected product columns, then the 3-column sums
             p = prod[c]
-            p[0], p[w + 1] = p[2], p[w - 1]
+            p[0], p[w + 1] = p[1 + _reflect101(-1, w)], p[1 + _reflect101(w, w)]
             left, centre, right, o = p[0:w], p[1 : w + 1], p[2 : w + 2], ring[slot, c]
             for x in range(w):
                 o[x] = left[x] + centre[x] + right[x]

@@ -62,13 +62,12 @@ class IntensityPyramid:
             h, w = self.shape
             f = 2.0 ** (k / 2.0)
             size = (max(2, round(w / f)), max(2, round(h / f)))
-            # Build from the nearest finer octave: cheaper and as smooth.
-            src = self.level(k - 2) if k >= 2 else self.image
-            self._levels[k] = (
-                np.ascontiguousarray(self.image, np.float32)
-                if k == 0
-                else cv2.resize(src, size, interpolation=cv2.INTER_AREA)
-            )
+            if k == 0:
+                self._levels[0] = np.ascontiguousarray(self.image, np.float32)
+            else:
+                # Build from the nearest finer octave: cheaper and as smooth.
+                src = self.level(k - 2) if k >= 2 else self.level(0)
+                self._levels[k] = cv2.resize(src, size, interpolation=cv2.INTER_AREA)
         return self._levels[k]
 
 

@@ -17,6 +17,7 @@ from .entropy import (
     select_by_budget,
     total_budget,
 )
+from .errors import InvalidParameterError
 from .hessian import Blobs, pyramid_hessian
 from .types import BLOB, CORNER
 
@@ -84,6 +85,10 @@ def dedupe(
     n = xy.shape[0]
     if n < 2 or radius <= 0:
         return np.arange(n, dtype=np.int64)
+    if not (np.isfinite(xy).all() and np.isfinite(scale).all()):
+        raise InvalidParameterError(
+            "dedupe: keypoint positions and scales must be finite; drop the NaN or infinite ones first"
+        )
     from ._kernels import duplicate_losers  # compiled on first use
 
     band = np.floor(np.log2(np.maximum(scale, 1e-6))).astype(np.int64)

@@ -42,6 +42,14 @@ def test_pyramid_level_k_is_downsampled_by_2_to_the_k_half():
     assert pyr.level(2).shape == (50, 80) and pyr.level(4).shape == (25, 40)
 
 
+def test_pyramid_of_a_non_float32_image_has_float32_levels(noise_texture):
+    as_float = IntensityPyramid(noise_texture).build()
+    for image in ((noise_texture * 255).astype(np.uint8) / np.float64(255), noise_texture.astype(np.float64)):
+        levels = IntensityPyramid(image).build()
+        assert all(lv.dtype == np.float32 and lv.flags.c_contiguous for lv in levels)
+    np.testing.assert_allclose(levels[3], as_float[3], atol=1e-6)
+
+
 @pytest.mark.parametrize(("scale", "level"), [(1.0, 0), (2**0.5, 1), (2.0, 2), (4.0, 4), (0.3, 0), (1e6, 16)])
 def test_level_of_picks_the_level_whose_pixel_is_s_wide(scale, level):
     assert level_of(np.array([scale], np.float32))[0] == level

@@ -69,6 +69,22 @@ def test_dedupe_matches_the_pairwise_rule(seed, ratio):
     np.testing.assert_array_equal(dedupe(xy, scale, strength, 1.0, ratio), expected)
 
 
+def test_dedupe_matches_the_pairwise_rule_for_any_finite_coordinates():
+    gen = np.random.default_rng(5)
+    xy = gen.uniform(-300, 300, (400, 2)).astype(np.float32)
+    xy[:200] = gen.uniform(-3, 3, (200, 2))  # a dense cluster around the origin
+    xy[-1] = [1e6, -1e6]  # one keypoint far away
+    scale = (2.0 * 1.5 ** gen.integers(0, 5, 400) * gen.uniform(0.9, 1.1, 400)).astype(np.float32)
+    strength = gen.permutation(400).astype(np.float32) / 400
+    expected = _reference_dedupe(xy, scale, strength, 1.0, 1.6)
+    np.testing.assert_array_equal(dedupe(xy, scale, strength, 1.0, 1.6), expected)
+
+
+def test_dedupe_refuses_non_finite_keypoints():
+    with pytest.raises(ValueError, match="finite"):
+        _dedupe([[np.nan, 5], [5, 5]], [2, 2], [1, 0])
+
+
 def test_dedupe_with_a_wide_scale_ratio_still_merges():
     np.testing.assert_array_equal(_dedupe([[50, 50], [50.5, 50]], [1.9, 4.1], [1.0, 0.5], ratio=3.0), [0])
 

@@ -68,7 +68,7 @@ def test_hessian_box_sums_stay_exact_when_the_integral_wraps(rng):
     np.testing.assert_allclose(wrapped, exact, rtol=0, atol=1e-6 * np.abs(exact).max())
 
 
-@pytest.mark.parametrize("shape", [(2, 2), (3, 17), (16, 5), (61, 80)])
+@pytest.mark.parametrize("shape", [(1, 1), (1, 20), (20, 1), (2, 2), (3, 17), (16, 5), (61, 80)])
 def test_harris_equals_cv2_corner_harris(rng, shape):
     image = cv2.GaussianBlur(rng.integers(0, 256, shape).astype(np.uint8), (0, 0), 0.8)
     expected = cv2.cornerHarris(image, blockSize=3, ksize=3, k=0.04)

@@ -62,12 +62,13 @@ def _pixel(flat, h, w, y, x):
 
 
 @njit(inline="always")
-def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out):
+def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out, wx, wy, idx):
     """Bilinear samples at ``(x, y) + s R(angle) (grid[j], grid[i])`` into ``out[i, j]``.
 
     ``(x, y)`` are full-resolution pixels and ``rx, ry`` the level's size over the
     full size; outside the level the intensity is 0 (``cv2.remap`` with
-    ``BORDER_CONSTANT``).
+    ``BORDER_CONSTANT``). ``wx, wy`` (float32) and ``idx`` (int32), at least as
+    long as ``grid``, are scratch rows.
     """
     h, w = img.shape
     flat = img.ravel()
@@ -80,6 +81,7 @@ def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out):
     m = grid.size
     one, uw = np.uintp(1), np.uintp(w)
     uw1 = uw + one
+    iw = np.int32(w)
     for i in range(m):
         bx = x0 - grid[i] * (si * rx)
         by = y0 + grid[i] * (c * ry)
@@ -90,14 +92,18 @@ def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out):
         inside = min(xa, xb) >= 0 and min(ya, yb) >= 0 and max(xa, xb) < w - 1 and max(ya, yb) < h - 1
         o = out[i]
         if inside:
+            # Positions, weights and offsets first (vectorises), then the four reads each.
             for j in range(m):
                 px = bx + ux * grid[j]
                 py = by + uy * grid[j]
                 fx = np.floor(px)
                 fy = np.floor(py)
-                ax = px - fx
-                ay = py - fy
-                k = np.uintp(int(fy) * w + int(fx))
+                wx[j] = px - fx
+                wy[j] = py - fy
+                idx[j] = np.int32(fy) * iw + np.int32(fx)
+            for j in range(m):
+                k = np.uintp(idx[j])
+                ax, ay = wx[j], wy[j]
                 p00, p01, p10, p11 = flat[k], flat[k + one], flat[k + uw], flat[k + uw1]
                 o[j] = (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
         else:
@@ -184,6 +190,9 @@ def describe_keypoints(
     mo, md = ori_grid.size, grid.size
     side = max(mo, md)
     patch = np.empty((side, side), np.float32)
+    swx = np.empty(side, np.float32)
+    swy = np.empty(side, np.float32)
+    sidx = np.empty(side, np.int32)
     dx = np.zeros((side, side), np.float32)
     dy = np.zeros((side, side), np.float32)
     rows = np.empty((4, 4, md - 2), np.float32)
@@ -199,7 +208,7 @@ def describe_keypoints(
         x, y, s = xy[q, 0], xy[q, 1], scale[q]
         kx, ky = rx[level[q]], ry[level[q]]
         if orient:
-            _sample_grid(img, x, y, s, _F1, _F0, kx, ky, ori_grid, patch)
+            _sample_grid(img, x, y, s, _F1, _F0, kx, ky, ori_grid, patch, swx, swy, sidx)
             _sobel(patch, mo, dx, dy)
             cum_x[:] = 0.0
             cum_y[:] = 0.0
@@ -235,7 +244,7 @@ def describe_keypoints(
             continue
         theta = angle[q] * _DEG
         cos_a, sin_a = np.float32(math.cos(theta)), np.float32(math.sin(theta))
-        _sample_grid(img, x, y, s, cos_a, sin_a, kx, ky, grid, patch)
+        _sample_grid(img, x, y, s, cos_a, sin_a, kx, ky, grid, patch, swx, swy, sidx)
         _sobel(patch, md, dx, dy)
         # rows[a, f, j] = sum_i weights[a, i] f[i, j] for f in dx, dy, |dx|, |dy|: sums along
         # the columns j, so that the inner loop is an independent update per j (vectorised).

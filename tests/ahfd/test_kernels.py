@@ -16,6 +16,10 @@ def test_phase_matches_cv2_phase(rng):
     np.testing.assert_allclose(got, expected, atol=1e-3)
 
 
+def _sample_scratch(m):
+    return np.empty(m, np.float32), np.empty(m, np.float32), np.empty(m, np.int32)
+
+
 @pytest.mark.parametrize("angle", [0.0, 30.0, 135.0, 271.0])
 @pytest.mark.parametrize("centre", [(40.3, 30.7), (2.2, 3.9), (77.5, 58.1)], ids=["inside", "corner", "edge"])
 def test_grid_samples_equal_cv2_remap(rng, angle, centre):
@@ -25,7 +29,9 @@ def test_grid_samples_equal_cv2_remap(rng, angle, centre):
     cos_a, sin_a = np.float32(np.cos(theta)), np.float32(np.sin(theta))
     got = np.empty((22, 22), np.float32)
     x, y = np.float32(centre[0]), np.float32(centre[1])
-    _kernels._sample_grid(image, x, y, s, cos_a, sin_a, np.float32(1), np.float32(1), grid, got)
+    _kernels._sample_grid(
+        image, x, y, s, cos_a, sin_a, np.float32(1), np.float32(1), grid, got, *_sample_scratch(22)
+    )
     u, v = np.meshgrid(grid, grid)  # u along columns j, v along rows i
     px = (x + s * (cos_a * u - sin_a * v)).astype(np.float32)
     py = (y + s * (sin_a * u + cos_a * v)).astype(np.float32)

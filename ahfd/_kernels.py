@@ -1,18 +1,25 @@
-"""Compiled (numba) kernels for the two stages that numpy cannot batch well.
+"""Compiled (numba) kernels for AHFD's per-keypoint and per-pixel work.
 
-Orientation and description read a few hundred samples around each keypoint,
-and the Hessian's non-maximum suppression tests a 3x3x3 neighbourhood at each
-pixel. As array operations both were chains of large temporaries (side-by-side
-patches, their Sobel responses, histogram bins) that leave the cache and, on
-several threads, queue for the GIL between numpy calls. Here each keypoint or
-pixel is finished while its data is in registers, and the kernels release the
-GIL (``nogil``), so the pool's threads run them side by side.
+- :func:`describe_keypoints`: orientation and descriptor, keypoint by keypoint;
+- :func:`integral_u32` and :func:`hessian_layer`: the box-filter Hessian;
+- :func:`layer_extrema`: 3x3x3 maxima and their quadratic fit;
+- :func:`duplicate_losers`: the duplicate pairs (D_t);
+- :func:`harris_response`: the corner branch's Harris response.
 
-The arithmetic follows the array versions these kernels replaced, operation
-for operation in float32 (``cv2.remap``'s bilinear sampling, ``cv2.Sobel``,
-``cv2.phase``'s polynomial arctangent, the float64 histogram and quadratic
-fit), so the features are those of the array code to float rounding. Compiled
-code is cached beside this file (``cache=True``); the first run compiles it once.
+As array operations these were chains of large temporaries (side-by-side
+patches, full-size derivative images, histogram bins) that leave the cache
+and, on several threads, queue for the GIL between numpy calls. Here each
+keypoint or row is finished while its data is in registers or cache, and the
+kernels release the GIL (``nogil``), so the pool's threads run them side by
+side. Inner loops read through views that start at their offsets (numba checks
+negative indices, which keeps a loop scalar), so that they vectorise.
+
+The arithmetic follows the code these kernels replaced, operation for
+operation in float32 (``cv2.remap``'s bilinear sampling, ``cv2.Sobel``,
+``cv2.phase``'s polynomial arctangent, ``cv2.cornerHarris``, the float64
+histogram and quadratic fit), so the features are those of the array code to
+float rounding (``tests/ahfd/test_kernels.py``). Compiled code is cached
+beside this file (``cache=True``): the first run after an install compiles it.
 """
 
 from __future__ import annotations

@@ -69,6 +69,11 @@ def _pixel(flat, h, w, y, x):
 
 
 @njit(inline="always")
+def _bilinear(p00, p01, p10, p11, ax, ay):
+    return (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
+
+
+@njit(inline="always")
 def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out, wx, wy, idx):
     """Bilinear samples at ``(x, y) + s R(angle) (grid[j], grid[i])`` into ``out[i, j]``.
 
@@ -111,8 +116,7 @@ def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out, wx, wy, idx):
             for j in range(m):
                 k = np.uintp(idx[j])
                 ax, ay = wx[j], wy[j]
-                p00, p01, p10, p11 = flat[k], flat[k + one], flat[k + uw], flat[k + uw1]
-                o[j] = (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
+                o[j] = _bilinear(flat[k], flat[k + one], flat[k + uw], flat[k + uw1], ax, ay)
         else:
             for j in range(m):
                 px = bx + ux * grid[j]
@@ -122,11 +126,9 @@ def _sample_grid(img, x, y, s, cos_a, sin_a, rx, ry, grid, out, wx, wy, idx):
                 ax = px - fx
                 ay = py - fy
                 ix, iy = int(fx), int(fy)
-                p00 = _pixel(flat, h, w, iy, ix)
-                p01 = _pixel(flat, h, w, iy, ix + 1)
-                p10 = _pixel(flat, h, w, iy + 1, ix)
-                p11 = _pixel(flat, h, w, iy + 1, ix + 1)
-                o[j] = (p00 * (_F1 - ax) + p01 * ax) * (_F1 - ay) + (p10 * (_F1 - ax) + p11 * ax) * ay
+                p00, p01 = _pixel(flat, h, w, iy, ix), _pixel(flat, h, w, iy, ix + 1)
+                p10, p11 = _pixel(flat, h, w, iy + 1, ix), _pixel(flat, h, w, iy + 1, ix + 1)
+                o[j] = _bilinear(p00, p01, p10, p11, ax, ay)
 
 
 @njit(inline="always")
@@ -310,8 +312,8 @@ def layer_extrema(below, layer, above, threshold, border, step, factor, size, ne
     ys = np.empty(cap, np.int64)
     xs = np.empty(cap, np.int64)
     k = 0
-    n = w - 2 * border
-    flag = np.empty(max(n, 0), np.bool_)
+    inner = w - 2 * border
+    flag = np.empty(max(inner, 0), np.bool_)
     for y in range(border, h - border):
         r0, r1, r2 = layer[y - 1], layer[y], layer[y + 1]
         # The layer's own 3x3 test, branch-free over the row (most pixels fail it), on views
@@ -320,7 +322,7 @@ def layer_extrema(below, layer, above, threshold, border, step, factor, size, ne
         ul, um, ur = r0[border - 1 :], r0[border:], r0[border + 1 :]
         ml, mr = r1[border - 1 :], r1[border + 1 :]
         dl, dm, dr = r2[border - 1 :], r2[border:], r2[border + 1 :]
-        for t in range(n):
+        for t in range(inner):
             v = c[t]
             flag[t] = (
                 (v >= threshold)

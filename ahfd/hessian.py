@@ -71,17 +71,19 @@ def surf_layer_sizes(octave: int, layers: int = 4) -> list[int]:
     return [3 * ((2 ** (octave + 1)) * (i + 1) + 1) for i in range(layers)]
 
 
-def integral_image(image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def integral_image(image: np.ndarray, reuse: str | None = None) -> np.ndarray:
     """The integral image the Hessian kernel reads: ``(H + 1, W + 1)``.
 
     uint32 sums modulo 2**32 for uint8/uint16 images (exact box sums), float64
-    sums for float images.
+    sums for float images. ``reuse`` names a per-thread scratch buffer for the
+    uint32 sums (overwritten by the next call with that name).
     """
     if image.dtype in (np.uint8, np.uint16):
         from ._kernels import integral_u32  # compiled on first use
 
-        h, w = image.shape
-        return integral_u32(image, out if out is not None else np.empty((h + 1, w + 1), np.uint32))
+        shape = (image.shape[0] + 1, image.shape[1] + 1)
+        out = scratch(reuse, shape, np.uint32) if reuse else np.empty(shape, np.uint32)
+        return integral_u32(image, out)
     return cv2.integral(image, sdepth=cv2.CV_64F)
 
 
@@ -227,12 +229,7 @@ def pyramid_hessian(image: np.ndarray, octaves: int, threshold: float) -> Blobs:
     levels = _octave_images(image, octaves, sizes[-1] + 2)
     # Buffers shared by the tasks, owned by this thread.
     stacks = [scratch(f"hessian.stack{o}", (len(sizes), *lv.shape)) for o, (lv, _) in enumerate(levels)]
-    integrals = [
-        integral_image(lv, scratch(f"hessian.integral{o}", (lv.shape[0] + 1, lv.shape[1] + 1), np.uint32))
-        if lv.dtype != np.float32
-        else integral_image(lv)
-        for o, (lv, _) in enumerate(levels)
-    ]
+    integrals = [integral_image(lv, f"hessian.integral{o}") for o, (lv, _) in enumerate(levels)]
 
     def respond(task: tuple[int, int]) -> None:
         o, i = task

@@ -47,12 +47,28 @@ def test_samples_are_small() -> None:
             assert max(_gray(p).shape) <= 512
 
 
+def _assert_close(fresh: object, committed: object, where: str = "") -> None:
+    """Equal JSON trees, floats within 1e-9 relative: other CPUs round the last bit differently."""
+    if isinstance(committed, dict):
+        assert isinstance(fresh, dict) and fresh.keys() == committed.keys(), where
+        for key in committed:
+            _assert_close(fresh[key], committed[key], f"{where}/{key}")
+    elif isinstance(committed, list):
+        assert isinstance(fresh, list) and len(fresh) == len(committed), where
+        for i, (a, b) in enumerate(zip(fresh, committed, strict=True)):
+            _assert_close(a, b, f"{where}[{i}]")
+    elif isinstance(committed, float):
+        assert fresh == pytest.approx(committed, rel=1e-9, abs=1e-12), where
+    else:
+        assert fresh == committed, where
+
+
 def test_regenerating_gives_the_same_samples(tmp_path: Path) -> None:
     make_samples.main(["--out", str(tmp_path)])
     for committed in _files():
         fresh = tmp_path / committed.relative_to(SAMPLES)
         if committed.suffix == ".json":
-            assert json.loads(fresh.read_text()) == json.loads(committed.read_text())
+            _assert_close(json.loads(fresh.read_text()), json.loads(committed.read_text()), committed.name)
         else:  # other OpenCV/zlib builds may encode differently; the pixels must agree
             diff = np.abs(_gray(fresh).astype(int) - _gray(committed).astype(int))
             assert diff.max() <= 2 and diff.mean() < 0.05, committed

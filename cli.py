@@ -32,13 +32,13 @@ _PRESTARTED = "AHFD_RERUN_PRESTARTED"
 
 
 def _launch_rerun(argv: list[str]) -> subprocess.Popen[bytes] | None:
-    """The rerun logging process (``ahfd/rerun_worker.py``), started now if ``--rerun`` asks for logging.
+    """The rerun logging process (``infra/rerun_worker.py``), started now if ``--rerun`` asks for logging.
 
     Started before the imports below (about 1 s of Python on one core) so that its own
     import of rerun (0.6 s) runs beside them on the other core instead of after them;
-    :func:`ahfd.rerun_observer.adopt_process` takes it over. The file is found without
-    importing ``ahfd``, which is what takes the time; it is started as
-    :func:`ahfd.rerun_worker.launch` starts it.
+    :func:`infra.rerun_observer.adopt_process` takes it over. The file is found without
+    importing ``infra`` or ``ahfd``, which is what takes the time; it is started as
+    :func:`infra.rerun_worker.launch` starts it.
     """
     values = [
         arg.partition("=")[2] if arg.startswith("--rerun=") else (argv[i + 1] if i + 1 < len(argv) else "")
@@ -48,7 +48,7 @@ def _launch_rerun(argv: list[str]) -> subprocess.Popen[bytes] | None:
     if not values or values[-1].strip().lower() in ("", "off", "none") or os.environ.get(_PRESTARTED):
         return None  # (a process this command spawns, e.g. a Dask worker re-running it, starts none)
     os.environ[_PRESTARTED] = "1"
-    spec = importlib.util.find_spec("ahfd")
+    spec = importlib.util.find_spec("infra")
     folders = list(spec.submodule_search_locations or []) if spec is not None else []
     script = os.path.join(folders[0], "rerun_worker.py") if folders else ""
     if not os.path.isfile(script):
@@ -96,12 +96,13 @@ from ahfd.config import (
 )
 from ahfd.errors import AHFDError, InvalidParameterError
 from ahfd.image import to_gray_float
-from ahfd.io import read_image
-from ahfd.observe import NULL_OBSERVER, Observer, log_match
-from ahfd.output import SIXTEEN_BIT_SUFFIXES, OutputError, write_image, write_json, write_npy
-from ahfd.rerun_observer import RerunSink, adopt_process, open_observer, parse_rerun_spec
+from ahfd.observe import NULL_OBSERVER, Observer
 from ahfd.types import BLOB, CORNER, Features, Matches
 from bench.metrics import corner_error
+from infra.io import read_image
+from infra.output import SIXTEEN_BIT_SUFFIXES, OutputError, write_image, write_json, write_npy
+from infra.rerun_observer import RerunSink, adopt_process, open_observer, parse_rerun_spec
+from pair.observe import log_match
 from register.batch import read_manifest, run_batch
 from register.io import check_suffix, checkerboard, read_points, warp_moving, write_registration
 from register.observe import batch_blueprint, register_blueprint
@@ -432,7 +433,7 @@ def load_homography(path: Path, key: str = "H_1to2") -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 #: Output kinds: JSON (any name), NumPy ``.npy``, images (any suffix OpenCV can encode) and
-#: rerun recordings (``.rrd``, enforced by :func:`ahfd.rerun_observer.parse_rerun_spec`).
+#: rerun recordings (``.rrd``, enforced by :func:`infra.rerun_observer.parse_rerun_spec`).
 _JSON, _NPY, _IMAGE, _RRD = "json", "npy", "image", "rrd"
 #: A JSON list of numbers only, as ``json.dumps(indent=...)`` spreads it over lines.
 
@@ -547,7 +548,7 @@ class PairResult:
     ----------
     paths : (Path, Path)
     images : (ndarray, ndarray)
-        As read by :func:`ahfd.io.read_image`.
+        As read by :func:`infra.io.read_image`.
     features : (Features, Features)
     matches : Matches
     fit : Estimate

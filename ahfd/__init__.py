@@ -21,7 +21,6 @@ from .config import (
 )
 from .errors import AHFDError, InvalidImageError, InvalidMaskError, InvalidParameterError
 from .feature2d import AHFD, SURF
-from .io import read_image
 from .match import match, match_descriptors
 from .pipeline import extract
 from .types import BLOB, CORNER, Adaptive, Features, Matches
@@ -47,7 +46,6 @@ __all__ = [
     "extract",
     "match",
     "match_descriptors",
-    "read_image",
 ]
 
 __version__ = "0.1.0"

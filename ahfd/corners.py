@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ._parallel import scratch
+from .parallel import scratch
 
 __all__ = ["Corners", "detect_corners"]
 

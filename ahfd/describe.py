@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ._parallel import pmap, threads
+from .parallel import pmap, threads
 from .types import SIZE_PER_SCALE
 
 __all__ = [

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._parallel import submit
 from .config import DetectConfig, EntropyConfig
 from .corners import detect_corners
 from .entropy import (
@@ -19,6 +18,7 @@ from .entropy import (
 )
 from .errors import InvalidParameterError
 from .hessian import Blobs, pyramid_hessian
+from .parallel import submit
 from .types import BLOB, CORNER
 
 __all__ = ["Detections", "dedupe", "detect", "rank_strength"]

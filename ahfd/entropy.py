@@ -14,6 +14,7 @@ __all__ = [
     "BlockEntropy",
     "block_budget",
     "block_entropy",
+    "entropy_coverage",
     "entropy_threshold",
     "select_by_budget",
     "total_budget",
@@ -158,3 +159,33 @@ def select_by_budget(
     kept = order[rank < budget[sorted_block]]
     kept = kept[np.argsort(-strength[kept], kind="stable")]
     return kept[:max_keypoints]
+
+
+def entropy_coverage(gray_u8: np.ndarray, xy: np.ndarray, block_size: int = 32) -> float:
+    """Share of the image's block entropy held by blocks with at least one keypoint.
+
+    Uses :func:`block_entropy` (32 histogram bins) on the grey
+    uint8 image. A constant image has no entropy at all; its coverage is
+    defined as 0.
+
+    Parameters
+    ----------
+    gray_u8 : (H, W) uint8
+    xy : (N, 2)
+    block_size : int
+
+    Returns
+    -------
+    float in [0, 1]
+    """
+    blocks = block_entropy(gray_u8, block_size)
+    entropy = blocks.entropy.ravel().astype(np.float64)
+    total = entropy.sum()
+    xy = np.asarray(xy, np.float32).reshape(-1, 2)
+    h, w = gray_u8.shape[:2]
+    xy = xy[(xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)]
+    if total <= 0 or xy.shape[0] == 0:
+        return 0.0
+    occupied = np.zeros(entropy.size, bool)
+    occupied[blocks.block_index(xy)] = True
+    return float(entropy[occupied].sum() / total)

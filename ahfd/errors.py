@@ -1,12 +1,13 @@
 """One exception family for the whole project.
 
 Every error raised at an API boundary derives from :class:`AHFDError` and says
-what was wrong and what to change.
+what was wrong and what to change. The application layers (``infra``, ``stitch``,
+``register``, ``bench``) derive their own errors from it.
 """
 
 from __future__ import annotations
 
-__all__ = ["AHFDError", "InvalidImageError", "InvalidMaskError", "InvalidParameterError", "OutputError"]
+__all__ = ["AHFDError", "InvalidImageError", "InvalidMaskError", "InvalidParameterError"]
 
 
 class AHFDError(Exception):
@@ -23,7 +24,3 @@ class InvalidMaskError(AHFDError, ValueError):
 
 class InvalidParameterError(AHFDError, ValueError):
     """A configuration field is outside its valid range."""
-
-
-class OutputError(AHFDError):
-    """An output path cannot be written (exists, is an input, a folder, or I/O failed)."""

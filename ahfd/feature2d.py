@@ -13,12 +13,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ._parallel import single_threaded_blas
 from .config import AHFDConfig, with_options
 from .describe import SURF64, IntensityPyramid, orientations, surf_descriptors
 from .errors import InvalidParameterError
 from .hessian import fast_hessian
 from .image import to_gray_float, validate_mask
+from .parallel import single_threaded_blas
 from .pipeline import extract, extract_at
 from .types import SIZE_PER_SCALE, Features
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ._parallel import pmap, scratch
+from .parallel import pmap, scratch
 
 __all__ = [
     "AHFD_LAYER_SIZES",

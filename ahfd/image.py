@@ -10,8 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ._parallel import scratch
 from .errors import InvalidImageError, InvalidMaskError
+from .parallel import scratch
 
 __all__ = ["MIN_IMAGE_SIDE", "to_gray_float", "validate_mask"]
 
@@ -48,7 +48,7 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
     if not isinstance(image, np.ndarray):
         raise InvalidImageError(
             f"{name}: expected a numpy array, got {type(image).__name__}; "
-            "load files with cv2.imread or ahfd.io.read_image first"
+            "load files with cv2.imread or infra.io.read_image first"
         )
     if image.size == 0:
         raise InvalidImageError(f"{name}: the image is empty (shape {image.shape})")

@@ -6,8 +6,10 @@ A stage that has something worth looking at calls a few generic verbs on the
 disabled: every ``log_*`` hook below returns at once when ``observer.enabled``
 is false, so that the pipeline builds nothing it would throw away.
 
-This module never imports a viewer. The rerun implementation lives in
-:mod:`ahfd.rerun_observer`; tests and other tools may subclass :class:`Observer`.
+This module never imports a viewer, and knows nothing of the application. The rerun
+implementation lives in :mod:`infra.rerun_observer`; the hooks of a matched pair and of a
+registration in :mod:`pair.observe` and :mod:`register.observe`; tests and other tools may
+subclass :class:`Observer`.
 
 Conventions of every verb:
 
@@ -20,23 +22,21 @@ Conventions of every verb:
 - Colours are RGB or RGBA uint8, one per item or one for all.
 
 The hooks ``log_preprocessed``, ``log_detections`` and ``log_features`` are what
-:func:`ahfd.extract` calls after each stage; :func:`log_match` shows a matched
-pair with its homography, :func:`log_registration` a registration. Entity paths are
-listed in ``docs/rerun.md``.
+:func:`ahfd.extract` calls after each stage. Entity paths are listed in ``docs/rerun.md``.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from .image import to_gray_float
-from .types import BLOB, CORNER, Features, Matches
+from .types import BLOB, CORNER, Features
 
 if TYPE_CHECKING:
     from .detect import Detections
@@ -47,12 +47,11 @@ __all__ = [
     "NULL_OBSERVER",
     "NullObserver",
     "Observer",
-    "checkerboard",
+    "gray_u8",
     "log_detections",
     "log_features",
-    "log_match",
     "log_preprocessed",
-    "log_registration",
+    "table",
 ]
 
 #: Keypoint colours by branch (RGB): the same orange and cyan as ``ahfd detect --draw``.
@@ -345,156 +344,11 @@ def log_features(observer: Observer, features: Features) -> None:
         observer.scalar("adaptive/smoothing_sigma", a.smoothing_sigma)
         observer.scalar("adaptive/entropy_threshold", a.entropy_threshold)
         observer.scalar("adaptive/blocks_selected_share", a.blocks_selected / max(a.blocks_total, 1))
-    observer.text("adaptive", _table("Adaptive choices", rows))
+    observer.text("adaptive", table("Adaptive choices", rows))
 
 
-def _table(title: str, rows: Sequence[tuple[str, str]]) -> str:
-    """A two-column Markdown table."""
+def table(title: str, rows: Sequence[tuple[str, str]]) -> str:
+    """A two-column Markdown table headed ``title``, for :meth:`Observer.text`."""
     lines = [f"### {title}", "", "| | |", "| --- | --- |"]
     lines += [f"| {k} | {v} |" for k, v in rows]
     return "\n".join(lines) + "\n"
-
-
-# --------------------------------------------------------------------------------------
-# A matched pair.
-# --------------------------------------------------------------------------------------
-
-
-def side_by_side(image1: np.ndarray, image2: np.ndarray) -> tuple[np.ndarray, float]:
-    """Both images as 8-bit grey side by side, tops aligned; and image 2's x offset."""
-    g1, g2 = gray_u8(image1), gray_u8(image2)
-    h = max(g1.shape[0], g2.shape[0])
-    canvas = np.zeros((h, g1.shape[1] + g2.shape[1]), np.uint8)
-    canvas[: g1.shape[0], : g1.shape[1]] = g1
-    canvas[: g2.shape[0], g1.shape[1] :] = g2
-    return canvas, float(g1.shape[1])
-
-
-def log_match(
-    observer: Observer,
-    images: tuple[np.ndarray, np.ndarray],
-    features: tuple[Features, Features],
-    matches: Matches,
-    H: np.ndarray | None = None,  # noqa: N803 (the usual name of a homography)
-    inliers: np.ndarray | None = None,
-    verified: bool | None = None,
-) -> None:
-    """Both images side by side (``images``), the matches as lines (``inliers``, ``outliers``),
-    image 1's border mapped into image 2 by ``H`` (``outline``) and a ``summary``.
-
-    Parameters
-    ----------
-    observer : Observer
-    images : (ndarray, ndarray)
-        The two images, any supported dtype and layout.
-    features : (Features, Features)
-    matches : Matches
-    H : (3, 3), optional
-        ``x2 ~ H x1``; without it there is no outline.
-    inliers : (M,) bool, optional
-        Inlier flag per match; without it every match is drawn as an outlier.
-    verified : bool, optional
-        Whether the caller trusts ``H`` (enough inliers); shown in the summary.
-    """
-    if not observer.enabled:
-        return
-    canvas, dx = side_by_side(*images)
-    observer.image("images", canvas)
-    xy1, xy2 = matches.points(*features)
-    strips = np.stack([xy1, xy2 + np.float32([dx, 0.0])], axis=1).astype(np.float32)  # (M, 2, 2)
-    good = np.zeros(len(matches), bool) if inliers is None else np.asarray(inliers, bool)
-    observer.lines("inliers", strips[good], colors=INLIER_RGB, radii=0.6)
-    observer.lines("outliers", strips[~good], colors=OUTLIER_RGB, radii=0.4)
-    h1, w1 = features[0].image_size
-    if H is not None:
-        border = np.float64([[-0.5, -0.5], [w1 - 0.5, -0.5], [w1 - 0.5, h1 - 0.5], [-0.5, h1 - 0.5]])
-        warped = cv2.perspectiveTransform(border.reshape(-1, 1, 2), np.asarray(H, np.float64)).reshape(-1, 2)
-        outline = np.vstack([warped, warped[:1]]).astype(np.float32) + np.float32([dx, 0.0])
-        observer.lines("outline", [outline], colors=OUTLINE_RGB, radii=1.0)
-    n, k = len(matches), int(good.sum())
-    rows = [
-        ("matches", f"{n} of {matches.candidates} candidates"),
-        ("tau (ratio threshold)", f"{matches.tau:.3f}"),
-        ("inliers", f"{k} ({k / n:.0%})" if n else "0"),
-        ("homography", "none" if H is None else _matrix(H)),
-    ]
-    if verified is not None:
-        rows.append(("verified", "yes" if verified else "no (too few inliers)"))
-    observer.text("summary", _table("Matching", rows))
-    observer.scalar("summary/tau", matches.tau)
-    observer.scalar("summary/inlier_share", k / n if n else 0.0)
-
-
-def _matrix(h: np.ndarray) -> str:
-    return "<br>".join("[" + ", ".join(f"{v:.5g}" for v in row) + "]" for row in np.asarray(h).tolist())
-
-
-# --------------------------------------------------------------------------------------
-# A registration.
-# --------------------------------------------------------------------------------------
-
-
-def checkerboard(fixed: np.ndarray, warped: np.ndarray, tiles: int = 8) -> np.ndarray:
-    """Grey tiles of ``fixed`` and ``warped`` alternating, ``tiles`` along the longer side.
-
-    Parameters
-    ----------
-    fixed, warped : ndarray
-        Same height and width, any supported dtype and layout.
-    tiles : int
-
-    Returns
-    -------
-    (H, W) uint8
-    """
-    a, b = gray_u8(fixed), gray_u8(warped)
-    if a.shape != b.shape:
-        raise ValueError(f"checkerboard: fixed is {a.shape}, warped {b.shape}; give images of one size")
-    side = max(1, math.ceil(max(a.shape) / max(1, tiles)))
-    rows = (np.arange(a.shape[0]) // side)[:, None]
-    cols = (np.arange(a.shape[1]) // side)[None, :]
-    return np.where((rows + cols) % 2 == 0, a, b)
-
-
-def log_registration(
-    observer: Observer,
-    fixed: np.ndarray,
-    moving: np.ndarray,
-    warped: np.ndarray,
-    inliers: tuple[np.ndarray, np.ndarray] | None = None,
-    metrics: Mapping[str, tuple[float, float]] | None = None,
-) -> None:
-    """A registration: ``fixed``, ``moving`` and ``warped`` images, a ``checkerboard`` of fixed and
-    warped, the inliers (``fixed/inliers``, ``moving/inliers``) and the ``metrics`` before and after.
-
-    Parameters
-    ----------
-    observer : Observer
-        Scoped by the caller, e.g. ``observer.scoped("register/pair")``.
-    fixed, moving : ndarray
-        The two inputs (grey, BGR or BGRA, any supported dtype).
-    warped : ndarray
-        ``moving`` warped onto ``fixed`` (the fixed image's height and width).
-    inliers : ((N, 2), (N, 2)), optional
-        Matched (x, y) points kept by the fit, in the fixed and in the moving image.
-    metrics : mapping of str to (float, float), optional
-        Each metric's value before and after registration, e.g. ``{"ncc": (0.41, 0.93)}``;
-        logged as ``metrics/<name>/before`` and ``metrics/<name>/after`` and as a table.
-    """
-    if not observer.enabled:
-        return
-    for name, image in (("fixed", fixed), ("moving", moving), ("warped", warped)):
-        observer.image(name, image if image.dtype == np.uint8 else gray_u8(image))
-    observer.image("checkerboard", checkerboard(fixed, warped))
-    if inliers is not None:
-        xy_fixed, xy_moving = (np.asarray(p, np.float32).reshape(-1, 2) for p in inliers)
-        observer.points("fixed/inliers", xy_fixed, radii=2.0, colors=INLIER_RGB)
-        observer.points("moving/inliers", xy_moving, radii=2.0, colors=INLIER_RGB)
-    if metrics:
-        rows = [(name, f"{before:.5g} -> {after:.5g}") for name, (before, after) in metrics.items()]
-        if inliers is not None:
-            rows.insert(0, ("inliers", str(len(xy_fixed))))
-        observer.text("metrics", _table("Registration", rows))
-        for name, (before, after) in metrics.items():
-            observer.scalar(f"metrics/{name}/before", before)
-            observer.scalar(f"metrics/{name}/after", after)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ._parallel import single_threaded_blas, submit
 from .config import AHFDConfig, DescribeConfig
 from .describe import (
     MSURF,
@@ -18,6 +17,7 @@ from .describe import (
 from .detect import Detections, detect
 from .image import to_gray_float, validate_mask
 from .observe import NULL_OBSERVER, Observer, log_detections, log_features, log_preprocessed
+from .parallel import single_threaded_blas, submit
 from .preprocess import Preprocessed, preprocess
 from .types import Adaptive, Features
 

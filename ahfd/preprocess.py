@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ._parallel import scratch
 from .config import PreprocessConfig
+from .parallel import scratch
 
 __all__ = ["Preprocessed", "enhance_contrast", "estimate_noise", "preprocess", "smoothing_sigma"]
 

@@ -13,7 +13,7 @@ from typing import Annotated, Any
 import typer
 
 from ahfd.errors import InvalidParameterError
-from ahfd.rerun_observer import RerunSink, open_observer, parse_rerun_spec
+from infra.rerun_observer import RerunSink, open_observer, parse_rerun_spec
 
 from .methods import METHODS, split_known
 from .observe import bench_blueprint

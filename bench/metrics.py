@@ -16,7 +16,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 from scipy.spatial import cKDTree
 
-from ahfd.entropy import block_entropy
+from ahfd.entropy import entropy_coverage
 
 __all__ = [
     "PairMetrics",
@@ -233,35 +233,6 @@ def f_measure(precision: float, recall: float) -> float:
     """F1 = 2PR / (P + R); 0 when P + R = 0."""
     total = precision + recall
     return float(2.0 * precision * recall / total) if total > 0 else 0.0
-
-
-def entropy_coverage(gray_u8: np.ndarray, xy: np.ndarray, block_size: int = 32) -> float:
-    """Share of the image's block entropy held by blocks with at least one keypoint.
-
-    Uses :func:`ahfd.entropy.block_entropy` (32 histogram bins) on the grey
-    uint8 image. A constant image has no entropy at all; its coverage is
-    defined as 0.
-
-    Parameters
-    ----------
-    gray_u8 : (H, W) uint8
-    xy : (N, 2)
-    block_size : int
-
-    Returns
-    -------
-    float in [0, 1]
-    """
-    blocks = block_entropy(gray_u8, block_size)
-    entropy = blocks.entropy.ravel().astype(np.float64)
-    total = entropy.sum()
-    xy = np.asarray(xy, np.float32).reshape(-1, 2)
-    xy = xy[inside(xy, gray_u8.shape[:2])]
-    if total <= 0 or xy.shape[0] == 0:
-        return 0.0
-    occupied = np.zeros(entropy.size, bool)
-    occupied[blocks.block_index(xy)] = True
-    return float(entropy[occupied].sum() / total)
 
 
 def corner_error(h_est: np.ndarray | None, h_true: np.ndarray, shape: tuple[int, int]) -> float:

@@ -99,10 +99,10 @@ def bench_blueprint() -> Any:
     Returns
     -------
     dict
-        A layout description (``ahfd.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
+        A layout description (``infra.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
         where rerun is imported.
     """
-    from ahfd.rerun_observer import rrb
+    from infra.rerun_observer import rrb
 
     order = [*FIRST, *(m for m in METRICS if m not in FIRST)]
     plots = [

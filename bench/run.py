@@ -29,8 +29,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ahfd.cluster import close_client, map_completed, open_client
 from ahfd.observe import NULL_OBSERVER, Observer
+from infra.cluster import close_client, map_completed, open_client
 
 from . import metrics
 from .methods import METHODS, create, split_known

@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import register
-from ahfd.io import read_image
+from infra.io import read_image
 from register.io import read_points
 from register.metrics import tre
 

@@ -53,7 +53,7 @@ import cli  # noqa: E402
 import stitch as stitching  # noqa: E402
 from ahfd import AHFDConfig, MatchConfig, extract, match  # noqa: E402
 from ahfd.observe import NULL_OBSERVER, Observer, log_match, log_preprocessed  # noqa: E402
-from ahfd.rerun_observer import make_observer  # noqa: E402
+from infra.rerun_observer import make_observer  # noqa: E402
 from stitch.observe import stitch_blueprint  # noqa: E402
 
 MODES = ("off", "null", "save", "log")
@@ -101,7 +101,7 @@ def timed(
     layout: dict[str, Any],
 ) -> float:
     """Seconds of one run of ``job`` in ``mode``; ``save`` includes opening and closing the recording
-    (with the ``layout`` options of :func:`ahfd.rerun_observer.open_observer`)."""
+    (with the ``layout`` options of :func:`infra.rerun_observer.open_observer`)."""
     start, cpu = time.perf_counter(), time.process_time()
     if mode == "off":
         job(None)

@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from ahfd.io import read_image  # noqa: E402
+from infra.io import read_image  # noqa: E402
 from stitch import StitchConfig, Stitcher, StitchError  # noqa: E402
 from stitch.pipeline import to_bgr8  # noqa: E402
 

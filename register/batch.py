@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from ahfd.cluster import close_client, map_completed, open_client
 from ahfd.errors import AHFDError
-from ahfd.io import read_image
 from ahfd.observe import NULL_OBSERVER, Observer
-from ahfd.output import write_atomic, write_json
+from infra.cluster import close_client, map_completed, open_client
+from infra.io import read_image
+from infra.output import write_atomic, write_json
 
 from .config import RegisterConfig
 from .errors import RegisterError

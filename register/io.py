@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from ahfd.observe import checkerboard, gray_u8
-from ahfd.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
+from ahfd.observe import gray_u8
+from infra.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
 
 from .errors import RegisterError
 from .local import LocalWarp, grid_step, remap_maps
@@ -19,6 +20,28 @@ from .types import Registration
 REMAP_TILE = 2048
 
 __all__ = ["check_suffix", "checkerboard", "overlay", "read_points", "warp_moving", "write_registration"]
+
+
+def checkerboard(fixed: np.ndarray, warped: np.ndarray, tiles: int = 8) -> np.ndarray:
+    """Grey tiles of ``fixed`` and ``warped`` alternating, ``tiles`` along the longer side.
+
+    Parameters
+    ----------
+    fixed, warped : ndarray
+        Same height and width, any supported dtype and layout.
+    tiles : int
+
+    Returns
+    -------
+    (H, W) uint8
+    """
+    a, b = gray_u8(fixed), gray_u8(warped)
+    if a.shape != b.shape:
+        raise ValueError(f"checkerboard: fixed is {a.shape}, warped {b.shape}; give images of one size")
+    side = max(1, math.ceil(max(a.shape) / max(1, tiles)))
+    rows = (np.arange(a.shape[0]) // side)[:, None]
+    cols = (np.arange(a.shape[1]) // side)[None, :]
+    return np.where((rows + cols) % 2 == 0, a, b)
 
 
 def read_points(path: str | Path) -> np.ndarray:

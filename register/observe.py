@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from ahfd.observe import OUTLINE_RGB, Observer
-from ahfd.observe import log_registration as log_images
+from ahfd.observe import INLIER_RGB, OUTLINE_RGB, Observer, gray_u8, table
 
-from .io import warp_moving
+from .io import checkerboard, warp_moving
 from .types import Registration
 
 __all__ = ["batch_blueprint", "log_batch_row", "log_batch_summary", "log_registration", "register_blueprint"]
@@ -20,7 +19,7 @@ __all__ = ["batch_blueprint", "log_batch_row", "log_batch_summary", "log_registr
 def log_registration(observer: Observer, fixed: np.ndarray, moving: np.ndarray, result: Registration) -> None:
     """Fixed, moving, warped moving, a checkerboard, the inliers and the metrics before and after.
 
-    Through :func:`ahfd.observe.log_registration` under ``register/``, plus ``register/fixed/outline``
+    Through :func:`_log_images` under ``register/``, plus ``register/fixed/outline``
     (the moving image's border in the fixed frame) and ``register/summary`` (status, reasons, TRE).
     A failed registration shows the moving image unwarped (its identity transform).
     """
@@ -33,7 +32,7 @@ def log_registration(observer: Observer, fixed: np.ndarray, moving: np.ndarray, 
     }
     if result.tre is not None:
         metrics["median_tre_px"] = (float("nan"), result.tre.median)
-    log_images(obs, fixed, moving, warp_moving(moving, result), (result.fixed_xy, result.moving_xy), metrics)
+    _log_images(obs, fixed, moving, warp_moving(moving, result), (result.fixed_xy, result.moving_xy), metrics)
     h, w = result.moving_size
     x, y = w - 0.5, h - 0.5
     corners = np.float64([[-0.5, -0.5], [x, -0.5], [x, y], [-0.5, y], [-0.5, -0.5]])
@@ -61,10 +60,10 @@ def register_blueprint() -> Any:
     Returns
     -------
     dict
-        A layout description (``ahfd.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
+        A layout description (``infra.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
         where rerun is imported.
     """
-    from ahfd.rerun_observer import rrb
+    from infra.rerun_observer import rrb
 
     top = rrb.Horizontal(
         rrb.Spatial2DView(name="fixed", origin="register/fixed"),
@@ -118,7 +117,7 @@ def log_batch_summary(observer: Observer, rows: Sequence[dict[str, Any]]) -> Non
 def batch_blueprint() -> Any:
     """The default viewer layout of ``ahfd register-batch``: one plot per metric (a curve per
     kind on the ``pair`` timeline) beside the summary table."""
-    from ahfd.rerun_observer import rrb
+    from infra.rerun_observer import rrb
 
     plots = [rrb.TimeSeriesView(name=m, origin=f"register_batch/{m}") for m in BATCH_METRICS]
     return rrb.Blueprint(
@@ -128,3 +127,47 @@ def batch_blueprint() -> Any:
         rrb.TimePanel(timeline="pair"),
         collapse_panels=False,
     )
+
+
+def _log_images(
+    observer: Observer,
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    warped: np.ndarray,
+    inliers: tuple[np.ndarray, np.ndarray] | None = None,
+    metrics: Mapping[str, tuple[float, float]] | None = None,
+) -> None:
+    """A registration: ``fixed``, ``moving`` and ``warped`` images, a ``checkerboard`` of fixed and
+    warped, the inliers (``fixed/inliers``, ``moving/inliers``) and the ``metrics`` before and after.
+
+    Parameters
+    ----------
+    observer : Observer
+        Scoped by the caller, e.g. ``observer.scoped("register/pair")``.
+    fixed, moving : ndarray
+        The two inputs (grey, BGR or BGRA, any supported dtype).
+    warped : ndarray
+        ``moving`` warped onto ``fixed`` (the fixed image's height and width).
+    inliers : ((N, 2), (N, 2)), optional
+        Matched (x, y) points kept by the fit, in the fixed and in the moving image.
+    metrics : mapping of str to (float, float), optional
+        Each metric's value before and after registration, e.g. ``{"ncc": (0.41, 0.93)}``;
+        logged as ``metrics/<name>/before`` and ``metrics/<name>/after`` and as a table.
+    """
+    if not observer.enabled:
+        return
+    for name, image in (("fixed", fixed), ("moving", moving), ("warped", warped)):
+        observer.image(name, image if image.dtype == np.uint8 else gray_u8(image))
+    observer.image("checkerboard", checkerboard(fixed, warped))
+    if inliers is not None:
+        xy_fixed, xy_moving = (np.asarray(p, np.float32).reshape(-1, 2) for p in inliers)
+        observer.points("fixed/inliers", xy_fixed, radii=2.0, colors=INLIER_RGB)
+        observer.points("moving/inliers", xy_moving, radii=2.0, colors=INLIER_RGB)
+    if metrics:
+        rows = [(name, f"{before:.5g} -> {after:.5g}") for name, (before, after) in metrics.items()]
+        if inliers is not None:
+            rows.insert(0, ("inliers", str(len(xy_fixed))))
+        observer.text("metrics", table("Registration", rows))
+        for name, (before, after) in metrics.items():
+            observer.scalar(f"metrics/{name}/before", before)
+            observer.scalar(f"metrics/{name}/after", after)

@@ -22,11 +22,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import ahfd
-from ahfd._parallel import pmap
 from ahfd.image import validate_mask
 from ahfd.observe import NULL_OBSERVER, Observer
-from ahfd.timing import Timer
+from ahfd.parallel import pmap
 from ahfd.types import Features, Matches
+from infra.timing import Timer
 
 from .config import RegisterConfig
 from .errors import RegisterError
@@ -507,7 +507,7 @@ def _check_pair(fixed: object, moving: object) -> None:
     for name, im in (("fixed", fixed), ("moving", moving)):
         if not isinstance(im, np.ndarray):
             raise RegisterError(
-                f"{name}: expected a numpy array, got {type(im).__name__}; load it with ahfd.read_image"
+                f"{name}: expected a numpy array, got {type(im).__name__}; load it with infra.io.read_image"
             )
     if fixed.ndim != moving.ndim and not (
         min(fixed.ndim, moving.ndim) == 2 and max(fixed.ndim, moving.ndim) == 3

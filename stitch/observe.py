@@ -249,7 +249,7 @@ def stitch_blueprint(images: Sequence[str]) -> Any:
     """The default viewer layout of ``ahfd stitch``.
 
     The panorama with footprints and match graph on top, each image's detection
-    tabs below (:func:`ahfd.rerun_observer.detection_view`); a side column with the
+    tabs below (:func:`infra.rerun_observer.detection_view`); a side column with the
     summary, pair and detection texts (tabs), the pair scalars (on the ``pair``
     timeline, which the time panel starts on) and the stage times (bar chart).
 
@@ -261,10 +261,10 @@ def stitch_blueprint(images: Sequence[str]) -> Any:
     Returns
     -------
     dict
-        A layout description (``ahfd.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
+        A layout description (``infra.rerun_observer.rrb``), built into a ``rerun.blueprint.Blueprint``
         where rerun is imported.
     """
-    from ahfd.rerun_observer import detection_view, rrb
+    from infra.rerun_observer import detection_view, rrb
 
     panorama = rrb.Spatial2DView(name="panorama", origin="stitch/panorama")
     rows = [panorama]

@@ -30,11 +30,12 @@ import cv2
 import numpy as np
 
 import ahfd
+from ahfd.entropy import entropy_coverage
 from ahfd.errors import InvalidImageError
 from ahfd.observe import NULL_OBSERVER, Observer
-from ahfd.timing import Timer
 from ahfd.types import Features
-from bench.metrics import entropy_coverage
+from infra.io import read_image
+from infra.timing import Timer
 
 from .config import StitchConfig
 from .errors import StitchError
@@ -190,7 +191,7 @@ def read_input(source: ImageInput, name: str) -> np.ndarray:
         For an unreadable, empty or undecodable file, or an array that is no image.
     """
     try:
-        img = ahfd.read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
+        img = read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
     except InvalidImageError as exc:
         raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
     if img.ndim not in (2, 3) or img.shape[0] < 16 or img.shape[1] < 16:
@@ -207,7 +208,7 @@ def read_mask(source: ImageInput, name: str, size: tuple[int, int]) -> np.ndarra
         For an unreadable mask or one whose size is not the image's.
     """
     try:
-        mask = ahfd.read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
+        mask = read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
     except InvalidImageError as exc:
         raise StitchError(f"{name}: cannot use its mask: {exc}") from None
     if mask.ndim == 3:  # non-zero where any colour channel is (alpha ignored)
@@ -365,7 +366,7 @@ def coverages(
     features: Sequence[Features],
     config: StitchConfig,
 ) -> list[float]:
-    """Entropy coverage of each work image's AHFD keypoints (:func:`bench.metrics.entropy_coverage`).
+    """Entropy coverage of each work image's AHFD keypoints (:func:`ahfd.entropy.entropy_coverage`).
 
     The share of the image's block entropy (blocks of the detector's ``block_size``) held by
     blocks with at least one keypoint; pixels outside a feature mask are zeroed first, so

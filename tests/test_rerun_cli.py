@@ -17,8 +17,8 @@ import pytest
 from typer.testing import CliRunner
 
 import cli
-from ahfd import rerun_observer
-from ahfd.rerun_observer import recording_contents
+from infra import rerun_observer
+from infra.rerun_observer import recording_contents
 
 PAIR = cli.SAMPLES / "pair"
 IMAGE1, IMAGE2 = PAIR / "image1.png", PAIR / "image2.png"

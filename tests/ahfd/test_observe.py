@@ -15,9 +15,9 @@ import pytest
 
 import ahfd
 from ahfd import BLOB, CORNER, InvalidParameterError
-from ahfd import rerun_observer as ro
-from ahfd.observe import NULL_OBSERVER, Observer, checkerboard, log_match, log_registration
-from ahfd.rerun_observer import (
+from ahfd.observe import NULL_OBSERVER, Observer
+from infra import rerun_observer as ro
+from infra.rerun_observer import (
     ProcessObserver,
     RerunObserver,
     RerunSink,
@@ -27,6 +27,9 @@ from ahfd.rerun_observer import (
     recording_contents,
     recording_rows,
 )
+from pair.observe import log_match
+from register.io import checkerboard
+from register.observe import _log_images as log_registration
 
 FIELDS = ("xy", "scale", "angle", "response", "branch", "descriptors")
 DETECT_ENTITIES = {
@@ -140,7 +143,7 @@ def test_disabled_observers_are_never_called(camera, pair):
 
 def test_importing_the_observers_and_the_cli_does_not_import_rerun():
     code = (
-        "import sys, numpy as np, ahfd, ahfd.observe, ahfd.rerun_observer, cli\n"
+        "import sys, numpy as np, ahfd, ahfd.observe, infra.rerun_observer, cli\n"
         "ahfd.extract(np.zeros((64, 64), np.uint8))\n"
         "assert not [m for m in sys.modules if m.split('.')[0] == 'rerun'], 'rerun imported'\n"
     )
@@ -507,7 +510,7 @@ def test_a_recording_that_cannot_be_moved_into_place_warns_and_leaves_no_tempora
 def test_a_killed_parent_leaves_no_temporary_recording(tmp_path):
     script = (
         "import os, signal, numpy as np\n"
-        "from ahfd.rerun_observer import make_observer\n"
+        "from infra.rerun_observer import make_observer\n"
         f"o = make_observer('save:{tmp_path / 'run.rrd'}')\n"
         "for i in range(30):\n"
         "    o.image(f'i{i}', np.zeros((400, 400, 3), np.uint8))\n"

@@ -9,10 +9,10 @@ from typing import Any
 import pytest
 
 from ahfd.observe import Observer
-from ahfd.rerun_observer import make_observer, recording_contents, recording_rows
 from bench.observe import METRICS, bench_blueprint, metric_values
 from bench.run import BenchConfig, run_bench
 from bench.transforms import TRANSFORMS
+from infra.rerun_observer import make_observer, recording_contents, recording_rows
 
 METHODS = ("orb", "sift")
 

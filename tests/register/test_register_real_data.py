@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 import register
-from ahfd.io import read_image
+from infra.io import read_image
 from register.io import read_points
 
 MANIFEST = Path(__file__).resolve().parents[3] / "shared/data/registration/pairs.json"

@@ -12,7 +12,7 @@ import pytest
 
 import stitch as stitching
 from ahfd.observe import NULL_OBSERVER, Observer
-from ahfd.rerun_observer import make_observer, recording_contents, recording_rows
+from infra.rerun_observer import make_observer, recording_contents, recording_rows
 from stitch.observe import BORDER_SAMPLES, stitch_blueprint
 
 PANORAMA = Path(__file__).resolve().parents[2] / "samples" / "panorama"

@@ -141,7 +141,7 @@ def test_crop_rectangle_is_inside_mask() -> None:
 def test_entropy_coverage_is_bench_metric_on_work_images(crops: list[np.ndarray], scans) -> None:
     """Known answer: the crops are their own work images (under 0.6 megapixel)."""
     import ahfd
-    from bench.metrics import entropy_coverage
+    from ahfd.entropy import entropy_coverage
 
     _, report = scans
     config = StitchConfig()

@@ -1,0 +1,101 @@
+"""Outputs written atomically: a temporary file beside the target, then a rename.
+
+Readers never see a partial file and a failed write leaves nothing behind. Used by
+the command line and by batch jobs that write from worker processes.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import re
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .errors import OutputError
+
+__all__ = [
+    "FLOAT_SUFFIXES",
+    "SIXTEEN_BIT_SUFFIXES",
+    "OutputError",
+    "jsonable",
+    "write_atomic",
+    "write_image",
+    "write_json",
+    "write_npy",
+]
+
+#: Image suffixes OpenCV writes with 16 bits per channel, and those it writes as float.
+SIXTEEN_BIT_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".ppm", ".pnm", ".jp2")
+FLOAT_SUFFIXES = (".tif", ".tiff")
+_NUMBER_LIST = re.compile(r"\[\s+(-?[0-9][-+.0-9eE]*(?:,\s+-?[0-9][-+.0-9eE]*)*)\s+\]")
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, then rename it into place.
+
+    Readers never see a partial file, and a failure leaves no temporary file behind.
+
+    Raises
+    ------
+    OutputError
+        When the folder cannot be created or the file cannot be written.
+    """
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
+        os.replace(tmp, path)
+    except OSError as exc:
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with tuples as lists, NumPy scalars as Python numbers and NaN as None."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(path: Path, payload: Mapping[str, Any]) -> None:
+    """Write ``payload`` atomically as indented JSON, each list of numbers on one line."""
+    text = json.dumps(jsonable(payload), indent=1, allow_nan=False)
+    text = _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text)
+    write_atomic(path, (text + "\n").encode("utf-8"))
+
+
+def write_npy(path: Path, array: np.ndarray) -> None:
+    """Write ``array`` atomically in NumPy's ``.npy`` format."""
+    buf = io.BytesIO()
+    np.save(buf, array, allow_pickle=False)
+    write_atomic(path, buf.getvalue())
+
+
+def write_image(path: Path, image: np.ndarray) -> None:
+    """Encode ``image`` by the suffix of ``path`` and write it atomically."""
+    ok, encoded = cv2.imencode(path.suffix, image)
+    if not ok:
+        raise OutputError(f"{path}: OpenCV could not encode the drawing as {path.suffix}")
+    write_atomic(path, encoded.tobytes())

@@ -43,7 +43,6 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Literal
 from urllib.parse import urlsplit
 
@@ -340,10 +339,8 @@ class _Forwarding(Observer):
     def close(self, keep: bool = True) -> None:
         raise NotImplementedError
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close(keep=exc_type is None)
+    def __exit__(self, *exc: object) -> None:
+        self.close(keep=exc[0] is None)  # a recording of failed work is discarded
 
 
 class RerunObserver(_Forwarding):
@@ -710,7 +707,9 @@ def open_observer(
                 temporary.unlink(missing_ok=True)
             warn(f"rerun: cannot start the logging process ({exc}); continuing without logging")
             return NULL_OBSERVER
-    logger = rerun_worker.open_recording(sink.kind, sink.target, temporary and str(temporary), layout, warn)
+    logger = rerun_worker.open_recording(
+        sink.kind, sink.target, None if temporary is None else str(temporary), layout, warn
+    )
     return NULL_OBSERVER if logger is None else RerunObserver(logger)
 
 

@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 import skimage.data
 
+import ahfd
+
 # tests/ahfd/ mirrors the package and has no __init__.py, so when pytest runs from
 # another directory it would be importable as a namespace package called ``ahfd``
 # and shadow the real (editable) package. With the project root on sys.path the
@@ -136,3 +138,16 @@ def restore_threads():
     before = cv2.getNumThreads()
     yield before
     cv2.setNumThreads(before)
+
+
+@pytest.fixture(scope="module")
+def matched_pair(astronaut_gray_384, similarity_homography):
+    """Astronaut and a rotated, scaled copy, their features, matches and a fitted homography."""
+    image1 = astronaut_gray_384
+    h_true = similarity_homography(384, 384, 15.0, 0.9)
+    image2 = cv2.warpPerspective(image1, h_true, (384, 384))
+    f1, f2 = ahfd.extract(image1), ahfd.extract(image2)
+    matches = ahfd.match(f1, f2)
+    p1, p2 = matches.points(f1, f2)
+    h, mask = cv2.findHomography(p1, p2, cv2.RANSAC, 3.0)
+    return (image1, image2), (f1, f2), matches, h, mask.ravel().astype(bool)

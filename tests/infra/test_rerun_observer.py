@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 import time
@@ -16,6 +17,7 @@ import ahfd
 from ahfd import BLOB, InvalidParameterError
 from ahfd.observe import NULL_OBSERVER
 from infra import rerun_observer as ro
+from infra import rerun_worker
 from infra.rerun_observer import (
     ProcessObserver,
     RerunObserver,
@@ -244,12 +246,21 @@ def test_a_failed_run_leaves_no_recording(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_connect_to_nothing_warns_quickly_and_logs_nothing():
+def test_connect_to_nothing_warns_quickly_and_logs_nothing(monkeypatch):
     port = free_port()
     messages: list[str] = []
-    start = time.perf_counter()
+    probes: list[tuple[Any, Any]] = []
+    connect = socket.create_connection
+
+    def probe(address: Any, timeout: Any = None, *args: Any, **kw: Any) -> Any:
+        probes.append((address, timeout))
+        return connect(address, timeout, *args, **kw)
+
+    monkeypatch.setattr(socket, "create_connection", probe)
     observer = make_observer(f"connect:127.0.0.1:{port}", warn=messages.append)
-    assert time.perf_counter() - start < 2.0
+    assert probes == [(("127.0.0.1", port), rerun_worker.PROBE_TIMEOUT)]  # one probe, a bounded wait
+    assert 0 < rerun_worker.PROBE_TIMEOUT <= 2.0
+    monkeypatch.undo()
     assert observer is NULL_OBSERVER
     assert len(messages) == 1 and f"127.0.0.1:{port}" in messages[0] and "continuing" in messages[0]
     with pytest.warns(RerunUnavailableWarning, match="no viewer"):

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from . import metrics
-from .methods import METHODS
+from .methods import METHODS, is_baseline
 from .run import BenchReport, PairResult
 from .transforms import TUNING_IMAGES
 
@@ -318,12 +318,12 @@ _SUMMARY: tuple[tuple[str, Callable[[Sequence[PairResult]], float], bool], ...] 
 
 
 def summary_table(report: BenchReport, method: str) -> Table:
-    """Where ``method`` wins and loses against the baselines (every method not named ``ahfd*``).
+    """Where ``method`` wins and loses against the baselines (:attr:`bench.methods.Method.baseline`).
 
     Each cell reads ``rank/N (value; best baseline LABEL value)``; rank 1 is
     best and ``=`` marks a tie. Rates are in %, CPU time in seconds per pair.
     """
-    baselines = [m for m in report.methods if not m.startswith("ahfd")]
+    baselines = [m for m in report.methods if is_baseline(m)]
     columns = ("Protocol", "Group", *(name for name, _, _ in _SUMMARY))
     rows = []
     for protocol in ("synthetic", "real"):
@@ -489,7 +489,7 @@ def _curve_chart(report: BenchReport, path: Path) -> None:
                 CURVE_THRESHOLDS,
                 np.asarray(share) * 100,
                 label=_label(method),
-                linestyle="-" if method.startswith("ahfd") else "--",
+                linestyle="--" if is_baseline(method) else "-",
                 drawstyle="steps-post",
             )
         n = len(_select(report.rows, "real", report.methods[0], None if group == "all" else group))
@@ -625,9 +625,9 @@ def _markdown(report: BenchReport) -> str:
             real.markdown(_real_formats(cfg.thresholds)),
             "",
         ]
-    for method in [m for m in report.methods if m.startswith("ahfd")]:
+    for method in [m for m in report.methods if not is_baseline(m)]:
         table = summary_table(report, method)
-        if table.rows and any(not m.startswith("ahfd") for m in report.methods):
+        if table.rows and any(is_baseline(m) for m in report.methods):
             lines += [
                 f"## Where {_label(method)} wins and loses against the baselines",
                 "",

@@ -6,13 +6,19 @@ Two protocols, one matcher and one RANSAC for every method:
   exact homographies (:mod:`bench.transforms`);
 - real: pairs with ground-truth homographies from a manifest.
 
-:func:`bench.run.run_bench` turns a :class:`bench.run.BenchConfig` into a
-:class:`bench.run.BenchReport`; :mod:`bench.report` writes tables, JSON and
-figures; :mod:`bench.cli` is the command line. Metric definitions are in
-``docs/metrics.md`` and their code in :mod:`bench.metrics`.
+The modules, in pipeline order: :mod:`bench.methods` (the table of compared
+methods), :mod:`bench.config` (:class:`BenchConfig`), :mod:`bench.plan` (which
+pairs), :mod:`bench.evaluate` (one pair, every method), :mod:`bench.metrics`,
+:mod:`bench.results` (typed results), :mod:`bench.run` (:func:`run_bench`:
+a :class:`BenchConfig` in, a :class:`BenchReport` out), :mod:`bench.tables`,
+:mod:`bench.figures` and :mod:`bench.report` (writes tables, JSON and
+figures); :mod:`bench.cli` is the command line. Metric definitions are in
+``docs/metrics.md``.
 """
 
+from .config import BenchConfig
 from .methods import METHODS
-from .run import BenchConfig, BenchReport, PairResult, Skipped, run_bench
+from .results import BenchReport, PairResult, Skipped
+from .run import run_bench
 
 __all__ = ["METHODS", "BenchConfig", "BenchReport", "PairResult", "Skipped", "run_bench"]

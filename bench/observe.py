@@ -16,14 +16,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ahfd.observe import Observer
 
 from .metrics import PairMetrics
-
-if TYPE_CHECKING:
-    from .run import PairOutcome, PairTask, Skipped
+from .plan import PairTask
+from .results import PairOutcome, PairResult, Skipped
 
 __all__ = ["METRICS", "bench_blueprint", "log_outcome", "log_plan", "log_skipped", "metric_values"]
 
@@ -34,8 +33,8 @@ METRICS: tuple[str, ...] = (*(f.name for f in dataclasses.fields(PairMetrics)), 
 FIRST = ("corner_error", "inliers", "matches", "repeatability", "accuracy", "recall", "seconds")
 
 
-def metric_values(row: Any) -> dict[str, float]:
-    """``{metric: value}`` of one :class:`~bench.run.PairResult`, in :data:`METRICS` order.
+def metric_values(row: PairResult) -> dict[str, float]:
+    """``{metric: value}`` of one :class:`~bench.results.PairResult`, in :data:`METRICS` order.
 
     Non-finite values (``corner_error`` without a homography, ``localisation_error``
     without a correct match) are left out: a plot shows a gap there.

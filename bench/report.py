@@ -28,7 +28,7 @@ import numpy as np
 
 from . import metrics
 from .methods import METHODS, is_baseline
-from .run import BenchReport, PairResult
+from .results import BenchReport, PairResult
 from .transforms import TUNING_IMAGES
 
 __all__ = [

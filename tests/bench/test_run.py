@@ -1,4 +1,4 @@
-"""The benchmark end to end: configuration, planning with bad inputs, execution, outputs, CLI."""
+"""The benchmark end to end: execution in-process and on Dask, outputs, the command."""
 
 from __future__ import annotations
 
@@ -8,90 +8,16 @@ import json
 from pathlib import Path
 
 import cv2
-import numpy as np
 import pytest
 import skimage.data
 import typer
 from typer.testing import CliRunner
 
 from bench import cli, report
-from bench.run import DEFAULT_MANIFEST, BenchConfig, plan, run_bench
+from bench.config import BenchConfig
+from bench.run import run_bench
 
 PNG = b"\x89PNG\r\n\x1a\n"
-
-
-@pytest.fixture(scope="module")
-def manifest(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A manifest with one good synthetic 'real' pair and one entry per kind of bad input."""
-    root = tmp_path_factory.mktemp("pairs")
-    gray = cv2.resize(skimage.data.camera(), (320, 320), interpolation=cv2.INTER_AREA)
-    hom = np.array([[0.95, 0.12, 8.0], [-0.1, 0.97, 12.0], [2e-5, 1e-5, 1.0]])
-    cv2.imwrite(str(root / "a.png"), gray)
-    cv2.imwrite(str(root / "b.png"), cv2.warpPerspective(gray, hom, (320, 320)))
-    (root / "truncated.png").write_bytes((root / "a.png").read_bytes()[:300])
-    (root / "notes.png").write_text("not an image")
-    good = {"name": "good", "kind": "test", "image1": "a.png", "image2": "b.png", "H_1to2": hom.tolist()}
-    entries = [
-        good,
-        {**good, "name": "missing-file", "image2": "nowhere.png"},
-        {**good, "name": "singular", "H_1to2": [[1, 0, 0], [2, 0, 0], [0, 0, 1]]},
-        {**good, "name": "not-an-image", "image2": "notes.png"},
-        {**good, "name": "truncated", "image2": "truncated.png"},
-        {"name": "no-homography", "kind": "test", "image1": "a.png", "image2": "b.png"},
-        {**good, "name": "good"},
-    ]
-    path = root / "pairs.json"
-    path.write_text(json.dumps(entries))
-    return path
-
-
-def test_config_validates_and_normalises() -> None:
-    c = BenchConfig(methods="ahfd, sift", manifest="x.json", sources=["camera"])  # type: ignore[arg-type]
-    assert c.methods == ("ahfd", "sift") and c.manifest == Path("x.json") and c.sources == ("camera",)
-    bad_fields = (
-        {"workers": 0},
-        {"ratio": 0.0},
-        {"transforms": ("sv-99",)},
-        {"protocols": ()},
-        {"methods": ""},
-    )
-    for bad in bad_fields:
-        with pytest.raises(ValueError, match="BenchConfig"):
-            BenchConfig(**bad)  # type: ignore[arg-type]
-    with pytest.raises(AttributeError):
-        c.workers = 3  # type: ignore[misc]
-
-
-def test_plan_names_every_bad_entry(manifest: Path) -> None:
-    tasks, skipped = plan(BenchConfig(protocols=("real",), manifest=manifest))
-    assert [t.name for t in tasks] == ["good", "truncated"]  # truncated passes the header check
-    messages = "\n".join(s.message() for s in skipped)
-    for name, why in (
-        ("missing-file", "not found"),
-        ("singular", "singular"),
-        ("not-an-image", "not an image"),
-        ("no-homography", "missing key"),
-        ("good", "duplicate"),
-    ):
-        assert any(name in s.item and why in s.reason for s in skipped), (name, messages)
-
-
-def test_missing_inputs_are_skipped_not_fatal(tmp_path: Path) -> None:
-    tasks, skipped = plan(BenchConfig(manifest=tmp_path / "none.json", images=tmp_path / "no-dir"))
-    assert tasks == () and len(skipped) == 2
-    assert all("not run" in s.reason for s in skipped)
-    tasks, skipped = plan(BenchConfig(protocols=("synthetic",), sources=("camera", "no_such_image")))
-    assert len(tasks) == 7 and any("no_such_image" in s.item for s in skipped)
-
-
-def test_quick_plan_takes_first_pair_of_each_kind_and_two_sources() -> None:
-    if not DEFAULT_MANIFEST.is_file():
-        pytest.skip("shared evaluation data is absent")
-    tasks, skipped = plan(BenchConfig(quick=True))
-    synthetic = [t for t in tasks if t.protocol == "synthetic"]
-    real = [t for t in tasks if t.protocol == "real"]
-    assert len(synthetic) == 14 and len({t.group for t in real}) == len(real) == 5
-    assert not skipped
 
 
 def test_real_pairs_in_process(manifest: Path) -> None:
@@ -119,9 +45,9 @@ def _check_outputs(out: Path, synthetic: bool, real: bool) -> dict:
         with (out / name).open() as f:
             rows = list(csv.reader(f))
         assert rows and rows[0]
-    figures = [f[0] for f in report.FIGURES] if synthetic else []
-    figures += ["real_homography_accuracy.png"] if real else []
-    for name in figures:
+    names = [f[0] for f in report.FIGURES] if synthetic else []
+    names += ["real_homography_accuracy.png"] if real else []
+    for name in names:
         assert (out / name).read_bytes()[:8] == PNG
     return data
 

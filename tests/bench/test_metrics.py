@@ -131,8 +131,10 @@ def test_corner_error() -> None:
 
 def test_share_within() -> None:
     errors = np.array([0.5, 2.0, 4.0, np.inf])
-    np.testing.assert_allclose(metrics.share_within(errors, [0, 1, 3, 5, 10]), [0, 0.25, 0.5, 0.75, 0.75])
-    assert metrics.share_within(np.array([]), [1.0]).tolist() == [0.0]
+    np.testing.assert_allclose(
+        metrics.share_within(errors, np.array([0, 1, 3, 5, 10])), np.array([0, 0.25, 0.5, 0.75, 0.75])
+    )
+    assert metrics.share_within(np.array([]), np.array([1.0])).tolist() == [0.0]
 
 
 def _blob(shape: tuple[int, int], centre: tuple[float, float], sigma: float = 3.0) -> np.ndarray:

@@ -13,7 +13,7 @@ import skimage.data
 import typer
 from typer.testing import CliRunner
 
-from bench import cli, report
+from bench import cli, figures, report
 from bench.config import BenchConfig
 from bench.run import run_bench
 
@@ -45,8 +45,8 @@ def _check_outputs(out: Path, synthetic: bool, real: bool) -> dict:
         with (out / name).open() as f:
             rows = list(csv.reader(f))
         assert rows and rows[0]
-    names = [f[0] for f in report.FIGURES] if synthetic else []
-    names += ["real_homography_accuracy.png"] if real else []
+    names = [f.file for f in figures.FIGURES] if synthetic else []
+    names += [figures.CURVE_FIGURE] if real else []
     for name in names:
         assert (out / name).read_bytes()[:8] == PNG
     return data

@@ -12,7 +12,7 @@ __all__ = ["EXTRAS", "require"]
 EXTRAS = {
     "rerun": ("rerun",),
     "batch": ("distributed",),
-    "bench": ("matplotlib", "distributed"),
+    "bench": ("matplotlib",),
 }
 
 

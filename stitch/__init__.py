@@ -1,16 +1,29 @@
 """Panorama and scan stitching on AHFD features (issue 4).
 
-``Stitcher(config).stitch(images) -> (panorama, StitchReport)``; see :mod:`stitch.pipeline`
-for the stages and ``docs/stitch.md`` for the user's view.
+``Stitcher(config).stitch(images) -> (panorama, StitchReport)``. The modules are the
+stages, in order: :mod:`~stitch.load`, :mod:`~stitch.pairs`, :mod:`~stitch.cameras`,
+:mod:`~stitch.warp`, :mod:`~stitch.exposure`, :mod:`~stitch.seam`, :mod:`~stitch.blend`
+(with :mod:`~stitch.compose`), :mod:`~stitch.crop`; :mod:`~stitch.stitcher` runs them and
+``docs/stitch.md`` gives the user's view.
 """
 
-from .config import MODES, WARPERS, Mode, StitchConfig
+from .blend import BLENDERS
+from .config import MODES, OPTIONS, WARPERS, Mode, StitchConfig
 from .errors import StitchError
-from .pipeline import Stitcher, stitch, to_bgr8
+from .exposure import COMPENSATORS
+from .load import to_bgr8
+from .seam import FINDERS
+from .stitcher import Stitcher, stitch
 from .types import Dropped, PairInfo, StitchReport
+from .warp import SURFACES
 
 __all__ = [
+    "BLENDERS",
+    "COMPENSATORS",
+    "FINDERS",
     "MODES",
+    "OPTIONS",
+    "SURFACES",
     "WARPERS",
     "Dropped",
     "Mode",

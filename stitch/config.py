@@ -1,63 +1,59 @@
 """Frozen configuration of the stitcher: the one home of each default.
 
-:data:`MODES` maps a mode name to the camera model it implies (estimator, bundle
-adjuster, default warper, wave correction), as OpenCV's ``Stitcher`` does for its
-PANORAMA and SCANS modes.
+Every choice is a key of the table next to its code, which the validation here, the CLI
+(:data:`OPTIONS`) and the docs read: :data:`stitch.cameras.MODES`,
+:data:`stitch.warp.SURFACES`, :data:`stitch.pairs.ESTIMATORS`,
+:data:`stitch.exposure.COMPENSATORS`, :data:`stitch.seam.FINDERS` and
+:data:`stitch.blend.BLENDERS`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+from collections.abc import Collection
 from dataclasses import dataclass, field
+from typing import Any, Literal
 
 from ahfd.config import AHFDConfig, MatchConfig
 from ahfd.errors import InvalidParameterError
 
-__all__ = ["ESTIMATORS", "MODES", "SEAM_FINDERS", "WARPERS", "Mode", "StitchConfig"]
+from .blend import BLENDERS
+from .cameras import MODES, Mode
+from .exposure import COMPENSATORS
+from .pairs import ESTIMATORS
+from .seam import FINDERS
+from .warp import SURFACES
+
+__all__ = ["ESTIMATORS", "MODES", "OPTIONS", "SEAM_FINDERS", "WARPERS", "Mode", "StitchConfig"]
+
+#: Names ``warper`` takes (the keys of :data:`stitch.warp.SURFACES`).
+WARPERS = tuple(SURFACES)
+#: Names ``seam_finder`` takes (the keys of :data:`stitch.seam.FINDERS`).
+SEAM_FINDERS = tuple(FINDERS)
 
 
-@dataclass(frozen=True)
-class Mode:
-    """The camera model of one stitching mode.
-
-    Attributes
-    ----------
-    model : {"homography", "affine"}
-        Pairwise motion fitted: a homography (rotating camera) or a partial affine
-        transform (rotation, uniform scale, shift: a flat scene under a moving scanner).
-    estimator : str
-        ``cv2.detail`` estimator class that turns pairwise motions into cameras.
-    adjuster : str
-        ``cv2.detail`` bundle adjuster class that refines them.
-    warper : str
-        Default projection surface.
-    wave_correct : bool
-        Whether to straighten the horizon (``cv2.detail.waveCorrect``).
-    """
-
-    model: str
-    estimator: str
-    adjuster: str
-    warper: str
-    wave_correct: bool
-
-
-#: Stitching modes by name.
-MODES: dict[str, Mode] = {
-    "panorama": Mode("homography", "HomographyBasedEstimator", "BundleAdjusterRay", "spherical", True),
-    "scans": Mode("affine", "AffineBasedEstimator", "BundleAdjusterAffinePartial", "affine", False),
-}
-#: Projection surfaces of ``cv2.PyRotationWarper``.
-WARPERS = ("spherical", "cylindrical", "plane", "affine")
-#: Seam finders: graph cut on colour, dynamic programming on colour, or none (overlap split evenly).
-SEAM_FINDERS = ("gc_color", "dp_color", "voronoi")
-#: Robust estimators of the pairwise homography, by name.
-ESTIMATORS = ("magsac", "ransac")
+def _flag(name: str) -> str:
+    """How the user names a field: its CLI flag if it has one, else the field's name."""
+    return "--" + name.replace("_", "-") if name in OPTIONS else name
 
 
 def _check(ok: bool, name: str, value: object, hint: str) -> None:
     if not ok:
-        raise InvalidParameterError(f"{name}={value!r} is invalid: {hint}")
+        raise InvalidParameterError(f"{_flag(name)} {value!r} is invalid: {hint}")
+
+
+def _check_choice(name: str, value: object, choices: Collection[str]) -> None:
+    """``value`` must be one of ``choices``; the message suggests the closest ones."""
+    if isinstance(value, str) and value in choices:
+        return
+    close = difflib.get_close_matches(value, list(choices), n=2) if isinstance(value, str) else []
+    guess = f" (did you mean {' or '.join(close)}?)" if close else ""
+    _check(False, name, value, f"choose one of {', '.join(choices)}{guess}")
+
+
+def _choices(table: Collection[str]) -> str:
+    return ", ".join(f'"{k}"' for k in table)
 
 
 @dataclass(frozen=True)
@@ -66,10 +62,12 @@ class StitchConfig:
 
     Attributes
     ----------
-    mode : {"panorama", "scans"}
-        Camera model (see MODES): a rotating camera, or flat scans.
-    warper : str or None
-        Projection surface: spherical, cylindrical, plane or affine; the mode's default when None.
+    mode : {%(modes)s}
+        Camera model: a rotating camera, or flat scans (see :data:`stitch.cameras.MODES`).
+    warper : {%(warpers)s} or None
+        Projection surface (OpenCV's names, and Hugin's rectilinear, equirectangular,
+        transverse_mercator and panini); the mode's default when None (see
+        :data:`stitch.warp.SURFACES`).
     work_megapix : float
         Image area, in megapixels, at which features are found and cameras estimated.
     seam_megapix : float
@@ -82,18 +80,22 @@ class StitchConfig:
         again, one image at a time, when composed (bounded memory; arrays are always kept).
     range_width : int or None
         Match each image only with the next ``range_width`` images in input order; all pairs when None.
-    estimator : {"magsac", "ransac"}
-        Robust estimator of the pairwise homography.
+    estimator : {%(estimators)s}
+        Robust estimator of the pairwise homography (see :data:`stitch.pairs.ESTIMATORS`).
     reproj_threshold : float
         Inlier threshold of the pairwise fit, in pixels at work resolution.
     confidence_threshold : float
         Pairs whose confidence (inliers / (8 + 0.3 matches)) is below this do not join images.
+    exposure : {%(compensators)s}
+        Exposure compensation: gains per image or 32 px block, for all channels or each
+        (see :data:`stitch.exposure.COMPENSATORS`).
+    seam_finder : {%(finders)s}
+        Seam finder: graph cut, dynamic programming, Voronoi or none, on colour or colour
+        and gradient (see :data:`stitch.seam.FINDERS`).
+    blender : {%(blenders)s}
+        How the images are merged along their seams (see :data:`stitch.blend.BLENDERS`).
     blend_strength : float
-        Width of the multi-band transition, in percent of the panorama's size (0 disables blending).
-    seam_finder : str
-        Seam finder: gc_color (graph cut), dp_color (dynamic programming) or voronoi.
-    exposure_blocks : bool
-        Compensate exposure with gains per 32 px block (else one gain per image).
+        Width of the blender's transition, in percent of the panorama's size (0 disables blending).
     crop : bool
         Crop the result to a rectangle holding only panorama pixels.
     max_canvas_side : int
@@ -118,9 +120,10 @@ class StitchConfig:
     estimator: str = "magsac"
     reproj_threshold: float = 3.0
     confidence_threshold: float = 1.0
-    blend_strength: float = 5.0
+    exposure: str = "gain_blocks"
     seam_finder: str = "gc_color"
-    exposure_blocks: bool = True
+    blender: str = "multiband"
+    blend_strength: float = 5.0
     crop: bool = False
     max_canvas_side: int = 32767
     max_canvas_megapix: float = 400.0
@@ -128,13 +131,13 @@ class StitchConfig:
     matching: MatchConfig = field(default_factory=MatchConfig)
 
     def __post_init__(self) -> None:
-        _check(self.mode in MODES, "mode", self.mode, f"choose one of {', '.join(MODES)}")
-        _check(
-            self.warper is None or self.warper in WARPERS,
-            "warper",
-            self.warper,
-            f"choose one of {', '.join(WARPERS)}",
-        )
+        _check_choice("mode", self.mode, MODES)
+        if self.warper is not None:
+            _check_choice("warper", self.warper, SURFACES)
+        _check_choice("estimator", self.estimator, ESTIMATORS)
+        _check_choice("exposure", self.exposure, COMPENSATORS)
+        _check_choice("seam_finder", self.seam_finder, FINDERS)
+        _check_choice("blender", self.blender, BLENDERS)
         _check(self.work_megapix > 0, "work_megapix", self.work_megapix, "use > 0 (0.6 is typical)")
         _check(self.seam_megapix > 0, "seam_megapix", self.seam_megapix, "use > 0 (0.1 is typical)")
         _check(
@@ -153,22 +156,10 @@ class StitchConfig:
             "use >= 1, or omit it to match all pairs",
         )
         _check(
-            self.estimator in ESTIMATORS,
-            "estimator",
-            self.estimator,
-            f"choose one of {', '.join(ESTIMATORS)}",
-        )
-        _check(
             self.reproj_threshold > 0, "reproj_threshold", self.reproj_threshold, "use > 0 px (3 is typical)"
         )
         _check(self.confidence_threshold >= 0, "confidence_threshold", self.confidence_threshold, "use >= 0")
         _check(0 <= self.blend_strength <= 100, "blend_strength", self.blend_strength, "use 0..100 (percent)")
-        _check(
-            self.seam_finder in SEAM_FINDERS,
-            "seam_finder",
-            self.seam_finder,
-            f"choose one of {', '.join(SEAM_FINDERS)}",
-        )
         _check(0 < self.max_canvas_side <= 32767, "max_canvas_side", self.max_canvas_side, "use 1..32767 px")
         _check(self.max_canvas_megapix > 0, "max_canvas_megapix", self.max_canvas_megapix, "use > 0")
 
@@ -179,9 +170,35 @@ class StitchConfig:
 
     @property
     def surface(self) -> str:
-        """The projection surface used: :attr:`warper` or the mode's default."""
-        return self.warper or self.camera.warper
+        """The ``cv2.PyRotationWarper`` type used: :attr:`warper`'s, or the mode's default's."""
+        return SURFACES[self.warper or self.camera.warper].opencv
 
-    def replace(self, **changes: object) -> StitchConfig:
+    def replace(self, **changes: Any) -> StitchConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+# The choices in the docstring are the tables' keys (the CLI's help is read from it).
+StitchConfig.__doc__ = (StitchConfig.__doc__ or "") % {
+    "modes": _choices(MODES),
+    "warpers": _choices(SURFACES),
+    "estimators": _choices(ESTIMATORS),
+    "compensators": _choices(COMPENSATORS),
+    "finders": _choices(FINDERS),
+    "blenders": _choices(BLENDERS),
+}
+
+#: The fields the CLI offers as flags (``--work-megapix`` for ``work_megapix``), in their help's
+#: order, with the flag's type: a choice is a ``Literal`` of its table's keys.
+OPTIONS: dict[str, Any] = {
+    "mode": Literal[tuple(MODES)],
+    "warper": Literal[tuple(SURFACES)] | None,
+    "work_megapix": float,
+    "compose_megapix": float | None,
+    "range_width": int | None,
+    "crop": bool,
+    "exposure": Literal[tuple(COMPENSATORS)],
+    "seam_finder": Literal[tuple(FINDERS)],
+    "blender": Literal[tuple(BLENDERS)],
+    "blend_strength": float,
+}

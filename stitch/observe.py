@@ -19,17 +19,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
 
 from ahfd.observe import INLIER_RGB, OUTLIER_RGB, Observer
 
-if TYPE_CHECKING:
-    from .config import StitchConfig
-    from .pipeline import PairFit
-    from .types import StitchReport
+from .config import StitchConfig
+from .types import PairFit, StitchReport
+from .warp import scaled_k, warp_scale
 
 __all__ = [
     "FOOTPRINT_RGB",
@@ -125,15 +124,13 @@ def footprints(
     centres : (N, 2) float32
         Where each image's centre pixel lands.
     """
-    from .pipeline import scaled_k, warp_scale
-
     work_scale, compose_scale = scales
     aspect = compose_scale / work_scale
     warper = cv2.PyRotationWarper(surface, warp_scale(cameras) * aspect)
     composed = [(round(h * compose_scale), round(w * compose_scale)) for h, w in sizes]
     kmats = [scaled_k(c, aspect) for c in cameras]
     rois = [warper.warpRoi((w, h), k, c.R) for c, k, (h, w) in zip(cameras, kmats, composed, strict=True)]
-    shift = np.float32([min(r[0] for r in rois) + origin[0], min(r[1] for r in rois) + origin[1]])
+    shift = np.array([min(r[0] for r in rois) + origin[0], min(r[1] for r in rois) + origin[1]], np.float32)
     t = np.linspace(0.0, 1.0, BORDER_SAMPLES, endpoint=False)
     outlines, centres = [], []
     for cam, kmat, (h, w) in zip(cameras, kmats, composed, strict=True):
@@ -149,7 +146,8 @@ def footprints(
         )
         warped = [warper.warpPoint((float(x), float(y)), kmat, cam.R) for x, y in border]
         outlines.append(np.asarray(warped, np.float32) - shift)
-        centres.append(np.float32(warper.warpPoint(((w - 1) * 0.5, (h - 1) * 0.5), kmat, cam.R)) - shift)
+        centre = warper.warpPoint(((w - 1) * 0.5, (h - 1) * 0.5), kmat, cam.R)
+        centres.append(np.array(centre, np.float32) - shift)
     return outlines, np.asarray(centres, np.float32).reshape(-1, 2)
 
 
@@ -193,7 +191,8 @@ def log_stitch(
     h, w = panorama.shape[:2]
     if h * w > PANORAMA_RAW_PIXELS:
         factor = max(h, w) / PANORAMA_SIDE
-        small = cv2.resize(panorama, (max(1, round(w / factor)), max(1, round(h / factor))), cv2.INTER_AREA)
+        side = (max(1, round(w / factor)), max(1, round(h / factor)))
+        small = cv2.resize(panorama, side, interpolation=cv2.INTER_AREA)
         scale = w / small.shape[1]
         observer.image("stitch/panorama/image", small, pixel_size=scale, jpeg_quality=PANORAMA_JPEG)
     else:

@@ -1,4 +1,4 @@
-"""Typed, frozen results of the stitcher."""
+"""Typed, frozen results of the stitcher, and the pairwise fits its stages and observer share."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Dropped", "PairInfo", "StitchReport"]
+import numpy as np
+
+__all__ = ["Dropped", "PairFit", "PairInfo", "StitchReport"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +25,41 @@ class Dropped:
 
     image: str
     reason: str
+
+
+@dataclass(frozen=True)
+class PairFit:
+    """One matched pair: inlier correspondences and the motion ``x_j ~ H x_i``.
+
+    Attributes
+    ----------
+    i, j : int
+        Image indices, ``i < j``.
+    hom : (3, 3) float64 or None
+        Motion in the matcher's frame (centred for homographies); None without a fit.
+    query, train : (K,) int32
+        Keypoint indices of the inlier matches in image i and j.
+    matches : int
+        Putative matches.
+    confidence : float
+        ``inliers / (8 + 0.3 * matches)``.
+    duplicate : bool
+        Whether the two images show the same view.
+    """
+
+    i: int
+    j: int
+    hom: np.ndarray | None
+    query: np.ndarray
+    train: np.ndarray
+    matches: int
+    confidence: float
+    duplicate: bool = False
+
+    @property
+    def inliers(self) -> int:
+        """Number of inlier matches."""
+        return int(self.query.shape[0])
 
 
 @dataclass(frozen=True)

@@ -63,7 +63,7 @@ def test_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "nothing_here" in result.output
     assert not (tmp_path / "p.png").exists()
     result = invoke("stitch", FOLDER, "-o", tmp_path / "p.png", "--work-megapix", "0")
-    assert result.exit_code == 2 and "work_megapix" in result.output
+    assert result.exit_code == 2 and "--work-megapix 0.0 is invalid" in result.output
 
 
 def test_masks_by_order_and_by_name(tmp_path: Path) -> None:

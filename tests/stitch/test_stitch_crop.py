@@ -1,11 +1,12 @@
-"""The largest interior rectangle of :mod:`stitch.pipeline` against exhaustive search."""
+"""The largest interior rectangle (:mod:`stitch.crop`) against exhaustive search and known masks."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
-from stitch.pipeline import crop_rectangle, largest_rectangle
+from stitch.crop import crop, crop_rectangle, largest_rectangle
 
 
 def brute_force_area(valid: np.ndarray) -> int:
@@ -52,9 +53,23 @@ def test_crop_rectangle_exact_at_full_resolution() -> None:
 
 
 def test_crop_rectangle_inside_a_tilted_quad() -> None:
-    import cv2
-
     mask = np.zeros((1000, 2000), np.uint8)
     cv2.fillConvexPoly(mask, np.array([[100, 200], [1900, 50], [1950, 900], [50, 950]], np.int32), 255)
     x, y, w, h = crop_rectangle(mask)
     assert (mask[y : y + h, x : x + w] == 255).all() and w * h > 0.8 * 1800 * 700
+
+
+def test_crop_rectangle_is_inside_mask() -> None:
+    mask = np.zeros((100, 200), np.uint8)
+    cv2.fillConvexPoly(mask, np.array([[10, 20], [190, 5], [195, 90], [5, 95]], np.int32), 255)
+    x, y, w, h = crop_rectangle(mask)
+    assert (mask[y : y + h, x : x + w] == 255).all() and w * h > 0.7 * 180 * 70
+
+
+def test_crop_returns_the_rectangle_and_its_origin() -> None:
+    mask = np.zeros((50, 80), np.uint8)
+    mask[10:40, 5:70] = 255
+    panorama = np.arange(50 * 80 * 3, dtype=np.int64).reshape(50, 80, 3).astype(np.uint16)
+    cropped, origin = crop(panorama, mask)
+    assert origin == (5, 10) and np.array_equal(cropped, panorama[10:40, 5:70])
+    assert cropped.flags.c_contiguous

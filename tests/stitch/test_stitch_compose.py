@@ -1,4 +1,5 @@
-"""16-bit compositing, inputs read again when composed, and inputs above 10000 px a side."""
+"""Compositing (:mod:`stitch.compose`): 16-bit panoramas, inputs read again when composed, and
+inputs above 10000 px a side."""
 
 from __future__ import annotations
 
@@ -6,41 +7,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
 from stitch_cases import CROP_H, CROP_W
 
 from stitch import StitchConfig, Stitcher
-from stitch.pipeline import Claims, apply_gains, blender_for, from_blender, load
-
-
-@pytest.mark.parametrize("strength", [0.0, 5.0])
-def test_blender_keeps_16_bits(strength: float) -> None:
-    """A 16-bit ramp up to 60000 cut in two overlapping images comes back within 8 levels
-    (at 8 bits: up to 128), the overlap given to one image (:class:`Claims`)."""
-    y, x = np.mgrid[0:200, 0:500]
-    ramp = (5000 + 100 * x + 20 * y).astype(np.uint16)
-    ramp = cv2.merge([ramp, ramp + np.uint16(1), ramp + np.uint16(3)])
-    canvas = (0, 0, 500, 200)
-    blender, claims = blender_for(canvas, StitchConfig(blend_strength=strength)), Claims(canvas)
-    for x0, width in ((0, 250), (200, 300)):  # a seam at x = 250, inside both images
-        image = np.ascontiguousarray(ramp[:, x0 : x0 + 300])
-        fed = apply_gains(image, np.ones((1, 1), np.float32))
-        assert fed.dtype == np.int16
-        mask = np.zeros((200, 300), np.uint8)
-        mask[:, :width] = 255
-        mask = claims.claim((x0, 0), mask)
-        assert (mask == 0).sum() == 50 * 200  # A: beyond its seam; B: what A claimed
-        blender.feed(fed, mask, (x0, 0))
-    result, mask = blender.blend(None, None)
-    out = from_blender(result, np.uint16)
-    assert out.dtype == np.uint16 and (mask > 0).all()
-    assert np.abs(out.astype(np.int64) - ramp)[4:-4, 4:-4].max() <= 8  # fixed-point pyramid levels
-
-
-def test_from_blender_spans_the_16_bit_range() -> None:
-    half = np.array([[[-5, 0, 1], [16384, 32767, 32767]]], np.int16)
-    assert from_blender(half, np.uint16).tolist() == [[[0, 0, 2], [32769, 65535, 65535]]]
-    assert from_blender(np.array([[[-3, 128, 300]]], np.int16), np.uint8).tolist() == [[[0, 128, 255]]]
+from stitch.load import load
 
 
 def test_16_bit_inputs_give_a_16_bit_panorama(source: np.ndarray, crops: list[np.ndarray]) -> None:
@@ -78,9 +48,10 @@ def test_files_read_again_when_composed_give_the_same_panorama(
         paths.append(tmp_path / f"crop{k}.png")
         cv2.imwrite(str(paths[-1]), crop)
     streamed = StitchConfig(mode="scans", keep_megapix=0)
-    assert all(f is None for f in load(paths, None, None, streamed).full)
-    assert all(f is not None for f in load(paths, None, None, StitchConfig()).full)
-    assert all(f is not None for f in load(crops, None, None, streamed).full)  # arrays: kept
+    megapix = (0.6, 0.1, None)
+    assert all(f is None for f in load(paths, None, None, megapix, 0).full)
+    assert all(f is not None for f in load(paths, None, None, megapix, 100).full)
+    assert all(f is not None for f in load(crops, None, None, megapix, 0).full)  # arrays: kept
     kept, _ = Stitcher(StitchConfig(mode="scans")).stitch(paths)
     again, _ = Stitcher(streamed).stitch(paths)
     assert np.array_equal(kept, again)
@@ -109,22 +80,3 @@ def test_inputs_above_10000_px_a_side() -> None:
     scores = cv2.matchTemplate(cv2.cvtColor(pano, cv2.COLOR_BGR2GRAY), core, cv2.TM_CCOEFF_NORMED)
     _, best, _, (dx, dy) = cv2.minMaxLoc(scores)
     assert best > 0.95 and abs(dx - 4) <= 3 and abs(dy - 4) <= 3
-
-
-def test_apply_gains_matches_opencv_block_compensation(crops: list[np.ndarray]) -> None:
-    """The gains stretched in strips give OpenCV's ``BlocksGainCompensator.apply`` result."""
-    from stitch.pipeline import GAIN_STRIP, gain_maps
-
-    images = [crops[0], np.ascontiguousarray(cv2.convertScaleAbs(crops[1], alpha=0.8))]
-    masks = [cv2.UMat(np.full((CROP_H, CROP_W), 255, np.uint8)) for _ in images]
-    compensator = cv2.detail.BlocksGainCompensator()
-    compensator.feed([(0, 0), (150, 0)], images, masks)
-    tall = np.ascontiguousarray(np.vstack([images[1]] * 2))  # more rows than one strip
-    assert tall.shape[0] > GAIN_STRIP
-    for image, gains in zip([images[1], tall], [gain_maps(compensator)[1]] * 2, strict=True):
-        expected = compensator.apply(1, (150, 0), image.copy(), None)
-        expected = expected.get() if isinstance(expected, cv2.UMat) else expected
-        ours = apply_gains(image, gains)
-        assert np.abs(ours.astype(int) - expected).max() <= 1
-        assert (ours != expected).mean() < 1e-4
-        assert np.mean(ours) > np.mean(image)  # the darker crop is brightened

@@ -1,0 +1,201 @@
+"""Stage 3, cameras: estimation, bundle adjustment, wave correction, reprojection error.
+
+:data:`MODES` maps a stitching mode to its camera model (pairwise motion, ``cv2.detail``
+estimator and bundle adjuster, default projection surface, wave correction), as OpenCV's
+``Stitcher`` does for its PANORAMA and SCANS modes. AHFD features go to OpenCV as
+``cv2.detail.ImageFeatures`` and pairwise fits as the ``n * n`` list of
+``cv2.detail.MatchesInfo`` (both directions, inliers only), exactly as OpenCV's matchers
+fill it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ahfd.types import Features
+
+from .errors import StitchError
+from .types import PairFit
+
+__all__ = [
+    "MODES",
+    "Mode",
+    "bundle_adjust",
+    "estimate_cameras",
+    "image_features",
+    "matches_info",
+    "reprojection_error",
+    "wave_correct",
+]
+
+
+@dataclass(frozen=True)
+class Mode:
+    """The camera model of one stitching mode.
+
+    Attributes
+    ----------
+    model : {"homography", "affine"}
+        Pairwise motion fitted: a homography (rotating camera) or a partial affine
+        transform (rotation, uniform scale, shift: a flat scene under a moving scanner).
+    estimator : str
+        ``cv2.detail`` estimator class that turns pairwise motions into cameras.
+    adjuster : str
+        ``cv2.detail`` bundle adjuster class that refines them.
+    warper : str
+        Default projection surface (a key of :data:`stitch.warp.SURFACES`).
+    wave_correct : bool
+        Whether to straighten the horizon (``cv2.detail.waveCorrect``).
+    """
+
+    model: str
+    estimator: str
+    adjuster: str
+    warper: str
+    wave_correct: bool
+
+
+#: Stitching modes by name.
+MODES: dict[str, Mode] = {
+    "panorama": Mode("homography", "HomographyBasedEstimator", "BundleAdjusterRay", "spherical", True),
+    "scans": Mode("affine", "AffineBasedEstimator", "BundleAdjusterAffinePartial", "affine", False),
+}
+
+
+def image_features(features: Sequence[Features]) -> list[cv2.detail.ImageFeatures]:
+    """AHFD features as ``cv2.detail.ImageFeatures`` (index, size, keypoints, descriptors)."""
+    out = []
+    for k, f in enumerate(features):
+        x = cv2.detail.ImageFeatures()
+        x.img_idx = k
+        x.img_size = (f.image_size[1], f.image_size[0])
+        x.keypoints = f.keypoints()
+        x.descriptors = cv2.UMat(np.ascontiguousarray(f.descriptors))
+        out.append(x)
+    return out
+
+
+def _info(
+    src: int, dst: int, hom: np.ndarray, q: np.ndarray, t: np.ndarray, confidence: float
+) -> cv2.detail.MatchesInfo:
+    info = cv2.detail.MatchesInfo()
+    info.src_img_idx, info.dst_img_idx = src, dst
+    info.H = hom
+    info.matches = [cv2.DMatch(a, b, 0.0) for a, b in zip(q.tolist(), t.tolist(), strict=True)]
+    info.inliers_mask = np.ones(len(q), np.uint8)
+    info.num_inliers = len(q)
+    info.confidence = confidence
+    return info
+
+
+def matches_info(
+    keep: Sequence[int], fits: Sequence[PairFit], confidence_threshold: float
+) -> list[cv2.detail.MatchesInfo]:
+    """The ``n * n`` list of ``cv2.detail.MatchesInfo`` of the kept images, both directions.
+
+    Entries of unmatched or unconfident pairs stay empty (no matches, confidence 0), as
+    OpenCV's matchers leave them.
+    """
+    index = {k: n for n, k in enumerate(keep)}
+    n = len(keep)
+    infos = [cv2.detail.MatchesInfo() for _ in range(n * n)]
+    for f in fits:
+        if f.i not in index or f.j not in index or f.hom is None:
+            continue
+        if f.confidence < confidence_threshold:
+            continue
+        a, b = index[f.i], index[f.j]
+        infos[a * n + b] = _info(a, b, f.hom, f.query, f.train, f.confidence)
+        infos[b * n + a] = _info(b, a, np.linalg.inv(f.hom), f.train, f.query, f.confidence)
+    return infos
+
+
+def estimate_cameras(
+    feats: list[cv2.detail.ImageFeatures],
+    infos: list[cv2.detail.MatchesInfo],
+    names: Sequence[str],
+    mode: Mode,
+) -> list[cv2.detail.CameraParams]:
+    """Initial cameras from the pairwise motions (the mode's estimator)."""
+    estimator = getattr(cv2.detail, mode.estimator)()
+    ok, cameras = estimator.apply(feats, infos, None)
+    if not ok:
+        raise StitchError(
+            f"camera estimation failed for {', '.join(names)}; try the other --mode or another --warper"
+        )
+    for cam in cameras:
+        cam.R = cam.R.astype(np.float32)
+    return list(cameras)
+
+
+def bundle_adjust(
+    feats: list[cv2.detail.ImageFeatures],
+    infos: list[cv2.detail.MatchesInfo],
+    cameras: list[cv2.detail.CameraParams],
+    names: Sequence[str],
+    mode: Mode,
+    confidence_threshold: float,
+) -> list[cv2.detail.CameraParams]:
+    """Refine all cameras jointly (the mode's bundle adjuster): focal, skew, principal point, aspect."""
+    adjuster = getattr(cv2.detail, mode.adjuster)()
+    adjuster.setConfThresh(confidence_threshold)
+    refine = np.zeros((3, 3), np.uint8)
+    refine[0, 0] = refine[0, 1] = refine[0, 2] = refine[1, 1] = refine[1, 2] = 1
+    adjuster.setRefinementMask(refine)
+    ok, adjusted = adjuster.apply(feats, infos, cameras)
+    if not ok:
+        raise StitchError(
+            f"bundle adjustment diverged for {', '.join(names)}; "
+            "try the other --mode or a lower --work-megapix"
+        )
+    for cam in adjusted:
+        cam.R = cam.R.astype(np.float32)
+    return list(adjusted)
+
+
+def wave_correct(
+    cameras: list[cv2.detail.CameraParams], mode: Mode, surface: str
+) -> list[cv2.detail.CameraParams]:
+    """Straighten the horizon of a rotating-camera panorama (no-op otherwise, and on the
+    ``affine`` surface)."""
+    if not mode.wave_correct or surface == "affine" or len(cameras) < 2:
+        return cameras
+    rmats = cv2.detail.waveCorrect([np.copy(c.R) for c in cameras], cv2.detail.WAVE_CORRECT_HORIZ)
+    for cam, r in zip(cameras, rmats, strict=True):
+        cam.R = np.asarray(r, np.float32)
+    return cameras
+
+
+def reprojection_error(
+    cameras: Sequence[cv2.detail.CameraParams],
+    features: Sequence[Features],
+    keep: Sequence[int],
+    fits: Sequence[PairFit],
+    mode: Mode,
+    confidence_threshold: float,
+) -> float:
+    """RMS distance, in work pixels, between inlier keypoints of image j and their partners
+    of image i mapped through the cameras: ``x_j ~ K_j R_j^-1 R_i K_i^-1 x_i`` for a rotating
+    camera, ``x_j ~ R_j R_i^-1 x_i`` for affine cameras; NaN without a confident pair."""
+    index = {k: n for n, k in enumerate(keep)}
+    sq: list[np.ndarray] = []
+    for f in fits:
+        if f.i not in index or f.j not in index or f.inliers == 0 or f.confidence < confidence_threshold:
+            continue
+        ci, cj = cameras[index[f.i]], cameras[index[f.j]]
+        ri, rj = ci.R.astype(np.float64), cj.R.astype(np.float64)
+        if mode.model == "affine":  # the affine estimator's R maps the panorama into the image
+            hij = rj @ np.linalg.inv(ri)
+        else:  # a rotating camera's ray is R K^-1 x
+            hij = cj.K() @ np.linalg.inv(rj) @ ri @ np.linalg.inv(ci.K())
+        p = features[f.i].xy[f.query].astype(np.float64)
+        q = features[f.j].xy[f.train].astype(np.float64)
+        mapped = cv2.perspectiveTransform(p[None], hij)[0]
+        sq.append(np.sum((mapped - q) ** 2, axis=1))
+    if not sq:
+        return float("nan")
+    return float(np.sqrt(np.concatenate(sq).mean()))

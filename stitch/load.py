@@ -1,0 +1,271 @@
+"""Stage 1, load: decode the inputs, read their masks, and make the work and seam images.
+
+The first image fixes the scales of every stage (:class:`Scales`): features and cameras at
+``work_megapix``, exposure and seams at ``seam_megapix``, the composed panorama at
+``compose_megapix`` (full resolution when None).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ahfd.errors import InvalidImageError
+from infra.io import read_image
+
+from .errors import StitchError
+from .threads import map2
+
+__all__ = [
+    "ImageInput",
+    "Loaded",
+    "Scales",
+    "full_image",
+    "load",
+    "read_input",
+    "read_mask",
+    "resize",
+    "scale_for",
+    "scales_for",
+    "to_bgr",
+    "to_bgr8",
+]
+
+ImageInput = np.ndarray | str | Path
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Image scales of the stages, relative to full resolution (all from the first image).
+
+    Attributes
+    ----------
+    work : float
+        Features and cameras (``work_megapix``).
+    seam : float
+        Exposure and seams (``seam_megapix``).
+    compose : float
+        The composed panorama (``compose_megapix``; 1 for full resolution).
+    """
+
+    work: float
+    seam: float
+    compose: float
+
+
+@dataclass(frozen=True)
+class Loaded:
+    """The inputs at the scales the stages need.
+
+    Attributes
+    ----------
+    names : tuple of str
+    sources : tuple of (ndarray or path)
+        The inputs as given, read again when composed if not kept.
+    sizes : tuple of (int, int)
+        Full-resolution (height, width) of each image.
+    depth : {numpy.uint8, numpy.uint16}
+        Pixel type of the panorama: 16 bit when any input is.
+    scales : Scales
+    work : tuple of (h, w, 3) uint8
+        BGR at the work scale.
+    work_masks : tuple of ((h, w) uint8 or None)
+        Feature masks at the work scale (255 where features may be found).
+    seam : tuple of (h, w, 3) uint8
+        BGR at the seam scale.
+    full : tuple of (ndarray or None)
+        BGR at full resolution and the input's depth; None for an image read again, one
+        at a time, when composed (inputs above ``keep_megapix`` in all).
+    """
+
+    names: tuple[str, ...]
+    sources: tuple[ImageInput, ...]
+    sizes: tuple[tuple[int, int], ...]
+    depth: type
+    scales: Scales
+    work: tuple[np.ndarray, ...]
+    work_masks: tuple[np.ndarray | None, ...]
+    seam: tuple[np.ndarray, ...]
+    full: tuple[np.ndarray | None, ...]
+
+
+def to_bgr8(image: np.ndarray) -> np.ndarray:
+    """8-bit BGR view of a grey, BGR or BGRA image of depth 8, 16 or float in [0, 1]."""
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    return to_bgr(image)
+
+
+def to_bgr(image: np.ndarray) -> np.ndarray:
+    """BGR view of a grey, BGR or BGRA image: 8 and 16 bit kept, other depths (float in [0, 1])
+    as 8 bit."""
+    if image.dtype not in (np.uint8, np.uint16):
+        image = np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
+    if image.ndim == 2:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    if image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    return np.ascontiguousarray(image)
+
+
+def read_input(source: ImageInput, name: str) -> np.ndarray:
+    """One input as BGR at its own depth (8 or 16 bit).
+
+    Raises
+    ------
+    StitchError
+        For an unreadable, empty or undecodable file, or an array that is no image.
+    """
+    try:
+        img = read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
+    except InvalidImageError as exc:
+        raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
+    if img.ndim not in (2, 3) or img.shape[0] < 16 or img.shape[1] < 16:
+        raise StitchError(f"{name}: shape {img.shape} is not an image of at least 16 x 16 px; leave it out")
+    return to_bgr(img)
+
+
+def read_mask(source: ImageInput, name: str, size: tuple[int, int]) -> np.ndarray:
+    """A feature mask as (h, w) uint8, 255 where non-zero, checked against the image ``size``.
+
+    Raises
+    ------
+    StitchError
+        For an unreadable mask or one whose size is not the image's.
+    """
+    try:
+        mask = read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
+    except InvalidImageError as exc:
+        raise StitchError(f"{name}: cannot use its mask: {exc}") from None
+    if mask.ndim == 3:  # non-zero where any colour channel is (alpha ignored)
+        channels = cv2.split(mask)[:3]
+        mask = functools.reduce(cv2.max, channels[1:], channels[0])
+    if mask.shape != size:
+        raise StitchError(
+            f"{name}: mask is {mask.shape[1]} x {mask.shape[0]} px, "
+            f"image {size[1]} x {size[0]}; give a mask of the image's size"
+        )
+    if mask.dtype != np.uint8:
+        mask = (mask > 0).view(np.uint8)
+    return cv2.threshold(mask, 0, 255, cv2.THRESH_BINARY)[1]
+
+
+def scale_for(shape: tuple[int, ...], megapix: float | None) -> float:
+    """The scale (at most 1) that brings an image of ``shape`` to ``megapix`` megapixels."""
+    if megapix is None:
+        return 1.0
+    return min(1.0, math.sqrt(megapix * 1e6 / (shape[0] * shape[1])))
+
+
+def scales_for(
+    shape: tuple[int, ...], work_megapix: float, seam_megapix: float, compose_megapix: float | None
+) -> Scales:
+    """The stages' scales for images like one of ``shape`` (the first input)."""
+    return Scales(
+        scale_for(shape, work_megapix), scale_for(shape, seam_megapix), scale_for(shape, compose_megapix)
+    )
+
+
+def resize(image: np.ndarray, scale: float, interpolation: int = cv2.INTER_AREA) -> np.ndarray:
+    """``image`` scaled by ``scale`` (unchanged at 1)."""
+    if scale == 1.0:
+        return image
+    return cv2.resize(image, None, fx=scale, fy=scale, interpolation=interpolation)
+
+
+def _checked(
+    images: Sequence[ImageInput], masks: Sequence[ImageInput | None] | None, names: Sequence[str] | None
+) -> tuple[tuple[str, ...], list[ImageInput | None]]:
+    """The images' names (file names or ``image<k>`` by default) and one mask entry per image.
+
+    Raises
+    ------
+    StitchError
+        For fewer than two images or a mask count that is not the image count.
+    """
+    if names is None:
+        names = [
+            Path(x).name if isinstance(x, (str, Path)) else f"image{k + 1}" for k, x in enumerate(images)
+        ]
+    names = tuple(str(n) for n in names)
+    if len(images) < 2:
+        given = ", ".join(names) or "none"
+        raise StitchError(
+            f"stitching needs at least two overlapping images (given: {given}); add more images"
+        )
+    if masks is not None and len(masks) != len(images):
+        raise StitchError(f"{len(masks)} masks for {len(images)} images; give one mask per image (or none)")
+    return names, list(masks) if masks is not None else [None] * len(images)
+
+
+def load(
+    images: Sequence[ImageInput],
+    masks: Sequence[ImageInput | None] | None,
+    names: Sequence[str] | None,
+    megapix: tuple[float, float, float | None],
+    keep_megapix: float,
+) -> Loaded:
+    """Read the inputs (paths or arrays) and make their work and seam images.
+
+    The first image fixes the scales: ``megapix`` is the image area, in megapixels, of the
+    work, seam and composed images (None: full resolution). Full-resolution pixels are kept
+    for compositing when ``n`` times the first image's area is at most ``keep_megapix``
+    (arrays given by the caller are always kept: they are in memory anyway); otherwise each
+    file is read again when it is composed, so that at most two full-resolution inputs are
+    in memory at once. Files are decoded two at a time.
+
+    Raises
+    ------
+    StitchError
+        For fewer than two images, an unreadable or empty file, a mask that does not fit.
+    """
+    images = list(images)
+    names, mask_list = _checked(images, masks, names)
+    first = read_input(images[0], names[0])
+    scales = scales_for(first.shape, *megapix)
+    keep_files = len(images) * first.shape[0] * first.shape[1] <= keep_megapix * 1e6
+
+    def prepare(k: int) -> tuple[Any, ...]:
+        full = first if k == 0 else read_input(images[k], names[k])
+        work = to_bgr8(resize(full, scales.work))
+        seam = (
+            resize(work, scales.seam / scales.work)
+            if scales.seam <= scales.work
+            else to_bgr8(resize(full, scales.seam))
+        )
+        source = mask_list[k]
+        mask = None
+        if source is not None:
+            mask = resize(read_mask(source, names[k], full.shape[:2]), scales.work, cv2.INTER_NEAREST)
+        kept = full if keep_files or not isinstance(images[k], (str, Path)) else None
+        return work, seam, mask, kept, (int(full.shape[0]), int(full.shape[1])), full.dtype
+
+    work, seam, work_masks, full, sizes, dtypes = zip(*map2(prepare, range(len(images))), strict=True)
+    return Loaded(
+        names=names,
+        sources=tuple(images),
+        sizes=sizes,
+        depth=np.uint16 if np.uint16 in dtypes else np.uint8,
+        scales=scales,
+        work=work,
+        work_masks=work_masks,
+        seam=seam,
+        full=full,
+    )
+
+
+def full_image(loaded: Loaded, k: int) -> np.ndarray:
+    """Image ``k`` at full resolution and the panorama's depth (read again if not kept)."""
+    img = loaded.full[k]
+    if img is None:
+        img = read_input(loaded.sources[k], loaded.names[k])
+    if img.dtype != loaded.depth:  # an 8-bit image among 16-bit ones
+        img = img.astype(np.uint16) * np.uint16(257)
+    return img

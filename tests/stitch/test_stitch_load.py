@@ -1,0 +1,76 @@
+"""Loading (:mod:`stitch.load`): depths, channels, masks, scales, and inputs that cannot be stitched."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from stitch import Stitcher, StitchError, to_bgr8
+from stitch.load import load, read_mask, scale_for, scales_for, to_bgr
+
+
+def test_to_bgr_keeps_8_and_16_bits_and_converts_the_rest() -> None:
+    grey16 = np.full((4, 5), 0x1234, np.uint16)
+    assert to_bgr(grey16).shape == (4, 5, 3) and to_bgr(grey16).dtype == np.uint16
+    assert to_bgr8(grey16).tolist() == np.full((4, 5, 3), 0x12, np.uint8).tolist()
+    bgra = np.zeros((2, 2, 4), np.uint8)
+    bgra[..., 2] = 200
+    assert to_bgr(bgra)[0, 0].tolist() == [0, 0, 200]
+    assert to_bgr(np.array([[0.0, 0.5, 1.0]]))[0, :, 0].tolist() == [0, 128, 255]
+
+
+def test_read_mask_takes_the_maximum_channel_and_checks_the_size() -> None:
+    colour = np.zeros((3, 4, 3), np.uint8)
+    colour[0, 0, 1] = 7
+    colour[2, 3, 2] = 1
+    mask = read_mask(colour, "m", (3, 4))
+    assert mask.dtype == np.uint8 and sorted(zip(*np.nonzero(mask), strict=True)) == [(0, 0), (2, 3)]
+    assert mask.max() == 255
+    assert read_mask(np.eye(3, 4, dtype=bool), "m", (3, 4)).sum() == 3 * 255
+    with pytest.raises(StitchError, match=r"m: mask is 4 x 3 px, image 5 x 3"):
+        read_mask(colour, "m", (3, 5))
+
+
+def test_scales_come_from_the_first_image() -> None:
+    assert scale_for((1000, 2000), 0.5) == pytest.approx(0.5)
+    assert scale_for((100, 200), 0.5) == 1.0 and scale_for((1000, 2000), None) == 1.0
+    scales = scales_for((1000, 2000), 0.5, 0.02, None)
+    assert (scales.work, scales.seam, scales.compose) == pytest.approx((0.5, 0.1, 1.0))
+
+
+def test_load_makes_work_and_seam_images(crops: list[np.ndarray]) -> None:
+    loaded = load(crops, None, None, (0.02, 0.005, None), 1)
+    assert loaded.names == ("image1", "image2", "image3") and loaded.depth == np.uint8
+    assert loaded.sizes == ((300, 260),) * 3 and loaded.scales.work == pytest.approx(np.sqrt(0.02e6 / 78000))
+    assert all(abs(w.shape[0] * w.shape[1] - 20000) < 600 for w in loaded.work)
+    assert all(abs(s.shape[0] * s.shape[1] - 5000) < 300 for s in loaded.seam)
+
+
+@pytest.mark.parametrize("images", [[], ["only"]])
+def test_fewer_than_two_images(images: list[str], crops: list[np.ndarray]) -> None:
+    given = [crops[0] for _ in images]
+    with pytest.raises(StitchError, match="at least two"):
+        Stitcher().stitch(given, names=images)
+
+
+def test_unreadable_and_empty_files(tmp_path: Path, crops: list[np.ndarray]) -> None:
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), crops[0])
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    junk = tmp_path / "junk.jpg"
+    junk.write_bytes(b"not an image at all")
+    with pytest.raises(StitchError, match=r"empty\.png.*empty"):
+        Stitcher().stitch([good, empty])
+    with pytest.raises(StitchError, match=r"junk\.jpg"):
+        Stitcher().stitch([good, junk])
+    with pytest.raises(StitchError, match=r"missing\.png"):
+        Stitcher().stitch([good, tmp_path / "missing.png"])
+
+
+def test_mask_of_wrong_size(crops: list[np.ndarray]) -> None:
+    with pytest.raises(StitchError, match="mask"):
+        Stitcher().stitch(crops[:2], masks=[np.ones((10, 10), np.uint8), None])

@@ -55,7 +55,8 @@ BLENDERS: dict[str, Blender] = {
         _multiband, "multi-band (Burt and Adelson): wide for low, narrow for high frequencies"
     ),
     "feather": Blender(
-        lambda width: cv2.detail.FeatherBlender(1.0 / width), "weights falling off over the transition width"
+        lambda width: cv2.detail.FeatherBlender(1.0 / width),
+        "weights falling to 0 over the transition width towards each mask's edge",
     ),
     "none": Blender(_plain, "no blending: each pixel from one image"),
 }

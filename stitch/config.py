@@ -63,11 +63,10 @@ class StitchConfig:
     Attributes
     ----------
     mode : {%(modes)s}
-        Camera model: a rotating camera, or flat scans (see :data:`stitch.cameras.MODES`).
+        Camera model: a rotating camera, or flat scans; see :data:`stitch.cameras.MODES`.
     warper : {%(warpers)s} or None
-        Projection surface (OpenCV's names, and Hugin's rectilinear, equirectangular,
-        transverse_mercator and panini); the mode's default when None (see
-        :data:`stitch.warp.SURFACES`).
+        Projection surface, by OpenCV's name or Hugin's; the mode's default when None; see
+        :data:`stitch.warp.SURFACES`.
     work_megapix : float
         Image area, in megapixels, at which features are found and cameras estimated.
     seam_megapix : float
@@ -81,19 +80,18 @@ class StitchConfig:
     range_width : int or None
         Match each image only with the next ``range_width`` images in input order; all pairs when None.
     estimator : {%(estimators)s}
-        Robust estimator of the pairwise homography (see :data:`stitch.pairs.ESTIMATORS`).
+        Robust estimator of the pairwise homography; see :data:`stitch.pairs.ESTIMATORS`.
     reproj_threshold : float
         Inlier threshold of the pairwise fit, in pixels at work resolution.
     confidence_threshold : float
         Pairs whose confidence (inliers / (8 + 0.3 matches)) is below this do not join images.
     exposure : {%(compensators)s}
-        Exposure compensation: gains per image or 32 px block, for all channels or each
-        (see :data:`stitch.exposure.COMPENSATORS`).
+        Exposure compensation: gains per image or 32 px block, for all channels or each; see
+        :data:`stitch.exposure.COMPENSATORS`.
     seam_finder : {%(finders)s}
-        Seam finder: graph cut, dynamic programming, Voronoi or none, on colour or colour
-        and gradient (see :data:`stitch.seam.FINDERS`).
+        Where each image gives way to the next; see :data:`stitch.seam.FINDERS`.
     blender : {%(blenders)s}
-        How the images are merged along their seams (see :data:`stitch.blend.BLENDERS`).
+        How the images are merged along their seams; see :data:`stitch.blend.BLENDERS`.
     blend_strength : float
         Width of the blender's transition, in percent of the panorama's size (0 disables blending).
     crop : bool

@@ -109,7 +109,7 @@ class StitchReport:
     entropy_coverage : dict
         ``{image: share}`` for every input, in input order: the share of the work image's
         block entropy (AHFD's blocks) held by blocks with at least one AHFD keypoint
-        (:func:`bench.metrics.entropy_coverage`), inside the feature mask if one is given.
+        (:func:`ahfd.entropy.entropy_coverage`), inside the feature mask if one is given.
     output : str or None
         Where the panorama was written (filled in by the caller that writes it).
     size : (int, int)

@@ -56,7 +56,9 @@ SURFACES: dict[str, Surface] = {
     "fisheye": Surface("fisheye", "equidistant fisheye: radius proportional to the angle off the axis"),
     "stereographic": Surface("stereographic", "stereographic: conformal, very wide fields"),
     "compressedPlaneA2B1": Surface("compressedPlaneA2B1", "plane compressed towards the sides (A 2, B 1)"),
-    "compressedPlaneA1.5B1": Surface("compressedPlaneA1.5B1", "plane compressed towards the sides (A 1.5)"),
+    "compressedPlaneA1.5B1": Surface(
+        "compressedPlaneA1.5B1", "plane compressed towards the sides (A 1.5, B 1)"
+    ),
     "compressedPlanePortraitA2B1": Surface(
         "compressedPlanePortraitA2B1", "plane compressed towards top and bottom (A 2, B 1)"
     ),

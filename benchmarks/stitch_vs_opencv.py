@@ -37,8 +37,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from infra.io import read_image  # noqa: E402
-from stitch import StitchConfig, Stitcher, StitchError  # noqa: E402
-from stitch.pipeline import to_bgr8  # noqa: E402
+from stitch import StitchConfig, Stitcher, StitchError, to_bgr8  # noqa: E402
 
 #: Where the sets live unless --data is given.
 DATA = Path("/work/shared/data/panorama")

@@ -1,8 +1,9 @@
 """Frozen configuration of the registration: the one home of each default.
 
-:data:`MODELS` lists the motion models from the simplest to the most general with
-their degrees of freedom; :data:`MODALITIES` and :data:`REFINEMENTS` the named
-alternatives of the two other choices.
+The choices come from the tables next to their code: :data:`MODELS` (the motion models,
+:mod:`register.models`), :data:`MODALITIES` (:data:`register.represent.BY_MODALITY`);
+:data:`REFINEMENTS` and :data:`LOCAL_MODES` are the modes of two stages. :data:`OPTIONS`
+gives the type of each option the command line offers, choices read from those tables.
 """
 
 from __future__ import annotations
@@ -10,23 +11,27 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any, Literal
 
 from ahfd.config import AHFDConfig, EntropyConfig, MatchConfig
 from ahfd.errors import InvalidParameterError
 
-__all__ = ["LOCAL_MODES", "MODALITIES", "MODELS", "REFINEMENTS", "LocalConfig", "RegisterConfig"]
+from .models import MODELS
+from .represent import BY_MODALITY
 
-#: Motion models, simplest first, with their degrees of freedom.
-MODELS: dict[str, int] = {
-    "translation": 2,
-    "rigid": 3,
-    "similarity": 4,
-    "affine": 6,
-    "homography": 8,
-}
+__all__ = [
+    "LOCAL_MODES",
+    "MODALITIES",
+    "MODELS",
+    "OPTIONS",
+    "REFINEMENTS",
+    "LocalConfig",
+    "RegisterConfig",
+]
+
 #: ``same``: grey levels match; ``multi``: contrast may invert or change (fundus vs angiography,
 #: stains, sensors); ``auto``: try both and keep what the evidence supports.
-MODALITIES = ("auto", "same", "multi")
+MODALITIES = tuple(BY_MODALITY)
 #: Intensity refinement after the feature fit: ECC, or none. ``auto`` runs ECC when the grey
 #: levels or the inverted moving image won, and keeps it only if it raises |NCC|.
 REFINEMENTS = ("auto", "ecc", "none")
@@ -131,9 +136,9 @@ class RegisterConfig:
     Attributes
     ----------
     model : str
-        auto (the simplest model the correspondences support) or translation, rigid,
-        similarity, affine, homography. ``auto`` refines with the affine model, then
-        chooses by GRIC (Torr 1998: capped squared residuals of all correspondences plus
+        auto (the simplest model the correspondences support) or the motion model to fit;
+        :data:`register.models.MODELS` lists them, simplest first. ``auto`` refines with the
+        affine model, then chooses by GRIC (Torr 1998: capped squared residuals of all correspondences plus
         k log(4 n) for k degrees of freedom): a more general model must explain more than
         its extra parameters cost. Mutual-information results are affine.
     modality : str
@@ -187,6 +192,11 @@ class RegisterConfig:
     local_options: LocalConfig = field(default_factory=LocalConfig)
 
     def __post_init__(self) -> None:
+        self._check_choices()
+        self._check_matching()
+        self._check_evidence()
+
+    def _check_choices(self) -> None:
         _check(
             self.model == "auto" or self.model in MODELS,
             "model",
@@ -198,6 +208,8 @@ class RegisterConfig:
         )
         _check(self.refine in REFINEMENTS, "refine", self.refine, f"choose one of {', '.join(REFINEMENTS)}")
         _check(self.local in LOCAL_MODES, "local", self.local, f"choose one of {', '.join(LOCAL_MODES)}")
+
+    def _check_matching(self) -> None:
         _check(
             self.channel is None or (isinstance(self.channel, int) and 0 <= self.channel < 4),
             "channel",
@@ -232,6 +244,8 @@ class RegisterConfig:
             "give positive pixel radii, widest first, e.g. (30, 10, 6); () turns guided matching off",
         )
         object.__setattr__(self, "guided_radii", tuple(float(r) for r in radii))
+
+    def _check_evidence(self) -> None:
         _check(
             isinstance(self.min_inliers, int) and self.min_inliers >= 4,
             "min_inliers",
@@ -264,6 +278,24 @@ class RegisterConfig:
             "give a register.config.LocalConfig",
         )
 
-    def replace(self, **changes: object) -> RegisterConfig:
+    def replace(self, **changes: Any) -> RegisterConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+#: The choices of ``RegisterConfig.model``.
+MODEL_CHOICES = ("auto", *MODELS)
+#: The type of each option of :class:`RegisterConfig` that the command line offers (its help is
+#: the field's entry in the class's "Attributes" section); choices come from the tables.
+OPTIONS: dict[str, Any] = {
+    "model": Literal[MODEL_CHOICES],
+    "modality": Literal[MODALITIES],
+    "channel": int | None,
+    "match_megapix": float,
+    "ransac_threshold": float,
+    "min_inliers": int,
+    "confident_inliers": int,
+    "refine": Literal[REFINEMENTS],
+    "local": Literal[LOCAL_MODES],
+    "seed": int,
+}

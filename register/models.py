@@ -1,17 +1,68 @@
-"""Motion models: robust and least-squares fits, and the choice between them.
+"""Global motion models: the table :data:`MODELS`, their fits, and the choice between them.
 
 Every function takes correspondences ``src`` (moving) and ``dst`` (fixed) as
 (N, 2) float32 pixels and returns a 3x3 float64 matrix mapping src to dst.
+
+A new model is one entry of :data:`MODELS` (its least-squares and robust fits, its
+degrees of freedom, its ECC motion); the configuration, the command line's choices and
+the model selection read the table.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
-from .config import MODELS
+__all__ = [
+    "GENERAL",
+    "MODELS",
+    "WORKING",
+    "Model",
+    "fit_lsq",
+    "fit_robust",
+    "residuals",
+    "select_model",
+    "select_model_gric",
+]
 
-__all__ = ["fit_lsq", "fit_robust", "residuals", "select_model", "select_model_gric"]
+#: A least-squares fit: (src, dst) float64 with at least ``min_points`` rows -> matrix or None.
+LeastSquares = Callable[[np.ndarray, np.ndarray], np.ndarray | None]
+#: A robust estimator: (src, dst float32, threshold px, max_iters) -> (matrix or None, inlier flags
+#: as OpenCV returns them, or None).
+Robust = Callable[[np.ndarray, np.ndarray, float, int], tuple[np.ndarray | None, np.ndarray | None]]
+
+
+@dataclass(frozen=True)
+class Model:
+    """A global motion model (one entry of :data:`MODELS`).
+
+    Attributes
+    ----------
+    dof : int
+        Degrees of freedom (the BIC and GRIC penalties).
+    min_points : int
+        Correspondences of a minimal sample: fewer and the least-squares fit is undetermined;
+        a robust fit needs more than this, to have something to reject.
+    fit : callable
+        Least-squares fit (:data:`LeastSquares`).
+    robust : callable
+        Robust estimator (:data:`Robust`), OpenCV's where it has one for the model.
+    refit : bool
+        The robust estimator fits a more general model: its inliers are refitted with ``fit``
+        and counted again.
+    ecc_motion : int or None
+        ``cv2.MOTION_*`` of ECC refinement; None when ECC cannot keep the model's constraints.
+    """
+
+    dof: int
+    min_points: int
+    fit: LeastSquares
+    robust: Robust
+    refit: bool = False
+    ecc_motion: int | None = None
 
 
 def _h(affine: np.ndarray | None) -> np.ndarray | None:
@@ -40,24 +91,85 @@ def _umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool) -> np.ndarray:
     return m
 
 
-def fit_lsq(src: np.ndarray, dst: np.ndarray, model: str) -> np.ndarray | None:
-    """Least-squares fit of ``model``; None when there are too few points or they are degenerate."""
-    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
-    need = {"translation": 1, "rigid": 2, "similarity": 2, "affine": 3, "homography": 4}[model]
-    if len(src) < need:
-        return None
-    if model == "translation":
-        m = np.eye(3)
-        m[:2, 2] = (dst - src).mean(0)
-        return m
-    if model in ("rigid", "similarity"):
-        return _umeyama(src, dst, model == "similarity")
-    if model == "affine":
-        a = np.hstack([src, np.ones((len(src), 1))])
-        sol, _, rank, _ = np.linalg.lstsq(a, dst, rcond=None)
-        return _h(sol.T) if rank == 3 else None
+def _lsq_translation(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    m = np.eye(3)
+    m[:2, 2] = (dst - src).mean(0)
+    return m
+
+
+def _lsq_rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    return _umeyama(src, dst, with_scale=False)
+
+
+def _lsq_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    return _umeyama(src, dst, with_scale=True)
+
+
+def _lsq_affine(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+    a = np.hstack([src, np.ones((len(src), 1))])
+    sol, _, rank, _ = np.linalg.lstsq(a, dst, rcond=None)
+    return _h(sol.T) if rank == 3 else None
+
+
+def _lsq_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
     h, _ = cv2.findHomography(src, dst, 0)
     return None if h is None else h / h[2, 2]
+
+
+def _robust_homography(
+    src: np.ndarray, dst: np.ndarray, threshold: float, max_iters: int
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    m, inl = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, threshold, maxIters=max_iters, confidence=0.999)
+    return (None if m is None else m / m[2, 2]), inl
+
+
+def _robust_affine(
+    src: np.ndarray, dst: np.ndarray, threshold: float, max_iters: int
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    a, inl = cv2.estimateAffine2D(
+        src,
+        dst,
+        method=cv2.USAC_MAGSAC,
+        ransacReprojThreshold=threshold,
+        maxIters=max_iters,
+        confidence=0.999,
+    )
+    return _h(a), inl
+
+
+def _robust_similarity(
+    src: np.ndarray, dst: np.ndarray, threshold: float, max_iters: int
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    a, inl = cv2.estimateAffinePartial2D(
+        src, dst, method=cv2.RANSAC, ransacReprojThreshold=threshold, maxIters=max_iters, confidence=0.999
+    )
+    return _h(a), inl
+
+
+#: The global motion models, simplest first. OpenCV has no robust estimator for translations
+#: and rigid motions: the similarity's inliers are refitted. ECC's affine motion would add to
+#: a similarity the shear it forbids, so similarities get no ECC.
+MODELS: dict[str, Model] = {
+    "translation": Model(2, 1, _lsq_translation, _robust_similarity, True, cv2.MOTION_TRANSLATION),
+    "rigid": Model(3, 2, _lsq_rigid, _robust_similarity, True, cv2.MOTION_EUCLIDEAN),
+    "similarity": Model(4, 2, _lsq_similarity, _robust_similarity),
+    "affine": Model(6, 3, _lsq_affine, _robust_affine, ecc_motion=cv2.MOTION_AFFINE),
+    "homography": Model(8, 4, _lsq_homography, _robust_homography, ecc_motion=cv2.MOTION_HOMOGRAPHY),
+}
+#: The most general model: GRIC's reference fit and the last guided round of ``model="auto"``.
+GENERAL = "homography"
+#: The model the search refines with when the model is chosen afterwards (``model="auto"``).
+WORKING = "affine"
+_SIMPLEST = next(iter(MODELS))
+
+
+def fit_lsq(src: np.ndarray, dst: np.ndarray, model: str) -> np.ndarray | None:
+    """Least-squares fit of ``model``; None when there are too few points or they are degenerate."""
+    spec = MODELS[model]
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    if len(src) < spec.min_points:
+        return None
+    return spec.fit(src, dst)
 
 
 def fit_robust(
@@ -70,36 +182,18 @@ def fit_robust(
     matrix : (3, 3) float64 or None
     inliers : (N,) bool
     """
+    spec = MODELS[model]
     n = len(src)
     none = np.zeros(n, bool)
     src = np.ascontiguousarray(src, np.float32).reshape(-1, 2)
     dst = np.ascontiguousarray(dst, np.float32).reshape(-1, 2)
-    if n < {"translation": 2, "rigid": 3, "similarity": 3, "affine": 4, "homography": 5}[model]:
+    if n <= spec.min_points:
         return None, none
-    if model == "homography":
-        m, inl = cv2.findHomography(
-            src, dst, cv2.USAC_MAGSAC, threshold, maxIters=max_iters, confidence=0.999
-        )
-        m = None if m is None else m / m[2, 2]
-    elif model == "affine":
-        a, inl = cv2.estimateAffine2D(
-            src,
-            dst,
-            method=cv2.USAC_MAGSAC,
-            ransacReprojThreshold=threshold,
-            maxIters=max_iters,
-            confidence=0.999,
-        )
-        m = _h(a)
-    else:
-        a, inl = cv2.estimateAffinePartial2D(
-            src, dst, method=cv2.RANSAC, ransacReprojThreshold=threshold, maxIters=max_iters, confidence=0.999
-        )
-        m = _h(a)
-        if m is not None and model != "similarity":
-            keep = inl.ravel() > 0
-            m = fit_lsq(src[keep], dst[keep], model)
-            inl = (residuals(m, src, dst) <= threshold) if m is not None else None
+    m, inl = spec.robust(src, dst, threshold, max_iters)
+    if m is not None and inl is not None and spec.refit:
+        keep = inl.ravel() > 0
+        m = fit_lsq(src[keep], dst[keep], model)
+        inl = (residuals(m, src, dst) <= threshold) if m is not None else None
     if m is None or inl is None or not np.all(np.isfinite(m)):
         return None, none
     return m, np.asarray(inl).ravel() > 0
@@ -122,14 +216,15 @@ def select_model(
     best: tuple[float, str, np.ndarray] | None = None
     for name in candidates:
         m = fit_lsq(src, dst, name)
-        if m is None or n <= MODELS[name]:
+        dof = MODELS[name].dof
+        if m is None or n <= dof:
             continue
         rss = float(np.sum(residuals(m, src, dst) ** 2))
-        bic = n * np.log(max(rss / n, 1e-2)) + MODELS[name] * np.log(n)
+        bic = n * np.log(max(rss / n, 1e-2)) + dof * np.log(n)
         if best is None or bic < best[0]:
             best = (bic, name, m)
     if best is None:
-        return "translation", np.eye(3)
+        return _SIMPLEST, np.eye(3)
     return best[1], best[2]
 
 
@@ -142,8 +237,8 @@ def select_model_gric(
     per correspondence), d = 2 (every model here maps the plane to the plane), k the
     model's degrees of freedom and n the number of correspondences. The capped residual
     term makes the choice robust: a model is not rewarded for the points it leaves out
-    nor punished without bound for outliers. sigma comes from the homography's inliers
-    (median residual / 1.177, the median of a Rayleigh distribution).
+    nor punished without bound for outliers. sigma comes from the most general model's
+    (:data:`GENERAL`) inliers (median residual / 1.177, the median of a Rayleigh distribution).
 
     Returns
     -------
@@ -154,23 +249,24 @@ def select_model_gric(
     """
     n = len(src)
     none = np.zeros(n, bool)
-    general, inl = fit_robust(src, dst, "homography", threshold)
+    general, inl = fit_robust(src, dst, GENERAL, threshold)
     if general is None or inl.sum() < 8:
-        return "translation", np.eye(3), none
+        return _SIMPLEST, np.eye(3), none
     sigma = max(0.1, float(np.median(residuals(general, src[inl], dst[inl]))) / 1.177)
     cap = 2.0 * (4 - 2)
     best: tuple[float, str, np.ndarray, np.ndarray] | None = None
     for name in candidates:
-        m, keep = (general, inl) if name == "homography" else fit_robust(src, dst, name, threshold)
-        if m is None or keep.sum() <= MODELS[name]:
+        dof = MODELS[name].dof
+        robust, keep = (general, inl) if name == GENERAL else fit_robust(src, dst, name, threshold)
+        if robust is None or keep.sum() <= dof:
             continue
-        m = fit_lsq(src[keep], dst[keep], name) if name != "homography" else fit_lsq(src[inl], dst[inl], name)
+        m = fit_lsq(src[keep], dst[keep], name)
         if m is None:
             continue
         e2 = (residuals(m, src, dst) / sigma) ** 2
-        gric = float(np.sum(np.minimum(e2, cap))) + MODELS[name] * np.log(4 * n)
+        gric = float(np.sum(np.minimum(e2, cap))) + dof * np.log(4 * n)
         if best is None or gric < best[0]:
             best = (gric, name, m, residuals(m, src, dst) <= threshold)
     if best is None:
-        return "translation", np.eye(3), none
+        return _SIMPLEST, np.eye(3), none
     return best[1], best[2], best[3]

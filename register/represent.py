@@ -17,7 +17,7 @@ import numpy as np
 
 from ahfd.image import to_gray_float
 
-__all__ = ["REPRESENTATIONS", "content_mask", "luminance", "ridge_map"]
+__all__ = ["BY_MODALITY", "REPRESENTATIONS", "SHARP", "content_mask", "luminance", "ridge_map"]
 
 #: Ridge-map scales (Gaussian sigma, px at matching resolution): thin and wide vessels.
 RIDGE_SIGMAS = (1.5, 3.0)
@@ -70,7 +70,7 @@ def content_mask(gray: np.ndarray, margin: float = 0.02) -> np.ndarray:
     if np.mean(np.abs(frame.astype(np.float32) - background) < 12) < 0.8:
         return full
     smooth = cv2.GaussianBlur(gray, (0, 0), 2.0)
-    content = (np.abs(smooth.astype(np.int16) - int(background)) > 12).astype(np.uint8)
+    content: np.ndarray = (np.abs(smooth.astype(np.int16) - int(background)) > 12).astype(np.uint8)
     k = max(3, int(0.01 * max(h, w)) | 1)
     content = cv2.morphologyEx(content, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     # Fill holes: background is what the frame reaches.
@@ -134,9 +134,12 @@ def _ridge(
 
 #: Representations by name: (fixed grey, moving grey, fixed mask, moving mask) -> (fixed, moving).
 REPRESENTATIONS = {"gray": _gray, "inverted": _inverted, "ridge": _ridge}
-#: Which representations each modality tries.
+#: Which representations each modality tries (``auto``: the first, then the others when its
+#: evidence is weak); the keys are the choices of ``RegisterConfig.modality``.
 BY_MODALITY = {
+    "auto": ("gray", "ridge", "inverted"),
     "same": ("gray",),
     "multi": ("ridge", "inverted", "gray"),
-    "auto": ("gray", "ridge", "inverted"),
 }
+#: Representations that keep the image's sharpness (the ridge map is smoothed).
+SHARP = ("gray", "inverted")

@@ -7,11 +7,13 @@
 
 from .config import LOCAL_MODES, MODALITIES, MODELS, REFINEMENTS, LocalConfig, RegisterConfig
 from .errors import RegisterError
-from .local import LocalFit, LocalWarp
+from .local import LOCAL_MODELS, LocalFit
 from .pipeline import register
 from .types import TRE, Overlap, Registration
+from .warp import LocalWarp
 
 __all__ = [
+    "LOCAL_MODELS",
     "LOCAL_MODES",
     "MODALITIES",
     "MODELS",

@@ -13,9 +13,10 @@ import cv2
 import numpy as np
 from scipy.optimize import minimize
 
-from .metrics import mutual_information, resize_matrix
+from .geometry import resize_matrix
+from .metrics import mutual_information
 
-__all__ = ["refine_mi"]
+__all__ = ["MI_GAIN", "MI_MODEL", "refine_mi"]
 
 #: Longer side (px) of the images at each pyramid level, coarse first.
 MI_LEVELS = (160, 320)
@@ -23,6 +24,11 @@ MI_LEVELS = (160, 320)
 MIN_SIDE = 8
 #: Minimum overlap (share of the fixed image's content) an MI candidate must keep.
 MIN_OVERLAP = 0.3
+#: The motion model :func:`refine_mi` optimises (a name of :data:`register.models.MODELS`).
+MI_MODEL = "affine"
+#: A mutual-information result must raise MI by this factor (over the identity, or over the
+#: feature result it would replace).
+MI_GAIN = 1.1
 
 
 def _affine(p: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:

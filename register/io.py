@@ -13,8 +13,8 @@ from ahfd.observe import gray_u8
 from infra.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
 
 from .errors import RegisterError
-from .local import LocalWarp, grid_step, remap_maps
 from .types import Registration
+from .warp import LocalWarp, grid_step, remap_maps
 
 #: Side of the tiles of the warped image remapped at once through a local model.
 REMAP_TILE = 2048
@@ -61,12 +61,13 @@ def read_points(path: str | Path) -> np.ndarray:
         raise RegisterError(f"{path}: points file not found; give a CSV file with an x,y header")
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
-        cols = [c.strip().lower() for c in (reader.fieldnames or [])]
+        fields = list(reader.fieldnames or [])
+        cols = [c.strip().lower() for c in fields]
         if "x" not in cols or "y" not in cols:
             raise RegisterError(
                 f"{path}: columns {cols or 'none'}; the first line must name the columns x and y"
             )
-        xk, yk = (reader.fieldnames[cols.index(c)] for c in ("x", "y"))
+        xk, yk = (fields[cols.index(c)] for c in ("x", "y"))
         rows = []
         for i, row in enumerate(reader, start=2):
             try:
@@ -179,8 +180,8 @@ def write_registration(
         for path in (warped, preview):
             if path is not None and path.is_file():
                 path.unlink()
-    else:
-        image = warp_moving(moving, registration) if (warped is not None or preview is not None) else None
+    elif warped is not None or preview is not None:
+        image = warp_moving(moving, registration)
         if warped is not None:
             write_image(warped, image)
         if preview is not None:

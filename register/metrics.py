@@ -5,29 +5,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .geometry import transform_points
 from .types import TRE, Overlap
 
-__all__ = ["mutual_information", "ncc", "overlap", "resize_matrix", "transform_points", "tre", "tre_mapped"]
+__all__ = ["mutual_information", "ncc", "overlap", "tre", "tre_mapped"]
 
 #: Histogram bins per axis of the mutual information.
 MI_BINS = 32
-
-
-def resize_matrix(scale: float) -> np.ndarray:
-    """The 3x3 map from pixel coordinates of an image to those of ``cv2.resize(image, fx=scale, fy=scale)``.
-
-    OpenCV resizes pixel centres, not pixel corners: x' = scale (x + 0.5) - 0.5.
-    """
-    shift = 0.5 * scale - 0.5
-    return np.array([[scale, 0.0, shift], [0.0, scale, shift], [0.0, 0.0, 1.0]])
-
-
-def transform_points(matrix: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Apply a 3x3 transform to (N, 2) points; returns (N, 2) float64."""
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    if xy.shape[0] == 0:
-        return xy
-    return cv2.perspectiveTransform(xy[None], np.asarray(matrix, np.float64))[0]
 
 
 def ncc(a: np.ndarray, b: np.ndarray) -> float:

@@ -35,7 +35,7 @@ def log_registration(observer: Observer, fixed: np.ndarray, moving: np.ndarray, 
     _log_images(obs, fixed, moving, warp_moving(moving, result), (result.fixed_xy, result.moving_xy), metrics)
     h, w = result.moving_size
     x, y = w - 0.5, h - 0.5
-    corners = np.float64([[-0.5, -0.5], [x, -0.5], [x, y], [-0.5, y], [-0.5, -0.5]])
+    corners = np.array([[-0.5, -0.5], [x, -0.5], [x, y], [-0.5, y], [-0.5, -0.5]], np.float64)
     # Each side as 32 segments, so that a spline's bending shows (a 3x3 model keeps them straight).
     t = np.linspace(0.0, 1.0, 33)[:-1, None]
     border = np.vstack([a + t * (b - a) for a, b in itertools.pairwise(corners)] + [corners[:1]])

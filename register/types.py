@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .local import LocalFit, LocalWarp
+from .geometry import transform_points
+from .local import LocalFit
+from .warp import LocalWarp
 
 __all__ = ["STATUSES", "TRE", "Overlap", "Registration"]
 
@@ -87,8 +88,10 @@ class Registration:
     modality : str
         ``same`` or ``multi``: which path produced the transform.
     hypothesis : str
-        Which initial estimate won (``gray``, ``inverted``, ``ridge``, ``phase``, ``moments``,
-        ``mi:<start>`` when mutual information decided, ``none`` when nothing survived).
+        Which initial estimate won (:attr:`register.search.Candidate.name`): the representation
+        whose matches gave it (``gray``, ``inverted``, ``ridge``) or its origin (``phase``,
+        ``moments``; :class:`register.search.Origin`), ``mi:<start>`` when mutual information
+        decided, ``none`` when nothing survived.
     fixed_size, moving_size : (int, int)
         Image sizes as (height, width).
     scale : float
@@ -109,10 +112,10 @@ class Registration:
     tre : TRE or None
         When corresponding points were given (measured through the local model when there is one).
     local : LocalFit or None
-        The local refinement's decision and, when used, its thin-plate spline
-        (:class:`register.local.LocalWarp`): the full mapping is then ``local.warp``, of which
-        ``matrix`` is the global part. None when it was not tried (off, a model asked for with
-        ``local="auto"``, a failed or mutual-information result).
+        The local refinement's decision and, when used, its local model
+        (:class:`register.warp.LocalWarp`, a thin-plate spline): the full mapping is then
+        ``local.warp``, of which ``matrix`` is the global part. None when it was not tried
+        (off, a model asked for with ``local="auto"``, a failed or mutual-information result).
     """
 
     matrix: np.ndarray
@@ -141,15 +144,13 @@ class Registration:
 
     @property
     def local_warp(self) -> LocalWarp | None:
-        """The thin-plate spline on top of ``matrix``, when the local refinement used one."""
+        """The local model on top of ``matrix``, when the local refinement used one."""
         return None if self.local is None else self.local.warp
 
     def map_points(self, xy_moving: np.ndarray) -> np.ndarray:
         """Moving points (N, 2) in the fixed frame through the full mapping: (N, 2) float64."""
-        from .metrics import transform_points
-
         warp = self.local_warp
-        return warp(xy_moving) if warp is not None else transform_points(self.matrix, xy_moving)
+        return warp.map_points(xy_moving) if warp is not None else transform_points(self.matrix, xy_moving)
 
     def transform_dict(self) -> dict[str, Any]:
         """The ``transform.json`` payload (schema in ``docs/register.md``)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import cv2
@@ -10,7 +11,10 @@ import pytest
 from register_cases import KNOWN, make_moving
 
 import register
+from register import RegisterConfig
 from register.io import check_suffix, checkerboard, read_points, warp_moving, write_registration
+from register.local import LocalFit
+from register.tps import ThinPlateSpline
 
 
 def test_read_points(tmp_path):
@@ -110,3 +114,17 @@ def test_warped_pixels_match_the_truth_at_16_bits(camera):
     inside &= cv2.erode(inside.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
     diff = np.abs(out.astype(np.int32) - fixed16.astype(np.int32))[inside]
     assert np.median(diff) < 3 * 257  # within 3 grey levels of the fixed image where both have content
+
+
+def test_a_very_wide_image_is_warped_through_the_spline_in_tiles():
+    rng = np.random.default_rng(6)
+    wide = rng.integers(0, 255, (200, 40000), np.uint8)
+    q = np.c_[rng.uniform(0, 40000, 300), rng.uniform(0, 200, 300)]
+    shift = np.tile([3.0, 0.0], (300, 1))
+    warp = ThinPlateSpline.fit(np.eye(3), q, shift, 1.0, 400.0, None)
+    fit = LocalFit(warp, "test", correspondences=300)
+    result = register.register(wide[:, :512], wide[:, :512], RegisterConfig(local="off"))
+    result = dataclasses.replace(result, matrix=np.eye(3), fixed_size=(200, 40000), local=fit)
+    out = warp_moving(wide, result)
+    assert out.shape == wide.shape
+    np.testing.assert_array_equal(out[:, 100:-100], wide[:, 97:-103])  # moved 3 px right

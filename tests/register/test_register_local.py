@@ -1,22 +1,20 @@
-"""The local refinement: the thin-plate spline, its cross-validated choice, and the pipeline stage."""
+"""The local refinement: its cross-validated choice, the consistency filter, and the pipeline stage."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import cv2
 import numpy as np
 import pytest
 from register_cases import KNOWN, make_moving
-from scipy.interpolate import RBFInterpolator
 
 import register
 from ahfd.errors import InvalidParameterError
 from register.config import LocalConfig, RegisterConfig
+from register.geometry import transform_points
 from register.io import warp_moving, write_registration
-from register.local import LocalFit, consistent, cross_validate, grid_step, local_wins, remap_maps, warp_from
-from register.metrics import transform_points
+from register.local import consistent, cross_validate, local_wins
 
 #: Amplitude (px) and wavelength (px) of the smooth displacement of the non-planar pair.
 WAVE_PX, WAVELENGTH = 4.0, 260.0
@@ -49,78 +47,7 @@ def wavy(camera):
     return camera, moving, local, flat
 
 
-# ------------------------------------------------------------------ the spline
-
-
-def test_the_spline_is_scipys_thin_plate_spline():
-    rng = np.random.default_rng(0)
-    q = rng.uniform(0, 500, (300, 2))
-    r = wave(q) + rng.normal(0, 0.3, q.shape)
-    probe = rng.uniform(0, 500, (50, 2))
-    for smoothing in (1.0, 100.0):
-        warp = warp_from(np.eye(3), q, r, smoothing, 5.0, None)
-        ref = RBFInterpolator(q / 5.0, r, kernel="thin_plate_spline", smoothing=smoothing, degree=1)
-        np.testing.assert_allclose(warp.displacement(probe), ref(probe / 5.0), atol=1e-8)
-
-
-def test_a_warp_maps_points_through_the_matrix_then_the_spline():
-    rng = np.random.default_rng(1)
-    q = rng.uniform(0, 400, (200, 2))
-    warp = warp_from(KNOWN, q, wave(q), 0.01, 4.0, None)
-    xm = rng.uniform(50, 350, (20, 2))
-    qm = transform_points(KNOWN, xm)
-    np.testing.assert_allclose(warp(xm), qm + warp.displacement(qm), atol=1e-9)
-    np.testing.assert_allclose(warp(xm), qm + wave(qm), atol=0.2)  # the field, interpolated
-    assert warp(np.zeros((0, 2))).shape == (0, 2)
-    assert warp.displacement(np.zeros((0, 2))).shape == (0, 2)
-
-
-def test_the_inverse_grid_undoes_the_warp():
-    rng = np.random.default_rng(2)
-    q = rng.uniform(0, 400, (400, 2))
-    warp = warp_from(KNOWN, q, wave(q), 1.0, 4.0, 10.0)
-    step = grid_step((400, 400))
-    grid = warp.inverse_grid((400, 400), step)
-    map_x, map_y = remap_maps(grid, step, (0, 400), (0, 400))
-    fixed_px = np.c_[rng.uniform(40, 360, 30), rng.uniform(40, 360, 30)]
-    ix, iy = np.round(fixed_px).astype(int).T
-    moving_px = np.c_[map_x[iy, ix], map_y[iy, ix]]
-    back = warp(moving_px)
-    assert np.median(np.linalg.norm(back - np.c_[ix, iy], axis=1)) < 0.05
-
-
-def test_collinear_matches_give_no_spline():
-    x = np.linspace(0, 400, 60)
-    q = np.c_[x, 0.5 * x + 10]
-    warp = warp_from(KNOWN, q, wave(q), 1.0, 4.0, None)
-    assert not warp.weights.any() and not warp.affine.any()
-    np.testing.assert_allclose(warp(np.float64([[100, 300]])), transform_points(KNOWN, [[100, 300]]))
-
-
-def test_the_inverse_converges_for_a_strong_field():
-    rng = np.random.default_rng(5)
-    q = rng.uniform(0, 400, (400, 2))
-    strong = 0.4 * (q - 200)  # gradient 0.4: four fixed-point steps leave ~0.1 px, twenty 1e-6
-    warp = warp_from(np.eye(3), q, strong, 0.01, 4.0, None)
-    grid = warp.inverse_grid((400, 400), 8)
-    inner = grid[5:-5, 5:-5].reshape(-1, 2)
-    gy, gx = np.mgrid[5 : grid.shape[0] - 5, 5 : grid.shape[1] - 5] * 8
-    back = warp(inner.astype(np.float64))
-    assert np.median(np.linalg.norm(back - np.c_[gx.ravel(), gy.ravel()], axis=1)) < 0.02
-
-
-def test_a_very_wide_image_is_warped_through_the_spline_in_tiles():
-    rng = np.random.default_rng(6)
-    wide = rng.integers(0, 255, (200, 40000), np.uint8)
-    q = np.c_[rng.uniform(0, 40000, 300), rng.uniform(0, 200, 300)]
-    shift = np.tile([3.0, 0.0], (300, 1))
-    warp = warp_from(np.eye(3), q, shift, 1.0, 400.0, None)
-    fit = LocalFit(warp, "test", correspondences=300)
-    result = register.register(wide[:, :512], wide[:, :512], RegisterConfig(local="off"))
-    result = dataclasses.replace(result, matrix=np.eye(3), fixed_size=(200, 40000), local=fit)
-    out = warp_moving(wide, result)
-    assert out.shape == wide.shape
-    np.testing.assert_array_equal(out[:, 100:-100], wide[:, 97:-103])  # moved 3 px right
+# ------------------------------------------------------------------ the choice
 
 
 def test_cross_validation_keeps_the_global_model_for_noise_and_takes_the_spline_for_a_field():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from register.metrics import mutual_information, ncc, overlap, transform_points, tre
+from register.metrics import mutual_information, ncc, overlap, tre
 
 
 def test_ncc_known_values():
@@ -42,5 +42,4 @@ def test_tre_known_answer():
     m = np.array([[1.0, 0, 3.0], [0, 1.0, 4.0], [0, 0, 1.0]])
     t = tre(m, pm, pm, (30, 40))
     assert np.allclose(t.errors, 5.0)
-    assert t.median == 5.0 and t.rtre == pytest.approx(5.0 / 50.0)
-    assert transform_points(m, np.zeros((0, 2))).shape == (0, 2)
+    assert t.median == pytest.approx(5.0) and t.rtre == pytest.approx(5.0 / 50.0)

@@ -10,6 +10,22 @@ from register_cases import KNOWN, corner_error, make_moving
 import register
 from ahfd.errors import InvalidImageError, InvalidMaskError
 from register import RegisterConfig, RegisterError
+from register.models import MODELS
+
+#: A modest exact motion of each model of the table.
+EXACT = {
+    "translation": np.array([[1.0, 0.0, 14.0], [0.0, 1.0, -9.0], [0.0, 0.0, 1.0]]),
+    "rigid": np.array([[np.cos(0.1), -np.sin(0.1), 30.0], [np.sin(0.1), np.cos(0.1), -20.0], [0, 0, 1]]),
+    "similarity": np.array(
+        [
+            [0.9 * np.cos(0.1), -0.9 * np.sin(0.1), 40.0],
+            [0.9 * np.sin(0.1), 0.9 * np.cos(0.1), 10.0],
+            [0, 0, 1],
+        ]
+    ),
+    "affine": KNOWN,
+    "homography": np.array([[0.97, -0.1, 24.0], [0.08, 0.99, -12.0], [4e-5, -3e-5, 1.0]]),
+}
 
 
 def test_same_modality_affine_known_answer(camera):
@@ -36,6 +52,18 @@ def test_translation_model_chosen_for_a_pure_shift(camera):
     r = register.register(camera, moving)
     assert r.model == "translation"
     assert np.allclose(r.matrix, shift, atol=0.3)
+
+
+def test_every_model_of_the_table_has_an_exact_case():
+    assert list(EXACT) == list(MODELS)
+
+
+@pytest.mark.parametrize("model", list(EXACT))
+def test_each_model_recovers_its_exact_synthetic_transform(camera, model):
+    truth = EXACT[model]
+    r = register.register(camera, make_moving(camera, truth), RegisterConfig(model=model))
+    assert r.status == "ok" and r.model == model
+    assert corner_error(r.matrix, truth, camera.shape) < 1.0
 
 
 def test_forced_model_is_kept(camera):

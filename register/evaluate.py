@@ -1,0 +1,177 @@
+"""Evaluation of a registration: the overlap's similarity before and after, the inliers at full
+resolution, and the status with its reasons (thresholds in :class:`RegisterConfig`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .config import RegisterConfig
+from .geometry import corners, resize_matrix, transform_points
+from .intensity import MI_GAIN
+from .local import LocalFit
+from .metrics import overlap
+from .models import residuals
+from .prepare import Prepared, to_full, to_match
+from .search import Candidate, Method
+from .types import Overlap
+from .warp import grid_step, remap_maps
+
+__all__ = ["MI_FLOOR", "Inliers", "evaluate", "full_resolution", "overlaps", "plausible", "similarity"]
+
+#: Below this mutual information (nats) the overlap carries no shared structure.
+MI_FLOOR = 0.02
+#: Least overlap (share of the fixed image's content) of a transform that is not ``failed``.
+MIN_FRACTION = 0.02
+
+
+@dataclass(frozen=True, eq=False)
+class Inliers:
+    """The result's transform and correspondences at full resolution.
+
+    Attributes
+    ----------
+    matrix : (3, 3) float64
+        Moving -> fixed, ``[2, 2] == 1``; the identity when the status is ``failed``.
+    moving_xy, fixed_xy : (K, 2) float32
+        The inlier correspondences (none when failed).
+    rmse : float
+        RMS residual of the inliers under ``matrix`` (NaN when there are none).
+    """
+
+    matrix: np.ndarray
+    moving_xy: np.ndarray
+    fixed_xy: np.ndarray
+    rmse: float
+
+
+def similarity(
+    fixed: Prepared, moving: Prepared, mapping: np.ndarray | tuple[np.ndarray, np.ndarray]
+) -> Overlap:
+    """NCC and MI of the overlap (:func:`register.metrics.overlap`) at matching resolution."""
+    return overlap(fixed.gray, moving.gray, fixed.mask, moving.mask, mapping)
+
+
+def overlaps(fixed: Prepared, moving: Prepared, matrix: np.ndarray) -> tuple[Overlap, Overlap]:
+    """The similarity before (the identity at full resolution) and after ``matrix`` (matching resolution)."""
+    return similarity(fixed, moving, to_match(np.eye(3), fixed, moving)), similarity(fixed, moving, matrix)
+
+
+def after_local(fixed: Prepared, moving: Prepared, local: LocalFit | None, after: Overlap) -> Overlap:
+    """The similarity through the local model when there is one (``after`` otherwise)."""
+    if local is None or local.warp is None:
+        return after
+    step = grid_step(fixed.gray.shape)
+    grid = local.warp.inverse_grid(
+        fixed.gray.shape, step, np.linalg.inv(resize_matrix(fixed.scale)), resize_matrix(moving.scale)
+    )
+    maps = remap_maps(grid, step, (0, fixed.gray.shape[0]), (0, fixed.gray.shape[1]))
+    return similarity(fixed, moving, maps)
+
+
+def full_resolution(
+    fixed: Prepared, moving: Prepared, best: Candidate | None, matrix: np.ndarray, status: str
+) -> Inliers:
+    """``matrix`` and ``best``'s inliers at full resolution; a failed result carries none (nothing
+    supports a transform) and the identity."""
+    failed = status == "failed"
+    full = np.eye(3) if failed else to_full(matrix, fixed, moving)
+    empty = np.zeros((0, 2), np.float32)
+    src, dst = (empty, empty) if best is None or failed else (best.src[best.inliers], best.dst[best.inliers])
+    src_full = transform_points(np.linalg.inv(resize_matrix(moving.scale)), src).astype(np.float32)
+    dst_full = transform_points(np.linalg.inv(resize_matrix(fixed.scale)), dst).astype(np.float32)
+    rmse = (
+        float(np.sqrt(np.mean(residuals(full, src_full, dst_full) ** 2)))
+        if len(src) and not failed
+        else float("nan")
+    )
+    return Inliers(full, src_full, dst_full, rmse)
+
+
+def plausible(matrix: np.ndarray, moving_shape: tuple[int, int]) -> bool:
+    """Whether the transform keeps the moving image a sensible quadrilateral (no fold, scale 1/8 to 8)."""
+    if not np.all(np.isfinite(matrix)):
+        return False
+    h, w = moving_shape
+    box = corners(moving_shape)
+    if np.any((box @ matrix[2, :2] + matrix[2, 2]) <= 0):
+        return False
+    q = transform_points(matrix, box).astype(np.float32)
+    if not cv2.isContourConvex(q):
+        return False
+    ratio = abs(cv2.contourArea(q)) / float((w - 1) * (h - 1))
+    return 1 / 64 <= ratio <= 64
+
+
+def evaluate(
+    fixed: Prepared,
+    moving: Prepared,
+    best: Candidate | None,
+    runner_up: Candidate | None,
+    matrix: np.ndarray,
+    after: Overlap,
+    before: Overlap,
+    config: RegisterConfig,
+) -> tuple[str, tuple[str, ...]]:
+    """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`)."""
+    if best is None:
+        return "failed", ("no hypothesis survived guided matching: the images share too little content",)
+    if best.method is Method.MUTUAL_INFORMATION:
+        return _evaluate_mi(moving, best, matrix, after, before)
+    n = int(np.count_nonzero(best.inliers))
+    if n < config.min_inliers:
+        return "failed", (f"{n} inliers, fewer than min_inliers={config.min_inliers}",)
+    if not plausible(matrix, moving.gray.shape):
+        return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
+    if after.fraction < MIN_FRACTION:
+        return "failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",)
+    reasons = _doubts(best, runner_up, n, after, before, config)
+    return ("low_confidence" if reasons else "ok"), reasons
+
+
+def _doubts(
+    best: Candidate,
+    runner_up: Candidate | None,
+    n: int,
+    after: Overlap,
+    before: Overlap,
+    config: RegisterConfig,
+) -> tuple[str, ...]:
+    """Why a transform with enough inliers is only ``low_confidence`` (empty: ``ok``)."""
+    reasons = []
+    if n < config.confident_inliers:
+        reasons.append(f"{n} inliers, fewer than confident_inliers={config.confident_inliers}")
+    if best.agreeing < config.min_inliers:
+        reasons.append(f"only {best.agreeing} ratio-test matches agree with the transform")
+    if runner_up is not None and runner_up.score[0] >= 0.8 * best.score[0] and best.score[0] > 0:
+        shift = np.median(residuals(runner_up.matrix, best.src[best.inliers], best.dst[best.inliers]))
+        if shift > 4 * config.ransac_threshold:
+            reasons.append(
+                f"a different transform ({runner_up.name}) is almost as well supported "
+                f"({runner_up.score[0]} vs {best.score[0]} agreeing matches)"
+            )
+    if after.ncc < before.ncc - 0.05 and after.mi < before.mi:
+        reasons.append(
+            f"the overlap is less similar after than before (NCC {before.ncc:.3f} -> {after.ncc:.3f})"
+        )
+    return tuple(reasons)
+
+
+def _evaluate_mi(
+    moving: Prepared, best: Candidate, matrix: np.ndarray, after: Overlap, before: Overlap
+) -> tuple[str, tuple[str, ...]]:
+    """Status of a transform found by mutual information alone: never ``ok`` (no feature evidence)."""
+    if not plausible(matrix, moving.gray.shape):
+        return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
+    if after.fraction < MIN_FRACTION or after.mi <= max(before.mi * MI_GAIN, MI_FLOOR):
+        return "failed", (
+            f"no feature evidence, and mutual information does not rise enough "
+            f"({before.mi:.3f} -> {after.mi:.3f}, overlap {after.fraction:.0%})",
+        )
+    return "low_confidence", (
+        f"no feature evidence ({best.agreeing} ratio-test matches agree): the transform rests on "
+        f"mutual information alone ({before.mi:.3f} -> {after.mi:.3f})",
+    )

@@ -1,0 +1,153 @@
+"""The first stages: inputs checked, each image at matching resolution with its content mask,
+and the features of both images in each representation.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+import ahfd
+from ahfd.image import validate_mask
+from ahfd.types import Features, Matches
+
+from .config import RegisterConfig
+from .errors import RegisterError
+from .geometry import resize_matrix
+from .represent import REPRESENTATIONS, content_mask, luminance
+
+__all__ = ["Prepared", "View", "check_pair", "check_points", "find_views", "prepare", "to_full", "to_match"]
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """One image at matching resolution.
+
+    Attributes
+    ----------
+    gray : (h, w) uint8
+    mask : (h, w) uint8
+        Content (255) where the image may be matched: the user's mask and the automatic one.
+    scale : float
+        Matching resolution over full resolution.
+    size : (int, int)
+        Full-resolution (height, width).
+    """
+
+    gray: np.ndarray
+    mask: np.ndarray
+    scale: float
+    size: tuple[int, int]
+
+
+@dataclass(eq=False)
+class View:
+    """Features of both images in one representation and their ratio-test matches."""
+
+    name: str
+    fixed: Features
+    moving: Features
+    matches: Matches
+
+    @functools.cached_property
+    def fixed_tree(self) -> cKDTree:
+        """Search tree of the fixed keypoints, built once for every guided round."""
+        return cKDTree(self.fixed.xy)
+
+    def putative(self) -> tuple[np.ndarray, np.ndarray]:
+        """(src moving, dst fixed) points of the ratio-test matches."""
+        return self.moving.xy[self.matches.query], self.fixed.xy[self.matches.train]
+
+
+def check_pair(fixed: object, moving: object) -> tuple[np.ndarray, np.ndarray]:
+    """The two inputs, when both are arrays of 2 or 3 dimensions (or one of each).
+
+    Raises
+    ------
+    RegisterError
+    """
+    arrays = []
+    for name, im in (("fixed", fixed), ("moving", moving)):
+        if not isinstance(im, np.ndarray):
+            raise RegisterError(
+                f"{name}: expected a numpy array, got {type(im).__name__}; load it with infra.io.read_image"
+            )
+        arrays.append(im)
+    a, b = arrays
+    if a.ndim != b.ndim and not (min(a.ndim, b.ndim) == 2 and max(a.ndim, b.ndim) == 3):
+        raise RegisterError(
+            f"fixed has {a.ndim} dimensions and moving {b.ndim}; both must be 2-D images "
+            "(H, W) or (H, W, C): volumes are not supported"
+        )
+    return a, b
+
+
+def check_points(points: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Corresponding (fixed, moving) points as two (N, 2) float64 arrays of finite values.
+
+    Raises
+    ------
+    RegisterError
+    """
+    pf, pm = (np.asarray(p, np.float64) for p in points)
+    if pf.ndim != 2 or pm.ndim != 2 or pf.shape[1] != 2 or pm.shape[1] != 2:
+        raise RegisterError(f"points must be two (N, 2) arrays of x, y; got shapes {pf.shape} and {pm.shape}")
+    if len(pf) != len(pm):
+        raise RegisterError(
+            f"{len(pf)} fixed points but {len(pm)} moving points; row i of both files must be the same point"
+        )
+    if not (np.all(np.isfinite(pf)) and np.all(np.isfinite(pm))):
+        raise RegisterError("points contain non-finite values (NaN or inf); remove or fix those rows")
+    return pf, pm
+
+
+def prepare(image: np.ndarray, mask: np.ndarray | None, config: RegisterConfig, name: str) -> Prepared:
+    """Grey levels (luminance or ``config.channel``) at matching resolution and the content mask."""
+    if config.channel is not None and image.ndim == 3 and config.channel >= image.shape[2]:
+        raise RegisterError(
+            f"{name}: channel={config.channel} but the image has {image.shape[2]} channels; "
+            f"choose 0-{image.shape[2] - 1} or leave the channel unset for luminance"
+        )
+    gray = luminance(image, config.channel, name)
+    size = (int(gray.shape[0]), int(gray.shape[1]))
+    user = validate_mask(mask, size, f"{name} mask")
+    if user is not None and not np.any(user):
+        raise RegisterError(
+            f"{name} mask covers nothing; give a mask that is non-zero where the image may be matched"
+        )
+    scale = min(1.0, math.sqrt(config.match_megapix * 1e6 / (size[0] * size[1])))
+    if scale < 1.0:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    auto = content_mask(gray)
+    if user is not None:
+        user = cv2.resize(user.astype(np.uint8), gray.shape[::-1], interpolation=cv2.INTER_NEAREST)
+        auto = np.where(user > 0, auto, 0).astype(np.uint8)
+    return Prepared(gray, auto, scale, size)
+
+
+def find_views(fixed: Prepared, moving: Prepared, names: Sequence[str], config: RegisterConfig) -> list[View]:
+    """AHFD features and ratio-test matches in each named representation (:data:`REPRESENTATIONS`)."""
+    views = []
+    for name in names:
+        a, b = REPRESENTATIONS[name](fixed.gray, moving.gray, fixed.mask, moving.mask)
+        ff = ahfd.extract(a, config.features, fixed.mask)
+        fm = ahfd.extract(b, config.features, moving.mask)
+        views.append(View(name, ff, fm, ahfd.match(fm, ff, config.match)))
+    return views
+
+
+def to_match(matrix: np.ndarray, fixed: Prepared, moving: Prepared) -> np.ndarray:
+    """A full-resolution transform (moving -> fixed) at matching resolution."""
+    return resize_matrix(fixed.scale) @ matrix @ np.linalg.inv(resize_matrix(moving.scale))
+
+
+def to_full(matrix: np.ndarray, fixed: Prepared, moving: Prepared) -> np.ndarray:
+    """A matching-resolution transform (moving -> fixed) at full resolution, ``[2, 2] == 1``."""
+    full = np.linalg.inv(resize_matrix(fixed.scale)) @ matrix @ resize_matrix(moving.scale)
+    return full / full[2, 2]

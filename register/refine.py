@@ -1,0 +1,403 @@
+"""Refinement of the search's winner: the final model, mutual information where the features are
+thin, ECC on the grey levels, and the local model on top of the global one.
+
+Transforms map moving to fixed pixels, at matching resolution unless said otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+import ahfd
+from ahfd.types import Features
+from infra.timing import Timer
+
+from .config import RegisterConfig
+from .evaluate import Inliers, similarity
+from .geometry import corners, resize_matrix, transform_points
+from .guided import pairs_near
+from .intensity import MI_GAIN, MI_MODEL, refine_mi
+from .local import LOCAL_MODEL, LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
+from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
+from .prepare import Prepared, View
+from .represent import REPRESENTATIONS, SHARP
+from .search import (
+    Candidate,
+    Found,
+    Hypothesis,
+    Method,
+    Origin,
+    agreeing,
+    distinct,
+    refine_guided,
+    working_model,
+)
+from .types import Overlap
+
+__all__ = [
+    "MI_KEEP_OVERLAP",
+    "MI_STARTS",
+    "Estimate",
+    "estimate",
+    "fit_model",
+    "mi_wins",
+    "polish_ecc",
+    "prefer_sharp",
+    "refine_ecc",
+    "refine_local",
+    "search_mi",
+]
+
+#: Share of the feature result's overlap that a mutual-information result must keep to replace it.
+MI_KEEP_OVERLAP = 0.9
+#: Most starting points of the mutual-information search.
+MI_STARTS = 6
+#: Where the dense re-matching of the local stage runs for a transform that no representation's
+#: features located (phase correlation, mask moments): the polarity-free ridge map.
+_DENSE_FALLBACK = "ridge"
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """The transform chosen so far and the evidence for it.
+
+    Attributes
+    ----------
+    model : str
+        A name of :data:`register.models.MODELS`.
+    matrix : (3, 3) float64
+        Moving -> fixed, matching resolution; the identity when nothing was found.
+    best, runner_up : Candidate or None
+        The winning candidate (its correspondences support ``matrix``) and the next best.
+    """
+
+    model: str
+    matrix: np.ndarray
+    best: Candidate | None
+    runner_up: Candidate | None
+
+
+def estimate(
+    views: Sequence[View], pf: Prepared, pm: Prepared, found: Found, config: RegisterConfig, timer: Timer
+) -> Estimate:
+    """The search's winner made final: mutual information when its feature evidence is thin
+    (and the modality is not ``same``), else refitted with the final model."""
+    best = found.best
+    if config.modality != "same" and (best is None or best.agreeing < config.min_inliers):
+        # Thin feature evidence (stain change, sensors without shared texture): mutual information.
+        with timer("intensity"):
+            by_mi, mi_runner_up = search_mi(views, pf, pm, found.hypotheses, config)
+        if best is None or mi_wins(by_mi, best, pf, pm, config):
+            return Estimate(MI_MODEL, by_mi.matrix, by_mi, mi_runner_up)
+    if best is None:
+        return Estimate(working_model(config), np.eye(3), None, None)
+    with timer("model"):
+        best, used = prefer_sharp(best, views, working_model(config), config)
+        model, matrix, best = fit_model(best, used, config)
+    return Estimate(model, matrix, best, found.runner_up)
+
+
+def prefer_sharp(
+    best: Candidate, views: Sequence[View], model: str, config: RegisterConfig
+) -> tuple[Candidate, list[View]]:
+    """The winner refitted on one sharp representation alone, when it supports it on its own.
+
+    The ridge map finds multi-modal transforms but localises less well (it is smoothed),
+    and pooled correspondences are as good as their worst view. When ``confident_inliers``
+    of a sharp view's own ratio-test matches (grey levels, or the inverted moving image)
+    agree with the winning transform, and guided matching on it gives as many inliers,
+    the final fit (and ECC, for grey levels) use that view only.
+
+    Returns
+    -------
+    best : Candidate
+    views : list of View
+        The views the final fit may use.
+    """
+    radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
+    reach = 2 * config.ransac_threshold
+    support = {v.name: agreeing([v], best.matrix, reach) for v in views if v.name in SHARP}
+    for name in sorted(support, key=lambda n: support[n], reverse=True):
+        if support[name] < config.confident_inliers:
+            break
+        view = next(v for v in views if v.name == name)
+        start = Hypothesis(Origin.FEATURES, best.matrix, name)
+        sharp = refine_guided([view], start, model, config.replace(guided_radii=(radius,)))
+        if sharp is not None and np.count_nonzero(sharp.inliers) >= config.confident_inliers:
+            return sharp, [view]
+    return best, list(views)
+
+
+def fit_model(
+    best: Candidate, views: Sequence[View], config: RegisterConfig
+) -> tuple[str, np.ndarray, Candidate]:
+    """The final model (``config.model`` or the GRIC choice) fitted to the winner's inliers.
+
+    For ``auto``, a last guided round with the most general model collects the
+    correspondences, inliers and outliers alike, and GRIC (:func:`select_model_gric`)
+    chooses among all models on them, so the choice is not biased by the working model's
+    inliers. BIC on the winner's inliers is the fallback when that round fails.
+    """
+    src, dst = best.src[best.inliers], best.dst[best.inliers]
+    if config.model != "auto":
+        m = fit_lsq(src, dst, config.model)
+        return config.model, (best.matrix if m is None else m), best
+    radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
+    start = dataclasses.replace(best.start, matrix=best.matrix)
+    general = refine_guided(views, start, GENERAL, config.replace(guided_radii=(radius,)))
+    pool = best if general is None else general
+    model, m, inliers = select_model_gric(pool.src, pool.dst, config.ransac_threshold)
+    if np.count_nonzero(inliers) < 4:
+        model, m = select_model(src, dst)
+        return model, m, best
+    return model, m, dataclasses.replace(best, matrix=m, src=pool.src, dst=pool.dst, inliers=inliers)
+
+
+def search_mi(
+    views: Sequence[View],
+    pf: Prepared,
+    pm: Prepared,
+    hyps: Sequence[Hypothesis],
+    config: RegisterConfig,
+) -> tuple[Candidate, Candidate | None]:
+    """Mutual-information refinement (:func:`register.intensity.refine_mi`) from each hypothesis
+    and the identity, feature-free ones first; the one with the highest MI wins."""
+    order = sorted([*hyps, Hypothesis(Origin.IDENTITY, np.eye(3))], key=lambda h: h.origin is Origin.FEATURES)
+    starts = distinct(order, pm.gray.shape, 0.5 * config.guided_radii[0] if config.guided_radii else 10.0)
+    empty, none = np.zeros((0, 2), np.float32), np.zeros(0, bool)
+    found = []
+    for start in starts[:MI_STARTS]:
+        matrix, mi = refine_mi(pf.gray, pm.gray, pf.mask, pm.mask, start.matrix)
+        reach = agreeing(views, matrix, 2 * config.ransac_threshold)
+        found.append((mi, Candidate(start, Method.MUTUAL_INFORMATION, matrix, empty, empty, none, reach)))
+    found.sort(key=lambda c: c[0], reverse=True)
+    return found[0][1], (found[1][1] if len(found) > 1 else None)
+
+
+def mi_wins(
+    by_mi: Candidate, by_features: Candidate, pf: Prepared, pm: Prepared, config: RegisterConfig
+) -> bool:
+    """Whether the mutual-information result replaces a thinly supported feature result.
+
+    Not when both put the moving image in the same place (features localise better),
+    nor unless it raises the overlap's MI by :data:`register.intensity.MI_GAIN` over the
+    feature result's while keeping :data:`MI_KEEP_OVERLAP` of its overlap.
+    """
+    box = corners(pm.gray.shape)
+    shift = transform_points(by_mi.matrix, box) - transform_points(by_features.matrix, box)
+    apart = np.max(np.linalg.norm(shift, axis=1))
+    if apart <= (config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold):
+        return False
+    features = similarity(pf, pm, by_features.matrix)
+    mi = similarity(pf, pm, by_mi.matrix)
+    # MI grows as the overlap shrinks (fewer, less varied samples; Studholme et al. 1999):
+    # a candidate that gives up overlap to gain MI is not trusted.
+    return mi.mi > MI_GAIN * features.mi and mi.fraction >= MI_KEEP_OVERLAP * features.fraction
+
+
+def refine_ecc(fixed: Prepared, moving: np.ndarray, matrix: np.ndarray, model: str) -> np.ndarray | None:
+    """ECC (Evangelidis & Psarakis 2008) started from ``matrix``; None if it fails.
+
+    ``moving`` is the moving image in the representation that won (grey levels, or
+    inverted: ECC maximises a positive correlation). ECC maps template (fixed)
+    coordinates to input (moving) coordinates, the inverse of ``matrix``. The motion is the
+    model's ``ecc_motion`` (:data:`register.models.MODELS`); None for a model without one.
+    """
+    motion = MODELS[model].ecc_motion
+    if motion is None:
+        return None
+    warp = np.linalg.inv(matrix)
+    warp = warp / warp[2, 2]
+    init = warp.astype(np.float32) if motion == cv2.MOTION_HOMOGRAPHY else warp[:2].astype(np.float32)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-5)
+    try:
+        _, out = cv2.findTransformECC(
+            fixed.gray.astype(np.float32), moving.astype(np.float32), init, motion, criteria, fixed.mask, 5
+        )
+    except cv2.error:
+        return None
+    w = out.astype(np.float64) if motion == cv2.MOTION_HOMOGRAPHY else np.vstack([out, [0.0, 0.0, 1.0]])
+    m = np.linalg.inv(w)
+    return m / m[2, 2] if np.all(np.isfinite(m)) else None
+
+
+def _wants_ecc(config: RegisterConfig, best: Candidate, model: str) -> bool:
+    """ECC needs a motion for the model and intensities that correlate: the grey levels, or the
+    inverted moving image (``refine="auto"``)."""
+    if MODELS[model].ecc_motion is None:
+        return False
+    return config.refine == "ecc" or (config.refine == "auto" and best.representation in SHARP)
+
+
+def polish_ecc(
+    pf: Prepared, pm: Prepared, current: Estimate, after: Overlap, config: RegisterConfig, timer: Timer
+) -> tuple[Estimate, Overlap]:
+    """The estimate refined by ECC when wanted, kept only when it raises |NCC| and moves the
+    inliers by less than ``2 x ransac_threshold``; with the similarity after."""
+    best = current.best
+    if best is None or not _wants_ecc(config, best, current.model):
+        return current, after
+    with timer("intensity"):
+        # Inverted contrast: ECC on the inverted moving image, judged by |NCC|.
+        sign = -1.0 if best.representation == "inverted" else 1.0
+        m = refine_ecc(pf, 255 - pm.gray if sign < 0 else pm.gray, current.matrix, current.model)
+        if m is None:
+            return current, after
+        src, dst = best.src[best.inliers], best.dst[best.inliers]
+        moved = np.median(np.abs(residuals(m, src, dst) - residuals(current.matrix, src, dst)))
+        trial = similarity(pf, pm, m)
+        if sign * trial.ncc > sign * after.ncc + 1e-3 and moved < 2 * config.ransac_threshold:
+            return dataclasses.replace(current, matrix=m), trial
+    return current, after
+
+
+def local_stage(
+    pf: Prepared,
+    pm: Prepared,
+    best: Candidate | None,
+    inliers: Inliers,
+    status: str,
+    config: RegisterConfig,
+    timer: Timer,
+) -> LocalFit | None:
+    """:func:`refine_local` when it applies: a result that did not fail, found by features, with
+    ``local="on"``, or ``"auto"`` with the model chosen too (a model asked for is what the user
+    wants). None when not tried."""
+    wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
+    if status == "failed" or best is None or best.method is Method.MUTUAL_INFORMATION or not wanted:
+        return None
+    representation = best.representation if best.representation is not None else _DENSE_FALLBACK
+    with timer("local"):
+        return refine_local(
+            pf, pm, representation, inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config
+        )
+
+
+def refine_local(
+    fixed: Prepared,
+    moving: Prepared,
+    representation: str,
+    matrix: np.ndarray,
+    src: np.ndarray,
+    dst: np.ndarray,
+    config: RegisterConfig,
+) -> LocalFit:
+    """A local model (:data:`register.local.LOCAL_MODEL`) on top of ``matrix`` when
+    cross-validation on the inliers asks for one.
+
+    1. Gate (``local="auto"``): K-fold cross-validation of the inliers' residuals under
+       ``matrix``; the local model is used only when its held-out median beats the global
+       model's by both margins of :class:`~register.config.LocalConfig` (planar scenes keep
+       the global model).
+    2. Dense re-matching (:func:`dense_matches`): the inliers cover the scene's texture, not
+       all of it, and a local model is wrong far from its data.
+    3. The final smoothing is chosen by cross-validation on the dense matches.
+
+    Parameters
+    ----------
+    fixed, moving : Prepared
+    representation : str
+        Name in :data:`register.represent.REPRESENTATIONS` to re-detect on.
+    matrix : (3, 3)
+        The global model, moving -> fixed, full resolution.
+    src, dst : (N, 2)
+        Inlier correspondences (moving, fixed), full resolution.
+
+    Returns
+    -------
+    LocalFit
+    """
+    opts = config.local_options
+    if len(src) < 5 * opts.folds:
+        return LocalFit(None, f"{len(src)} inliers, fewer than {5 * opts.folds} to cross-validate a spline")
+    scale = math.hypot(*fixed.size) / 100.0
+    cell = 100.0 / opts.cells
+    q = transform_points(matrix, src)
+    global_px, local_px = cross_validate(q, dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
+    guide = best_smoothing(local_px)
+    best_px = local_px[guide]
+    if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
+        reason = (
+            f"the global model explains the inliers (held-out {global_px:.2f} px, spline {best_px:.2f} px)"
+        )
+        return LocalFit(None, reason, global_px, best_px)
+    d_src, d_dst = dense_matches(fixed, moving, representation, matrix, guide, config)
+    if len(d_src) < 5 * opts.folds:
+        return LocalFit(None, f"{len(d_src)} dense matches, too few for a spline", global_px, best_px)
+    q = transform_points(matrix, d_src)
+    _, dense_px = cross_validate(q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
+    warp = LOCAL_MODELS[LOCAL_MODEL].fit(matrix, q, d_dst - q, best_smoothing(dense_px), scale, cell)
+    reason = (
+        f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a spline; "
+        f"fitted to {len(d_src)} dense matches"
+    )
+    return LocalFit(warp, reason, global_px, best_px, len(d_src))
+
+
+def _dense_features(
+    fixed: Prepared, moving: Prepared, representation: str, config: RegisterConfig
+) -> tuple[Features, Features]:
+    """AHFD on ``representation`` with the local stage's larger keypoint budget: (fixed, moving)."""
+    opts = config.local_options
+    a, b = REPRESENTATIONS[representation](fixed.gray, moving.gray, fixed.mask, moving.mask)
+    entropy = dataclasses.replace(
+        config.features.entropy,
+        keypoints_per_block=opts.keypoints_per_block,
+        max_keypoints=opts.max_keypoints,
+    )
+    dense = dataclasses.replace(config.features, entropy=entropy)
+    return ahfd.extract(a, dense, fixed.mask), ahfd.extract(b, dense, moving.mask)
+
+
+def dense_matches(
+    fixed: Prepared,
+    moving: Prepared,
+    representation: str,
+    matrix: np.ndarray,
+    smoothing: float,
+    config: RegisterConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Dense correspondences around the global model, for the local model.
+
+    AHFD is run again on ``representation`` with a larger keypoint budget and matched around
+    the current mapping (guided rounds of ``local_options.radii``, widest first), each round
+    keeping the matches that agree with their neighbours (:func:`register.local.consistent`)
+    and refitting the local model (with ``smoothing``) as the next round's mapping.
+
+    Returns
+    -------
+    src, dst : (K, 2) float64
+        Moving and fixed points, full resolution (empty when a round finds too few).
+    """
+    opts = config.local_options
+    ff, fm = _dense_features(fixed, moving, representation, config)
+    d_src = d_dst = np.zeros((0, 2))
+    if not len(ff):
+        return d_src, d_dst
+    tree = cKDTree(ff.xy)
+    scale = math.hypot(*fixed.size) / 100.0
+    cell = 100.0 / opts.cells
+    to_fixed = np.linalg.inv(resize_matrix(fixed.scale))
+    to_moving = np.linalg.inv(resize_matrix(moving.scale))
+    keypoints = transform_points(to_moving, fm.xy)
+    mapping: Callable[[np.ndarray], np.ndarray] = functools.partial(transform_points, matrix)
+    fit = LOCAL_MODELS[LOCAL_MODEL].fit
+    for radius in opts.radii:
+        predicted = transform_points(resize_matrix(fixed.scale), mapping(keypoints))
+        s_m, s_f = pairs_near(fm, ff, tree, predicted, radius)
+        s_m, s_f = transform_points(to_moving, s_m), transform_points(to_fixed, s_f)
+        if len(s_m) < 5 * opts.folds:
+            break
+        keep = consistent(s_m, s_f - mapping(s_m), opts.neighbours, opts.tolerance / fixed.scale)
+        d_src, d_dst = s_m[keep], s_f[keep]
+        q = transform_points(matrix, d_src)
+        mapping = fit(matrix, q, d_dst - q, smoothing, scale, cell).map_points
+    return d_src, d_dst

@@ -1,0 +1,298 @@
+"""The search: initial transforms (hypotheses), each refined by guided matching into a candidate,
+and the choice of the candidate that the most independent matches agree with.
+
+All transforms here map moving to fixed pixels at matching resolution.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ahfd.parallel import pmap
+from infra.timing import Timer
+
+from .config import RegisterConfig
+from .geometry import corners, transform_points
+from .guided import guided_pairs
+from .models import GENERAL, WORKING, fit_robust, residuals
+from .prepare import Prepared, View, find_views
+from .represent import BY_MODALITY, REPRESENTATIONS
+
+__all__ = [
+    "HYPOTHESIS_MODELS",
+    "Candidate",
+    "Found",
+    "Hypothesis",
+    "Method",
+    "Origin",
+    "agreeing",
+    "choose",
+    "distinct",
+    "hypotheses",
+    "moment_hypotheses",
+    "phase_hypothesis",
+    "refine_guided",
+    "search",
+    "search_views",
+    "working_model",
+]
+
+#: Models fitted robustly to each representation's ratio-test matches to seed the search.
+HYPOTHESIS_MODELS = (GENERAL, WORKING)
+#: Hypotheses whose inliers reach this many, from the grey levels alone, end an ``auto`` search early.
+_STRONG_SAME = 3
+
+
+class Origin(enum.Enum):
+    """Where a hypothesis comes from; the value names it in the report (``hypothesis``)."""
+
+    #: A robust fit to one representation's ratio-test matches, named by the representation.
+    FEATURES = "features"
+    #: Phase correlation of the ridge maps (a translation).
+    PHASE = "phase"
+    #: The content masks' centroids, principal axes and areas (similarities).
+    MOMENTS = "moments"
+    #: No motion: a start of the mutual-information search.
+    IDENTITY = "identity"
+
+
+class Method(enum.Enum):
+    """What turned a hypothesis into a candidate; ``prefix`` is put before its name in the report."""
+
+    #: Guided feature matching (:func:`refine_guided`).
+    GUIDED = ""
+    #: Mutual information of the grey levels (:func:`register.refine.search_mi`).
+    MUTUAL_INFORMATION = "mi"
+
+    @property
+    def prefix(self) -> str:
+        return f"{self.value}:" if self.value else ""
+
+
+@dataclass(frozen=True, eq=False)
+class Hypothesis:
+    """An initial transform and where it comes from.
+
+    Attributes
+    ----------
+    origin : Origin
+    matrix : (3, 3) float64
+    representation : str or None
+        The representation (:data:`register.represent.REPRESENTATIONS`) whose matches gave it,
+        for :attr:`Origin.FEATURES`.
+    """
+
+    origin: Origin
+    matrix: np.ndarray
+    representation: str | None = None
+
+    @property
+    def name(self) -> str:
+        """``gray``, ``inverted``, ``ridge``, ``phase``, ``moments`` or ``identity``."""
+        return self.representation if self.representation is not None else self.origin.value
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """A refined hypothesis: its transform, its correspondences and how much agrees with it.
+
+    Attributes
+    ----------
+    start : Hypothesis
+    method : Method
+    matrix : (3, 3) float64
+    src, dst : (N, 2) float32
+        Moving and fixed points of its correspondences.
+    inliers : (N,) bool
+    agreeing : int
+        Ratio-test matches (every representation) that ``matrix`` maps near their fixed point.
+    """
+
+    start: Hypothesis
+    method: Method
+    matrix: np.ndarray
+    src: np.ndarray
+    dst: np.ndarray
+    inliers: np.ndarray
+    agreeing: int
+
+    @property
+    def name(self) -> str:
+        """The report's ``hypothesis``: the start's name, ``mi:<start>`` when mutual information decided."""
+        return self.method.prefix + self.start.name
+
+    @property
+    def representation(self) -> str | None:
+        """The representation whose feature matches located the transform, if one did."""
+        return self.start.representation if self.method is Method.GUIDED else None
+
+    @property
+    def score(self) -> tuple[int, int]:
+        return self.agreeing, int(np.count_nonzero(self.inliers))
+
+
+@dataclass(frozen=True, eq=False)
+class Found:
+    """The search's result: the best candidate, the runner-up, and the hypotheses tried."""
+
+    best: Candidate | None
+    runner_up: Candidate | None
+    hypotheses: list[Hypothesis]
+
+
+def working_model(config: RegisterConfig) -> str:
+    """The model the search refines with: the one asked for, or :data:`register.models.WORKING`."""
+    return WORKING if config.model == "auto" else config.model
+
+
+def phase_hypothesis(view_fixed: np.ndarray, view_moving: np.ndarray) -> np.ndarray:
+    """A translation from phase correlation of two images (padded to a common size)."""
+    h, w = max(view_fixed.shape[0], view_moving.shape[0]), max(view_fixed.shape[1], view_moving.shape[1])
+    a = np.zeros((h, w), np.float32)
+    b = np.zeros((h, w), np.float32)
+    a[: view_fixed.shape[0], : view_fixed.shape[1]] = cv2.GaussianBlur(
+        view_fixed.astype(np.float32), (0, 0), 2.0
+    )
+    b[: view_moving.shape[0], : view_moving.shape[1]] = cv2.GaussianBlur(
+        view_moving.astype(np.float32), (0, 0), 2.0
+    )
+    (dx, dy), _ = cv2.phaseCorrelate(b, a, cv2.createHanningWindow((w, h), cv2.CV_32F))
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def _axis(m: dict[str, float]) -> float:
+    return 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
+
+
+def moment_hypotheses(fixed_mask: np.ndarray, moving_mask: np.ndarray) -> list[np.ndarray]:
+    """Similarity transforms that align the content masks' centroids, principal axes and areas.
+
+    Empty when either mask covers the whole image (no shape to align). The principal
+    axis has a 180 degree ambiguity, so two transforms are returned.
+    """
+    if fixed_mask.all() or moving_mask.all():
+        return []
+    mf, mm = cv2.moments(fixed_mask, True), cv2.moments(moving_mask, True)
+    if mf["m00"] < 10 or mm["m00"] < 10:
+        return []
+    cf = np.array([mf["m10"] / mf["m00"], mf["m01"] / mf["m00"]])
+    cm = np.array([mm["m10"] / mm["m00"], mm["m01"] / mm["m00"]])
+    s = math.sqrt(mf["m00"] / mm["m00"])
+    out = []
+    for flip in (0.0, math.pi):
+        t = _axis(mf) - _axis(mm) + flip
+        r = s * np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+        m = np.eye(3)
+        m[:2, :2] = r
+        m[:2, 2] = cf - r @ cm
+        out.append(m)
+    return out
+
+
+def hypotheses(
+    views: Sequence[View], fixed: Prepared, moving: Prepared, config: RegisterConfig
+) -> list[Hypothesis]:
+    """Initial transforms: robust fits to each view's matches, phase correlation, mask moments."""
+    out: list[Hypothesis] = []
+    for v in views:
+        src, dst = v.putative()
+        for model in HYPOTHESIS_MODELS:
+            m, inl = fit_robust(src, dst, model, 2 * config.ransac_threshold)
+            if m is not None and np.count_nonzero(inl) >= 4:
+                out.append(Hypothesis(Origin.FEATURES, m, v.name))
+    if any(v.name == "ridge" for v in views):
+        a, b = REPRESENTATIONS["ridge"](fixed.gray, moving.gray, fixed.mask, moving.mask)
+        out.append(Hypothesis(Origin.PHASE, phase_hypothesis(a, b)))
+    out += [Hypothesis(Origin.MOMENTS, m) for m in moment_hypotheses(fixed.mask, moving.mask)]
+    tol = 0.5 * config.guided_radii[0] if config.guided_radii else config.ransac_threshold
+    return distinct(out, moving.gray.shape, tol)
+
+
+def distinct(hyps: Sequence[Hypothesis], shape: tuple[int, int], tol: float) -> list[Hypothesis]:
+    """Hypotheses without near-copies: a later one whose image corners all land within ``tol``
+    px of an earlier one's is dropped (guided refinement would only repeat the work)."""
+    box = corners(shape)
+    kept: list[tuple[Hypothesis, np.ndarray]] = []
+    for h in hyps:
+        c = transform_points(h.matrix, box)
+        if not np.all(np.isfinite(c)):
+            continue
+        if all(np.max(np.linalg.norm(c - other, axis=1)) > tol for _, other in kept):
+            kept.append((h, c))
+    return [h for h, _ in kept]
+
+
+def agreeing(views: Sequence[View], matrix: np.ndarray, radius: float) -> int:
+    """How many ratio-test matches (every representation) ``matrix`` maps within ``radius``."""
+    return int(sum(np.count_nonzero(residuals(matrix, *v.putative()) <= radius) for v in views))
+
+
+def refine_guided(
+    views: Sequence[View], start: Hypothesis, model: str, config: RegisterConfig
+) -> Candidate | None:
+    """Guided matching rounds around ``start`` (widest radius first), pooled over ``views``."""
+    matrix = start.matrix
+    src = dst = np.zeros((0, 2), np.float32)
+    inliers = np.zeros(0, bool)
+    cv2.setRNGSeed(config.seed)  # OpenCV's RNG is per thread: seed it where the fits run
+    for radius in config.guided_radii:
+        pairs = [guided_pairs(v, matrix, radius) for v in views]
+        src = np.concatenate([p[0] for p in pairs])
+        dst = np.concatenate([p[1] for p in pairs])
+        th = min(config.ransac_threshold, radius / 2)
+        m, inliers = fit_robust(src, dst, model, th)
+        if m is None or np.count_nonzero(inliers) < 4:
+            return None
+        matrix = m
+    if not config.guided_radii:
+        src, dst = (np.concatenate(c) for c in zip(*(v.putative() for v in views), strict=True))
+        inliers = residuals(matrix, src, dst) <= config.ransac_threshold
+    reach = agreeing(views, matrix, 2 * config.ransac_threshold)
+    return Candidate(start, Method.GUIDED, matrix, src, dst, inliers, reach)
+
+
+def choose(candidates: Sequence[Candidate | None]) -> tuple[Candidate | None, Candidate | None]:
+    """The candidate most ratio-test matches agree with (ties: most inliers), and the runner-up."""
+    ranked = sorted((c for c in candidates if c is not None), key=lambda c: c.score, reverse=True)
+    return (ranked[0] if ranked else None), (ranked[1] if len(ranked) > 1 else None)
+
+
+def search(
+    views: Sequence[View], pf: Prepared, pm: Prepared, working: str, config: RegisterConfig, timer: Timer
+) -> Found:
+    """Hypotheses from ``views``, each refined by guided matching; the best two and the hypotheses."""
+    with timer("hypotheses"):
+        hyps = hypotheses(views, pf, pm, config)
+    with timer("refine"):
+        # Hypotheses are independent: refine them on the shared pool (OpenCV and numpy release the GIL).
+        best, runner_up = choose(pmap(lambda h: refine_guided(views, h, working, config), hyps))
+    return Found(best, runner_up, hyps)
+
+
+def search_views(
+    pf: Prepared, pm: Prepared, config: RegisterConfig, timer: Timer
+) -> tuple[list[View], Found]:
+    """Features of the modality's representations and the search on them.
+
+    ``auto`` searches the grey levels first and adds the multi-modal representations only
+    when the grey-level result is weak (fewer than ``3 x confident_inliers`` agreeing matches).
+    """
+    names = BY_MODALITY[config.modality]
+    working = working_model(config)
+    with timer("features"):
+        views = find_views(pf, pm, names[:1] if config.modality == "auto" else names, config)
+    found = search(views, pf, pm, working, config, timer)
+    best = found.best
+    if config.modality == "auto" and not (
+        best is not None and best.agreeing >= _STRONG_SAME * config.confident_inliers
+    ):
+        with timer("features"):
+            views += find_views(pf, pm, names[1:], config)
+        found = search(views, pf, pm, working, config, timer)
+    return views, found

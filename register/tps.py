@@ -1,0 +1,202 @@
+"""The thin-plate spline local model: a smoothed spline displacement on top of the global model.
+
+``x_f = q + f(q)``, ``q = H x_m``: the global model ``H`` (moving -> fixed), then a
+displacement ``f`` in the fixed frame, a thin-plate spline (Bookstein 1989) with an
+affine part, smoothed (Wahba 1990) so that it follows the field, not the noise of
+single matches. :class:`ThinPlateSpline` is the first entry of
+:data:`register.local.LOCAL_MODELS` and follows :class:`register.warp.LocalWarp`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .geometry import transform_points
+from .warp import invert_on_grid
+
+__all__ = ["MIN_SPREAD", "ThinPlateSpline", "fit_tps"]
+
+#: Rows of points evaluated at once (bounds the (rows, centres) kernel matrix to ~50 MB).
+_CHUNK = 4096
+#: Centres whose spread is thinner than this (spline units, a hundredth of the diagonal) in some
+#: direction are collinear: the affine part is undetermined and no spline is fitted.
+MIN_SPREAD = 0.05
+#: The formula of ``transform.json``'s ``local`` entry.
+FORMULA = (
+    "x_f = q + f(q), q = matrix @ x_m; u = q / scale, c = centres / scale; "
+    "f(q) = [1, u_x, u_y] @ affine + sum_i weights_i * phi(|u - c_i|), phi(r) = r^2 ln r"
+)
+
+
+def _kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Thin-plate kernel r^2 log r between (N, 2) and (K, 2) points: (N, K) float64."""
+    d2 = np.maximum(
+        (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * (a @ b.T),
+        0.0,
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = 0.5 * d2 * np.log(d2)
+    return np.where(d2 > 0, k, 0.0)
+
+
+def _binned(u: np.ndarray, r: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean position and displacement per square cell of side ``cell``, and the count per cell."""
+    key = np.floor(u / cell).astype(np.int64)
+    _, inverse, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    mean_u = np.stack([np.bincount(inverse, u[:, i]) for i in (0, 1)], 1) / count[:, None]
+    mean_r = np.stack([np.bincount(inverse, r[:, i]) for i in (0, 1)], 1) / count[:, None]
+    return mean_u, mean_r, count.astype(np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class ThinPlateSpline:
+    """The local model ``x_f = q + f(q)``, ``q = matrix @ x_m``, ``f`` a thin-plate spline.
+
+    With ``u = q / scale`` and ``c_i = centres[i] / scale``:
+    ``f(q) = [1, u_x, u_y] @ affine + sum_i weights[i] * phi(|u - c_i|)``, ``phi(r) = r^2 ln r``.
+
+    Attributes
+    ----------
+    matrix : (3, 3) float64
+        The global model, moving -> fixed, full-resolution pixels.
+    centres : (K, 2) float64
+        Spline centres, fixed-frame pixels.
+    weights : (K, 2) float64
+    affine : (3, 2) float64
+    scale : float
+        Pixels per spline unit (a hundredth of the fixed image's diagonal).
+    smoothing : float
+        The smoothing it was fitted with (per centre: ``smoothing / matches in its cell``).
+    """
+
+    kind: ClassVar[str] = "thin_plate_spline"
+
+    matrix: np.ndarray
+    centres: np.ndarray
+    weights: np.ndarray
+    affine: np.ndarray
+    scale: float
+    smoothing: float
+
+    @classmethod
+    def fit(
+        cls,
+        matrix: np.ndarray,
+        q: np.ndarray,
+        r: np.ndarray,
+        smoothing: float,
+        scale: float,
+        cell: float | None,
+    ) -> ThinPlateSpline:
+        """The spline of :func:`fit_tps` on top of ``matrix`` (see :meth:`register.warp.LocalWarp.fit`)."""
+        centres, weights, affine = fit_tps(q, r, smoothing, scale, cell)
+        return cls(np.asarray(matrix, np.float64), centres, weights, affine, float(scale), float(smoothing))
+
+    @classmethod
+    def from_dict(cls, payload: Mapping[str, Any], matrix: np.ndarray) -> ThinPlateSpline:
+        """The spline of a :meth:`to_dict` payload, on top of ``matrix`` (``transform.json``'s)."""
+        return cls(
+            np.asarray(matrix, np.float64),
+            np.asarray(payload["centres"], np.float64).reshape(-1, 2),
+            np.asarray(payload["weights"], np.float64).reshape(-1, 2),
+            np.asarray(payload["affine"], np.float64).reshape(3, 2),
+            float(payload["scale"]),
+            float(payload["smoothing"]),
+        )
+
+    def displacement(self, q: np.ndarray) -> np.ndarray:
+        """``f(q)`` for (N, 2) fixed-frame points: (N, 2) float64."""
+        q = np.asarray(q, np.float64).reshape(-1, 2)
+        out = np.empty_like(q)
+        c = self.centres / self.scale
+        for s in range(0, len(q), _CHUNK):
+            u = q[s : s + _CHUNK] / self.scale
+            out[s : s + _CHUNK] = np.c_[np.ones(len(u)), u] @ self.affine + _kernel(u, c) @ self.weights
+        return out
+
+    def map_points(self, xy_moving: np.ndarray) -> np.ndarray:
+        """Moving points (N, 2) mapped into the fixed frame: (N, 2) float64."""
+        q = transform_points(self.matrix, xy_moving)
+        return q + self.displacement(q) if len(q) else q
+
+    def inverse_grid(
+        self,
+        out_size: tuple[int, int],
+        step: int,
+        out_to_fixed: np.ndarray | None = None,
+        moving_to_out: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Moving (x, y) per point of a grid over an output image (:func:`register.warp.invert_on_grid`)."""
+        return invert_on_grid(self.displacement, self.matrix, out_size, step, out_to_fixed, moving_to_out)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "formula": FORMULA,
+            "scale": self.scale,
+            "smoothing": self.smoothing,
+            "centres": self.centres.tolist(),
+            "weights": self.weights.tolist(),
+            "affine": self.affine.tolist(),
+        }
+
+
+def fit_tps(
+    q: np.ndarray,
+    r: np.ndarray,
+    smoothing: float,
+    scale: float,
+    cell: float | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smoothed thin-plate spline through displacements ``r`` at fixed-frame points ``q``.
+
+    Solves ``(Phi + diag(lambda)) w + P a = r``, ``P^T w = 0`` with ``P = [1, u]``
+    (as ``scipy.interpolate.RBFInterpolator(kernel="thin_plate_spline", degree=1)``).
+    With ``cell`` (spline units), the matches are first averaged per square cell and a cell
+    of n matches gets ``lambda = smoothing / n``: the cost then depends on the area, not
+    on the number of matches.
+
+    Parameters
+    ----------
+    q, r : (N, 2)
+        Fixed-frame points (pixels) and their displacements (pixels).
+    smoothing : float
+    scale : float
+        Pixels per spline unit.
+    cell : float or None
+        Cell side in spline units; None: one centre per match.
+
+    Returns
+    -------
+    centres (K, 2) pixels, weights (K, 2), affine (3, 2)
+        All zero (``f = 0``) when the centres are fewer than 3 or collinear (spread under
+        :data:`MIN_SPREAD`), where the affine part is undetermined.
+    """
+    u = np.asarray(q, np.float64) / scale
+    r = np.asarray(r, np.float64)
+    if cell is not None:
+        u, r, count = _binned(u, r, cell)
+    else:
+        count = np.ones(len(u))
+    k = len(u)
+    spread = np.linalg.svd(u - u.mean(0), compute_uv=False) / math.sqrt(max(k, 1)) if k else np.zeros(2)
+    if k < 3 or spread.min() < MIN_SPREAD:  # collinear: f = 0 (the global model alone)
+        return u * scale, np.zeros((k, 2)), np.zeros((3, 2))
+    system = np.zeros((k + 3, k + 3))
+    system[:k, :k] = _kernel(u, u) + np.diag(smoothing / count)
+    poly = np.c_[np.ones(k), u]
+    system[:k, k:] = poly
+    system[k:, :k] = poly.T
+    rhs = np.zeros((k + 3, 2))
+    rhs[:k] = r
+    try:
+        solution = np.linalg.solve(system, rhs)
+    except np.linalg.LinAlgError:  # singular despite the spread: the least-squares solution
+        solution = np.linalg.lstsq(system, rhs, rcond=None)[0]
+    return u * scale, solution[:k], solution[k:]

@@ -1,0 +1,87 @@
+"""Evaluation: plausible transforms, the status and its reasons, the result at full resolution."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from register.config import RegisterConfig
+from register.evaluate import evaluate, full_resolution, plausible
+from register.prepare import Prepared
+from register.search import Candidate, Hypothesis, Method, Origin
+from register.types import Overlap
+
+CONFIG = RegisterConfig()
+SHAPE = (200, 300)
+GOOD, SAME = Overlap(0.9, 0.8, 0.5), Overlap(0.9, 0.3, 0.1)
+
+
+def _prepared(scale: float = 1.0) -> Prepared:
+    h, w = SHAPE
+    full = (round(h / scale), round(w / scale))
+    return Prepared(np.zeros(SHAPE, np.uint8), np.full(SHAPE, 255, np.uint8), scale, full)
+
+
+def _candidate(inliers: int, agreeing: int, method: Method = Method.GUIDED, matrix=None) -> Candidate:
+    rng = np.random.default_rng(0)
+    src = rng.uniform(0, 200, (inliers, 2)).astype(np.float32)
+    m = np.eye(3) if matrix is None else matrix
+    start = Hypothesis(Origin.FEATURES, m, "gray")
+    return Candidate(start, method, m, src, src.copy(), np.ones(inliers, bool), agreeing)
+
+
+@pytest.mark.parametrize(
+    ("matrix", "expected"),
+    [
+        (np.eye(3), True),
+        (np.array([[1.1, 0.1, 5.0], [-0.1, 0.9, 3.0], [0, 0, 1.0]]), True),
+        (np.diag([10.0, 10.0, 1.0]), False),  # scales 100x in area
+        (np.array([[1.0, 0, 0], [0, 1.0, 0], [-0.01, 0, 1.0]]), False),  # part of the image behind the camera
+        (np.full((3, 3), np.nan), False),
+    ],
+)
+def test_plausible_known_answers(matrix, expected):
+    assert plausible(matrix, SHAPE) is expected
+
+
+def test_status_ok_low_confidence_and_failed_with_reasons():
+    pf, pm = _prepared(), _prepared()
+    ok = evaluate(pf, pm, _candidate(100, 100), None, np.eye(3), GOOD, SAME, CONFIG)
+    assert ok == ("ok", ())
+    status, reasons = evaluate(pf, pm, _candidate(20, 100), None, np.eye(3), GOOD, SAME, CONFIG)
+    assert status == "low_confidence" and "confident_inliers=40" in reasons[0]
+    status, reasons = evaluate(pf, pm, _candidate(5, 100), None, np.eye(3), GOOD, SAME, CONFIG)
+    assert status == "failed" and "min_inliers=12" in reasons[0]
+    status, reasons = evaluate(pf, pm, None, None, np.eye(3), GOOD, SAME, CONFIG)
+    assert status == "failed" and "no hypothesis" in reasons[0]
+    status, _ = evaluate(pf, pm, _candidate(100, 100), None, np.eye(3), Overlap(0.01, 1, 1), SAME, CONFIG)
+    assert status == "failed"
+
+
+def test_an_almost_as_well_supported_different_transform_is_a_doubt():
+    pf, pm = _prepared(), _prepared()
+    shifted = np.array([[1.0, 0, 50.0], [0, 1.0, 0], [0, 0, 1.0]])
+    runner_up = _candidate(90, 90, matrix=shifted)
+    status, reasons = evaluate(pf, pm, _candidate(100, 100), runner_up, np.eye(3), GOOD, SAME, CONFIG)
+    assert status == "low_confidence" and "(gray) is almost as well supported" in reasons[0]
+
+
+def test_mutual_information_alone_is_never_ok():
+    pf, pm = _prepared(), _prepared()
+    by_mi = _candidate(0, 3, Method.MUTUAL_INFORMATION)
+    status, reasons = evaluate(pf, pm, by_mi, None, np.eye(3), GOOD, SAME, CONFIG)
+    assert status == "low_confidence" and "mutual information alone" in reasons[0]
+    status, _ = evaluate(pf, pm, by_mi, None, np.eye(3), SAME, SAME, CONFIG)
+    assert status == "failed"
+
+
+def test_full_resolution_scales_back_and_a_failure_keeps_nothing():
+    pf, pm = _prepared(0.5), _prepared(0.5)
+    best = _candidate(30, 30)
+    inliers = full_resolution(pf, pm, best, np.eye(3), "ok")
+    np.testing.assert_allclose(inliers.matrix, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(inliers.moving_xy, 2.0 * best.src + 0.5, atol=1e-4)  # pixel centres
+    assert inliers.rmse == pytest.approx(0.0, abs=1e-4)
+    failed = full_resolution(pf, pm, best, np.diag([2.0, 2.0, 1.0]), "failed")
+    assert np.array_equal(failed.matrix, np.eye(3)) and failed.moving_xy.shape == (0, 2)
+    assert np.isnan(failed.rmse)

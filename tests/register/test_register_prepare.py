@@ -1,0 +1,46 @@
+"""Preparation: matching resolution, content masks, the inputs refused, the scale round trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from register_cases import KNOWN
+
+from register.config import RegisterConfig
+from register.errors import RegisterError
+from register.prepare import check_pair, check_points, prepare, to_full, to_match
+
+
+def test_large_images_are_matched_at_about_match_megapix(camera):
+    big = np.kron(camera, np.ones((4, 4), np.uint8))  # 2048 x 2048
+    p = prepare(big, None, RegisterConfig(match_megapix=0.25), "fixed")
+    assert p.size == (2048, 2048) and p.scale == pytest.approx(0.5 / 2.048, rel=1e-9)
+    assert abs(p.gray.size - 0.25e6) < 0.01e6 and p.mask.shape == p.gray.shape
+
+
+def test_the_users_mask_is_intersected_with_the_content(camera):
+    mask = np.zeros_like(camera)
+    mask[:, :256] = 1
+    p = prepare(camera, mask, RegisterConfig(), "fixed")
+    assert p.mask[:, :256].all() and not p.mask[:, 256:].any()
+    with pytest.raises(RegisterError, match="covers nothing"):
+        prepare(camera, np.zeros_like(camera), RegisterConfig(), "fixed")
+
+
+def test_to_full_undoes_to_match(camera):
+    fixed = prepare(np.kron(camera, np.ones((2, 2), np.uint8)), None, RegisterConfig(match_megapix=0.3), "f")
+    moving = prepare(camera, None, RegisterConfig(match_megapix=0.1), "m")
+    np.testing.assert_allclose(to_full(to_match(KNOWN, fixed, moving), fixed, moving), KNOWN, atol=1e-9)
+
+
+def test_inputs_are_refused_with_the_fix(camera):
+    with pytest.raises(RegisterError, match="numpy array"):
+        check_pair([[0]], camera)
+    with pytest.raises(RegisterError, match="volumes"):
+        check_pair(camera, np.zeros((2, 2, 2, 2)))
+    with pytest.raises(RegisterError, match="row i of both"):
+        check_points((np.zeros((3, 2)), np.zeros((2, 2))))
+    with pytest.raises(RegisterError, match=r"\(N, 2\)"):
+        check_points((np.zeros((3, 3)), np.zeros((3, 3))))
+    pf, pm = check_points(([[1, 2]], [[3, 4]]))
+    assert pf.dtype == np.float64 and pm.shape == (1, 2)

@@ -1,0 +1,84 @@
+"""Refinement: ECC with each model's motion from the table, the final model, the MI gate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from register_cases import KNOWN, corner_error, make_moving
+
+from register.config import RegisterConfig
+from register.models import MODELS
+from register.prepare import find_views, prepare
+from register.refine import fit_model, mi_wins, refine_ecc
+from register.search import Candidate, Hypothesis, Method, Origin, hypotheses, refine_guided
+
+CONFIG = RegisterConfig()
+
+
+def _shifted(matrix: np.ndarray, dx: float) -> np.ndarray:
+    out = matrix.copy()
+    out[0, 2] += dx
+    return out
+
+
+#: Small exact motions of each model with an ECC motion (ECC converges locally).
+ECC_TRUTH = {
+    "translation": np.array([[1.0, 0.0, 6.0], [0.0, 1.0, -4.0], [0.0, 0.0, 1.0]]),
+    "rigid": np.array([[np.cos(0.05), -np.sin(0.05), 8.0], [np.sin(0.05), np.cos(0.05), -5.0], [0, 0, 1]]),
+    "affine": np.array([[1.03, 0.04, 5.0], [-0.02, 0.98, -3.0], [0.0, 0.0, 1.0]]),
+    "homography": np.array([[1.02, 0.03, 4.0], [-0.02, 0.99, -3.0], [2e-5, -1e-5, 1.0]]),
+}
+
+
+def test_every_ecc_motion_of_the_table_has_a_known_answer_here():
+    assert set(ECC_TRUTH) == {m for m, spec in MODELS.items() if spec.ecc_motion is not None}
+
+
+@pytest.mark.parametrize("model", list(ECC_TRUTH))
+def test_ecc_recovers_each_models_exact_transform(camera, model):
+    truth = ECC_TRUTH[model]
+    moving = make_moving(camera, truth)
+    inner = np.zeros_like(camera)
+    inner[60:-60, 60:-60] = 255  # away from the border the moving image does not cover
+    fixed = prepare(camera, inner, CONFIG, "fixed")
+    found = refine_ecc(fixed, moving, _shifted(truth, 1.5), model)
+    assert found is not None
+    assert corner_error(found, truth, camera.shape) < 0.3
+
+
+def test_a_model_without_ecc_motion_gets_no_ecc(camera):
+    assert MODELS["similarity"].ecc_motion is None
+    fixed = prepare(camera, None, CONFIG, "fixed")
+    assert refine_ecc(fixed, camera, np.eye(3), "similarity") is None
+
+
+@pytest.fixture(scope="module")
+def winner(camera):
+    moving = make_moving(camera, KNOWN)
+    pf, pm = prepare(camera, None, CONFIG, "fixed"), prepare(moving, None, CONFIG, "moving")
+    views = find_views(pf, pm, ("gray",), CONFIG)
+    best = refine_guided(views, hypotheses(views, pf, pm, CONFIG)[0], "affine", CONFIG)
+    return pf, pm, views, best
+
+
+@pytest.mark.parametrize("model", ["auto", *MODELS])
+def test_the_final_model_is_the_one_asked_for_or_the_gric_choice(winner, model):
+    _, pm, views, best = winner
+    chosen, matrix, final = fit_model(best, views, CONFIG.replace(model=model))
+    assert chosen == (model if model != "auto" else "affine")  # KNOWN is a sheared similarity
+    assert final.name == best.name
+    if model in ("affine", "homography", "auto"):
+        assert corner_error(matrix, KNOWN, pm.gray.shape) < 1.0
+
+
+def test_mutual_information_does_not_replace_features_that_put_the_image_in_the_same_place(winner):
+    pf, pm, _, best = winner
+    by_mi = Candidate(
+        Hypothesis(Origin.PHASE, best.matrix),
+        Method.MUTUAL_INFORMATION,
+        best.matrix,
+        *(best.src, best.dst),
+        best.inliers,
+        0,
+    )
+    assert not mi_wins(by_mi, best, pf, pm, CONFIG)

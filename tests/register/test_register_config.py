@@ -9,6 +9,7 @@ import typing
 
 import pytest
 
+import cli
 from register.config import LOCAL_MODES, MODALITIES, OPTIONS, REFINEMENTS, RegisterConfig
 from register.models import MODELS
 from register.represent import BY_MODALITY
@@ -57,5 +58,4 @@ def test_a_model_outside_the_table_is_refused_naming_the_choices():
 
 
 def test_the_cli_offers_the_same_options():
-    cli = pytest.importorskip("cli")
     assert dict(cli.REGISTER_OPTIONS.types) == OPTIONS

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .descriptors import DESCRIPTOR_TABLE
 from .errors import InvalidParameterError
 
 __all__ = [
@@ -34,8 +35,9 @@ __all__ = [
 CONTRAST_METHODS = ("clahe", "equalize", "none")
 #: Corner branch choices (paper 3.4).
 CORNER_METHODS = ("fast", "harris", "none")
-#: Descriptor choices (paper 3.5, plus a binary low-cost path).
-DESCRIPTORS = ("surf", "binary")
+#: Descriptor choices (paper 3.5, plus a binary low-cost path): the names of
+#: :data:`ahfd.descriptors.DESCRIPTOR_TABLE`, which validation reads itself.
+DESCRIPTORS = tuple(DESCRIPTOR_TABLE)
 
 
 def _check(ok: bool, name: str, value: Any, expect: str) -> None:
@@ -247,9 +249,10 @@ class DescribeConfig:
 
     Attributes
     ----------
-    descriptor : {"surf", "binary"}
-        ``surf``: 64 floats (4x4 subregions of sum dx, dy, |dx|, |dy|),
-        L2-normalised. ``binary``: TEBLID (Suarez et al. 2021) on the same keypoints, 256 bits.
+    descriptor : str
+        A name of :data:`ahfd.descriptors.DESCRIPTOR_TABLE`: ``surf``, 64 floats
+        (4x4 subregions of sum dx, dy, abs dx, abs dy), L2-normalised; ``binary``,
+        TEBLID (Suarez et al. 2021) on the same keypoints, ``binary_bits`` bits.
     upright : bool
         Skip orientation assignment (faster; no rotation invariance).
     binary_bits : {256, 512}
@@ -262,7 +265,7 @@ class DescribeConfig:
 
     def __post_init__(self) -> None:
         _check_types(self)
-        _check_choice("descriptor", self.descriptor, DESCRIPTORS)
+        _check_choice("descriptor", self.descriptor, tuple(DESCRIPTOR_TABLE))
         _check(self.binary_bits in (256, 512), "binary_bits", self.binary_bits, "use 256 or 512")
 
 

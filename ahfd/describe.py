@@ -23,6 +23,7 @@ from .types import SIZE_PER_SCALE
 __all__ = [
     "MSURF",
     "SURF64",
+    "SURF_LENGTH",
     "DescriptorLayout",
     "IntensityPyramid",
     "binary_descriptors",
@@ -33,6 +34,8 @@ __all__ = [
 
 #: Levels of every :class:`IntensityPyramid` (``level_of`` never picks a higher one).
 LEVELS = 17
+#: Length of a SURF-family descriptor: 4 x 4 subregions of (sum dx, sum dy, sum |dx|, sum |dy|).
+SURF_LENGTH = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,7 +160,7 @@ def _run(
     Returns
     -------
     angle : (N,) float32
-    descriptors : (N, 64) float32, or (0, 64) without a layout
+    descriptors : (N, SURF_LENGTH) float32, or (0, SURF_LENGTH) without a layout
     """
     from ._kernels import describe_keypoints  # compiled on first use
 
@@ -166,7 +169,7 @@ def _run(
     n = xy.shape[0]
     orient = angle is None
     angle = np.zeros(n, np.float32) if orient else np.array(angle, np.float32).reshape(-1)
-    out = np.zeros((n if layout is not None else 0, 64), np.float32)
+    out = np.zeros((n if layout is not None else 0, SURF_LENGTH), np.float32)
     if n == 0:
         return angle, out
     levels = pyr.build()

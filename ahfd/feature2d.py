@@ -14,7 +14,8 @@ import cv2
 import numpy as np
 
 from .config import AHFDConfig, with_options
-from .describe import SURF64, IntensityPyramid, orientations, surf_descriptors
+from .describe import SURF64, SURF_LENGTH, IntensityPyramid, orientations, surf_descriptors
+from .descriptors import DESCRIPTOR_TABLE
 from .errors import InvalidParameterError
 from .hessian import fast_hessian
 from .image import to_gray_float, validate_mask
@@ -40,6 +41,7 @@ class _Feature2DBase:
     """What AHFD and SURF share: OpenCV's method names on top of ``_features``."""
 
     norm: int = cv2.NORM_L2
+    _cv_type: int = cv2.CV_32F
 
     def _features(self, image: np.ndarray, mask: np.ndarray | None) -> Features:
         raise NotImplementedError
@@ -79,7 +81,7 @@ class _Feature2DBase:
         return self.norm
 
     def descriptorType(self) -> int:  # noqa: N802
-        return cv2.CV_8U if self.norm == cv2.NORM_HAMMING else cv2.CV_32F
+        return self._cv_type
 
     def getDefaultName(self) -> str:  # noqa: N802
         return f"Feature2D.{type(self).__name__}"
@@ -107,9 +109,10 @@ class AHFD(_Feature2DBase):
     """
 
     def __init__(self, config: AHFDConfig | None = None, **options: Any) -> None:
-
         self.config = with_options(config or AHFDConfig(), **options)
-        self.norm = cv2.NORM_HAMMING if self.config.describe.descriptor == "binary" else cv2.NORM_L2
+        self._descriptor = DESCRIPTOR_TABLE[self.config.describe.descriptor]
+        self.norm = self._descriptor.norm
+        self._cv_type = self._descriptor.cv_type
 
     def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features:
         """Typed result of detection and description (see :func:`ahfd.extract`)."""
@@ -122,7 +125,7 @@ class AHFD(_Feature2DBase):
         return extract_at(image, xy, scale, self.config)
 
     def descriptorSize(self) -> int:  # noqa: N802
-        return self.config.describe.binary_bits // 8 if self.norm == cv2.NORM_HAMMING else 64
+        return self._descriptor.length(self.config.describe)
 
     def __repr__(self) -> str:
         changed = {k: v for k, v in self.config.options().items() if AHFDConfig().options()[k] != v}
@@ -200,7 +203,7 @@ class SURF(_Feature2DBase):
         return self._describe(gray, xy, scale, np.ones(xy.shape[0], np.float32))
 
     def descriptorSize(self) -> int:  # noqa: N802
-        return 64
+        return SURF_LENGTH
 
     def __repr__(self) -> str:
         return (

@@ -110,7 +110,7 @@ def match_descriptors(
 
 
 def match(f1: Features, f2: Features, config: MatchConfig | None = None) -> Matches:
-    """Match two :class:`Features` with the norm their descriptors need.
+    """Match two :class:`Features` with the norm they carry (:attr:`Features.norm`).
 
     Raises
     ------
@@ -119,7 +119,7 @@ def match(f1: Features, f2: Features, config: MatchConfig | None = None) -> Matc
     """
     if f1.norm != f2.norm:
         raise InvalidParameterError(
-            "the two feature sets use different norms (float vs binary descriptors); "
+            f"the two feature sets use different norms ({f1.norm} and {f2.norm}: different descriptors); "
             "extract both with the same descriptor option"
         )
     return match_descriptors(f1.descriptors, f2.descriptors, f1.norm, config)

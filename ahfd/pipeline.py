@@ -2,18 +2,11 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from .config import AHFDConfig, DescribeConfig
-from .describe import (
-    MSURF,
-    IntensityPyramid,
-    binary_descriptors,
-    orientations,
-    oriented_descriptors,
-    surf_descriptors,
-)
+from .describe import IntensityPyramid
+from .descriptors import DESCRIPTOR_TABLE, Keypoints
 from .detect import Detections, detect
 from .image import to_gray_float, validate_mask
 from .observe import NULL_OBSERVER, Observer, log_detections, log_features, log_preprocessed
@@ -63,31 +56,26 @@ def describe(
     Returns
     -------
     Features
-        For the binary descriptor, keypoints that TEBLID does not describe are
-        dropped (none in OpenCV 5.1).
+        Described with the entry ``config.descriptor`` of
+        :data:`ahfd.descriptors.DESCRIPTOR_TABLE`, whose norm it carries; keypoints
+        that the descriptor could not describe are dropped (TEBLID drops none
+        in OpenCV 5.1).
     """
     config = config or DescribeConfig()
+    entry = DESCRIPTOR_TABLE[config.descriptor]
     pyr = pyramid if pyramid is not None else IntensityPyramid(pre.image)
-    if config.descriptor == "surf" and not config.upright:
-        angle, desc = oriented_descriptors(pyr, xy, scale, MSURF)
-        norm = cv2.NORM_L2
-    else:
-        angle = np.zeros(xy.shape[0], np.float32) if config.upright else orientations(pyr, xy, scale)
-        if config.descriptor == "binary":
-            kept, desc = binary_descriptors(pre.image_u8, xy, scale, angle, config.binary_bits)
-            xy, scale, angle, response, branch = (a[kept] for a in (xy, scale, angle, response, branch))
-            norm = cv2.NORM_HAMMING
-        else:
-            desc = surf_descriptors(pyr, xy, scale, angle, MSURF)
-            norm = cv2.NORM_L2
+    angle = np.zeros(xy.shape[0], np.float32) if config.upright else None
+    out = entry.describe(Keypoints(pyr, pre.image_u8, xy, scale, angle), config)
+    if out.kept is not None:
+        xy, scale, response, branch = (a[out.kept] for a in (xy, scale, response, branch))
     return Features(
         xy=np.ascontiguousarray(xy, np.float32),
         scale=np.ascontiguousarray(scale, np.float32),
-        angle=np.ascontiguousarray(angle, np.float32),
+        angle=np.ascontiguousarray(out.angle, np.float32),
         response=np.ascontiguousarray(response, np.float32),
         branch=np.ascontiguousarray(branch, np.uint8),
-        descriptors=desc,
-        norm=norm,
+        descriptors=out.descriptors,
+        norm=entry.norm,
         image_size=pre.image.shape[:2],
         adaptive=adaptive,
     )

@@ -341,8 +341,10 @@ def option_names(config_type: type = AHFDConfig) -> dict[str, str]:
     """Map each flat option name to the stage config field that owns it."""
     owners = {}
     for part in dataclasses.fields(config_type):
-        for f in dataclasses.fields(part.default_factory()):  # type: ignore[misc]
-            owners[f.name] = part.name
+        stage = part.default_factory  # each stage field defaults to its config class
+        if callable(stage):
+            for f in dataclasses.fields(stage()):
+                owners[f.name] = part.name
     return owners
 
 

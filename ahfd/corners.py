@@ -108,7 +108,7 @@ def detect_corners(
         return Corners.empty()
     h, w = image_u8.shape
     xy_parts, scale_parts, resp_parts = [], [], []
-    fast = cv2.FastFeatureDetector_create(fast_threshold, True) if method == "fast" else None
+    fast = cv2.FastFeatureDetector.create(fast_threshold, True) if method == "fast" else None
     for k in range(levels):
         f = factor**k
         size = (round(w / f), round(h / f))
@@ -127,10 +127,10 @@ def detect_corners(
         # On 8-bit input OpenCV scales the derivatives by 1/255: the same response as on [0, 1].
         harris = _harris(level)
         if fast is not None:
-            pts = cv2.KeyPoint_convert(fast.detect(level))
-            if len(pts) == 0:
+            found = cv2.KeyPoint.convert(fast.detect(level))
+            if len(found) == 0:
                 continue
-            pts = np.asarray(pts, np.float32).reshape(-1, 2)  # FAST corners sit on pixel centres
+            pts = np.asarray(found, np.float32).reshape(-1, 2)  # FAST corners sit on pixel centres
             col = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, size[0] - 1)
             row = np.clip(np.rint(pts[:, 1]).astype(np.int64), 0, size[1] - 1)
             resp = harris[row, col]

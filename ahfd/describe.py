@@ -311,7 +311,7 @@ def binary_descriptors(
         )
     )
     # 6.25 is the authors' setting for SURF-size keypoints.
-    out_kp, desc = cv2.xfeatures2d.TEBLID_create(6.25, size).compute(image_u8, tagged)
+    out_kp, desc = cv2.xfeatures2d.TEBLID.create(6.25, size).compute(image_u8, tagged)
     if desc is None or not out_kp:
         return np.zeros(0, np.int64), np.zeros((0, bits // 8), np.uint8)
     return np.fromiter((k.class_id for k in out_kp), np.int64, len(out_kp)), desc

@@ -180,4 +180,4 @@ def _mask_blocks(mask: np.ndarray, entropy: BlockEntropy) -> np.ndarray:
     b = entropy.block_size
     padded = np.zeros((by * b, bx * b), bool)
     padded[: mask.shape[0], : mask.shape[1]] = mask
-    return padded.reshape(by, b, bx, b).any(axis=(1, 3))
+    return np.asarray(padded.reshape(by, b, bx, b).any(axis=(1, 3)))

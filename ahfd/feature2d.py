@@ -30,7 +30,7 @@ def _keypoint_arrays(keypoints: Sequence[cv2.KeyPoint]) -> tuple[np.ndarray, np.
     """(xy (N, 2) float32, scale (N,) float32) of OpenCV keypoints."""
     if len(keypoints) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
-    xy = np.asarray(cv2.KeyPoint_convert(list(keypoints)), np.float32).reshape(-1, 2)
+    xy = np.asarray(cv2.KeyPoint.convert(list(keypoints)), np.float32).reshape(-1, 2)
     size = np.array([k.size for k in keypoints], np.float32)
     if not np.all(size > 0):
         raise InvalidParameterError("keypoints need a positive size (the detector's scale); got size <= 0")

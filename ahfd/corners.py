@@ -44,10 +44,10 @@ class Corners:
 def _harris(level: np.ndarray) -> np.ndarray:
     """Harris response of a level (``cv2.cornerHarris(level, 3, 3, 0.04)``), in a reused buffer.
 
-    A compiled one-pass kernel (:func:`ahfd._kernels.harris_response`), 4x
+    A compiled one-pass kernel (:func:`ahfd._kernels.corners.harris_response`), 4x
     faster than OpenCV's four passes; a fresh buffer would cost more than the filter.
     """
-    from ._kernels import harris_response  # compiled on first use
+    from ._kernels.corners import harris_response  # loaded on first use
 
     out = scratch("corners.harris", level.shape)
     harris_response(np.ascontiguousarray(level), 0.04, out)

@@ -5,7 +5,7 @@ samples the level whose pixel is about s wide, on a grid of spacing s that is
 rotated by the keypoint's angle. Central (Sobel) differences on that patch are
 the Haar responses of SURF (span 2 s) already expressed in the keypoint's
 frame, so no per-sample rotation is needed. One compiled kernel
-(:func:`ahfd._kernels.describe_keypoints`) does this keypoint by keypoint
+(:func:`ahfd._kernels.describe.describe_keypoints`) does this keypoint by keypoint
 without the GIL; the functions here prepare its tables and split the work.
 """
 
@@ -162,7 +162,7 @@ def _run(
     angle : (N,) float32
     descriptors : (N, SURF_LENGTH) float32, or (0, SURF_LENGTH) without a layout
     """
-    from ._kernels import describe_keypoints  # compiled on first use
+    from ._kernels.describe import describe_keypoints  # loaded on first use
 
     xy = np.ascontiguousarray(xy, np.float32).reshape(-1, 2)
     scale = np.ascontiguousarray(scale, np.float32).reshape(-1)

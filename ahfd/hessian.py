@@ -79,7 +79,7 @@ def integral_image(image: np.ndarray, reuse: str | None = None) -> np.ndarray:
     uint32 sums (overwritten by the next call with that name).
     """
     if image.dtype in (np.uint8, np.uint16):
-        from ._kernels import integral_u32  # compiled on first use
+        from ._kernels.hessian import integral_u32  # loaded on first use
 
         shape = (image.shape[0] + 1, image.shape[1] + 1)
         out = scratch(reuse, shape, np.uint32) if reuse else np.empty(shape, np.uint32)
@@ -117,11 +117,11 @@ def hessian_response(
     Notes
     -----
     Every box sum is four reads of the integral image (Bay et al.), in a
-    compiled kernel (:func:`ahfd._kernels.hessian_layer`) whose inner loop
+    compiled kernel (:func:`ahfd._kernels.hessian.hessian_layer`) whose inner loop
     vectorises: 4.3x faster than one ``cv2.sepFilter2D`` per derivative for
     AHFD's four filters. On integer images the box sums are exact integers.
     """
-    from ._kernels import hessian_layer  # compiled on first use
+    from ._kernels.hessian import hessian_layer  # loaded on first use
 
     h, w = image.shape
     if out is None:
@@ -181,11 +181,11 @@ def _layer_extrema(
 ) -> Blobs:
     """Extrema of layer ``m`` against its 3x3x3 neighbourhood, interpolated.
 
-    One pass of a compiled kernel (:func:`ahfd._kernels.layer_extrema`): each
+    One pass of a compiled kernel (:func:`ahfd._kernels.hessian.layer_extrema`): each
     pixel is tested against its own layer first, and the few that pass against
     the layers below and above.
     """
-    from ._kernels import layer_extrema  # compiled on first use
+    from ._kernels.hessian import layer_extrema  # loaded on first use
 
     # The layer above has the widest filter: stay where it is valid (and >= 1 px from the edge).
     border = max(1, -(-((sizes[m + 1] - 1) // 2 + 1) // step))

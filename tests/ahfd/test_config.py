@@ -2,6 +2,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from ahfd import (
     AHFDConfig,
@@ -12,7 +14,7 @@ from ahfd import (
     MatchConfig,
     PreprocessConfig,
 )
-from ahfd.config import option_names
+from ahfd.config import CONTRAST_METHODS, CORNER_METHODS, DESCRIPTORS, option_names
 
 STAGES = (PreprocessConfig, EntropyConfig, DetectConfig, DescribeConfig)
 
@@ -175,3 +177,123 @@ def test_match_config_rejects_a_string_ratio():
 
 def test_numpy_booleans_are_accepted_like_numpy_integers():
     assert AHFDConfig.from_options(blobs=np.True_, upright=np.False_).detect.blobs
+
+
+# Property tests: any valid options round-trip; any value at all either makes a valid
+# config or raises InvalidParameterError, never another exception.
+
+
+def _floats(lo=None, hi=None, **kw):
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False, **kw)
+
+
+#: A strategy of valid values for every option (the test below checks none is missing).
+VALID = {
+    "sigma": st.none() | _floats(0, 10),
+    "sigma_per_noise": _floats(0, 1e3),
+    "sigma_range": st.tuples(_floats(0, 5), _floats(0, 5)).map(lambda t: (min(t), max(t))),
+    "contrast": st.sampled_from(CONTRAST_METHODS),
+    "clahe_clip": _floats(0, 100, exclude_min=True),
+    "clahe_tiles": st.integers(1, 64),
+    "block_size": st.integers(8, 512),
+    "entropy_bins": st.integers(2, 256),
+    "entropy_threshold": st.none() | _floats(0, 8),
+    "entropy_k": _floats(0, 10),
+    "min_entropy": _floats(0, 8),
+    "keypoints_per_block": _floats(0, 100, exclude_min=True),
+    "max_keypoints": st.integers(1, 10**6),
+    "block_budget_slack": _floats(1, 10),
+    "corners": st.sampled_from(CORNER_METHODS),
+    "blobs": st.booleans(),
+    "octaves": st.integers(1, 8),
+    "hessian_threshold": _floats(0, 1),
+    "fast_threshold": st.integers(1, 254),
+    "corner_levels": st.integers(1, 12),
+    "corner_scale_factor": _floats(1, 4, exclude_min=True),
+    "corner_scale": _floats(0, 10, exclude_min=True),
+    "corner_share": _floats(0, 1),
+    "dedupe_radius": _floats(0, 10),
+    "dedupe_scale_ratio": _floats(1, 10),
+    "descriptor": st.sampled_from(DESCRIPTORS),
+    "upright": st.booleans(),
+    "binary_bits": st.sampled_from((256, 512)),
+}
+
+#: Values of any type and range, valid ones included.
+ANYTHING = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**12), 10**12),
+    st.floats(),
+    st.text(max_size=8),
+    st.tuples(st.floats(), st.floats()),
+    st.lists(st.floats(allow_nan=False), max_size=3),
+    st.sampled_from(CONTRAST_METHODS + CORNER_METHODS + DESCRIPTORS),
+)
+
+PROPERTIES = settings(max_examples=150, deadline=None, database=None, derandomize=True)
+
+
+def test_every_option_has_a_valid_strategy():
+    assert set(VALID) == set(option_names())
+
+
+@PROPERTIES
+@given(st.fixed_dictionaries({}, optional=VALID))
+def test_valid_options_round_trip(options):
+    assume(options.get("blobs", True) or options.get("corners", "fast") != "none")
+    config = AHFDConfig.from_options(**options)
+    flat = config.options()
+    assert {k: flat[k] for k in options} == options
+    assert AHFDConfig.from_options(**flat) == config
+
+
+@PROPERTIES
+@given(st.dictionaries(st.sampled_from(sorted(VALID)), ANYTHING | st.one_of(*VALID.values()), max_size=4))
+def test_any_values_give_a_config_or_invalid_parameter_error(options):
+    try:
+        config = AHFDConfig.from_options(**options)
+    except InvalidParameterError:
+        return
+    assert AHFDConfig.from_options(**config.options()) == config
+
+
+@PROPERTIES
+@given(st.text(max_size=12), ANYTHING)
+def test_unknown_options_raise_invalid_parameter_error(name, value):
+    assume(name not in VALID)
+    with pytest.raises(InvalidParameterError, match="unknown option"):
+        AHFDConfig.from_options(**{name: value})
+
+
+@st.composite
+def _match_options(draw):
+    ratio = draw(_floats(0, 1, exclude_min=True))
+    return {
+        "ratio": ratio,
+        "adaptive_ratio": draw(st.booleans()),
+        "min_matches": draw(st.integers(0, 10**6)),
+        "max_ratio": draw(_floats(ratio, 1)),
+        "mutual": draw(st.booleans()),
+    }
+
+
+@PROPERTIES
+@given(_match_options())
+def test_valid_match_options_round_trip(options):
+    config = MatchConfig(**options)
+    assert dataclasses.asdict(config) == options
+    assert MatchConfig(**dataclasses.asdict(config)) == config
+
+
+MATCH_FIELDS = [f.name for f in dataclasses.fields(MatchConfig)]
+
+
+@PROPERTIES
+@given(st.dictionaries(st.sampled_from(MATCH_FIELDS), ANYTHING, max_size=3))
+def test_any_match_values_give_a_config_or_invalid_parameter_error(options):
+    try:
+        config = MatchConfig(**options)
+    except InvalidParameterError:
+        return
+    assert MatchConfig(**dataclasses.asdict(config)) == config

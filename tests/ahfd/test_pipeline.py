@@ -3,10 +3,13 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 import numpy as np
 import pytest
+from hypothesis import event, given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 import ahfd
-from ahfd import AHFDConfig, InvalidImageError, InvalidMaskError, MatchConfig
+from ahfd import AHFDConfig, AHFDError, InvalidImageError, InvalidMaskError, MatchConfig
+from ahfd.config import DESCRIPTORS
 from ahfd.pipeline import extract_at
 from ahfd.preprocess import estimate_noise
 
@@ -285,3 +288,78 @@ def test_fused_orientation_and_descriptor_tasks_equal_the_separate_stages(camera
 def test_contrast_none_runs_the_blob_branch_on_the_float_image(camera):
     f = ahfd.extract(camera, ahfd.AHFDConfig.from_options(contrast="none"))
     assert len(f) > 100
+
+
+# Property test: whatever array comes in (dtype, layout, size, channels, values), extract
+# returns Features or raises an AHFDError, and valid images always give Features.
+
+_RANGES = {np.uint8: 255, np.uint16: 65535, np.float32: 1.0, np.float64: 1.0}
+
+
+def _pattern(kind, shape, gen):
+    """Values in [0, 1] of the given shape: noise, blobs a few pixels wide, constant or a ramp."""
+    h, w = shape[:2]
+    if kind == "noise" or min(h, w) == 0:
+        return gen.random(shape)
+    if kind == "blobs":  # a coarse random grid, upsampled
+        plane = cv2.resize(
+            gen.random((max(h // 6, 1), max(w // 6, 1))), (w, h), interpolation=cv2.INTER_CUBIC
+        )
+    elif kind == "constant":
+        plane = np.full((h, w), gen.random())
+    else:
+        plane = np.broadcast_to(np.linspace(0.0, 1.0, w), (h, w))
+    return np.broadcast_to(plane.reshape(plane.shape + (1,) * (len(shape) - 2)), shape)
+
+
+@st.composite
+def _images(draw):
+    dtype = draw(st.sampled_from(list(_RANGES)))
+    side = st.integers(16, 64) | st.integers(0, 20)  # valid sizes, and too small ones
+    h, w = draw(side), draw(side)
+    channels = draw(st.sampled_from([None, None, 1, 3, 4, 2]))
+    shape = (h, w) if channels is None else (h, w, channels)
+    gen = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    values = _pattern(draw(st.sampled_from(["noise", "blobs", "constant", "ramp"])), shape, gen)
+    if dtype in (np.float32, np.float64):
+        # Beyond [0, 1] (stretched) and non-finite values (rejected) too.
+        values = values * draw(st.sampled_from([1.0, 300.0, -2.0, 1e-30, 1e30, 1e300]))
+        values = values + draw(st.sampled_from([0.0, -0.5]))
+        if values.size and draw(st.integers(0, 3)) == 0:
+            values.flat[gen.integers(values.size)] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+        with np.errstate(over="ignore"):  # float32 overflows to inf: rejected
+            image = values.astype(dtype)
+    else:
+        image = np.rint(values * _RANGES[dtype]).astype(dtype)
+    layout = draw(st.sampled_from(["C", "F", "reversed", "strided"]))
+    if layout == "F":
+        image = np.asfortranarray(image)
+    elif layout == "reversed":
+        image = image[::-1, ::-1]
+    elif layout == "strided":  # every other pixel of an image twice the size
+        image = np.repeat(np.repeat(image, 2, axis=0), 2, axis=1)[::2, ::2]
+    return image
+
+
+def _valid(image):
+    channels_ok = image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3, 4))
+    finite = image.dtype.kind != "f" or bool(np.isfinite(image).all())
+    return channels_ok and finite and min(image.shape[:2]) >= 16
+
+
+@settings(max_examples=80, deadline=None, database=None, derandomize=True)
+@given(_images(), st.sampled_from(DESCRIPTORS), st.booleans())
+def test_any_array_gives_features_or_an_ahfd_error(image, descriptor, upright):
+    config = AHFDConfig.from_options(descriptor=descriptor, upright=upright)
+    try:
+        f = ahfd.extract(image, config)
+    except AHFDError as error:
+        event(type(error).__name__)
+        assert not _valid(image)
+        return
+    event("features" if len(f) else "no features")
+    assert _valid(image)
+    n = len(f)
+    assert f.xy.shape == (n, 2) and f.scale.shape == f.angle.shape == f.response.shape == (n,)
+    assert f.descriptors.shape[0] == n and f.image_size == image.shape[:2]
+    assert np.isfinite(f.xy).all() and np.isfinite(f.descriptors.astype(np.float64)).all()

@@ -12,6 +12,7 @@ without the GIL; the functions here prepare its tables and split the work.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -74,9 +75,29 @@ class IntensityPyramid:
         return self._levels[k]
 
 
+# Where level_of moves on: s = 2 ** ((k + 0.5) / 2), from IEEE square roots (the same on every machine).
+_QUARTER_OCTAVE = math.sqrt(math.sqrt(2.0))
+_LEVEL_BOUNDS = np.array(
+    [2.0 ** (k // 2) * _QUARTER_OCTAVE * (math.sqrt(2.0) if k % 2 else 1.0) for k in range(LEVELS - 1)]
+)
+
+
 def level_of(scale: np.ndarray) -> np.ndarray:
-    """Pyramid level whose pixel is closest to s wide (k = round(2 log2 s))."""
-    return np.clip(np.rint(2.0 * np.log2(np.maximum(scale, 1e-3))), 0, LEVELS - 1).astype(np.int64)
+    """Pyramid level whose pixel is closest to s wide: k = round(2 log2 s), clipped to the levels.
+
+    Found by comparing s with the boundaries between levels rather than from a
+    logarithm, whose last bit depends on the CPU (numpy's SIMD log2): a scale on
+    a boundary samples the same level on every machine.
+
+    Parameters
+    ----------
+    scale : (N,) float32
+
+    Returns
+    -------
+    (N,) int64 in [0, LEVELS - 1]
+    """
+    return np.searchsorted(_LEVEL_BOUNDS, np.asarray(scale, np.float64), side="right").astype(np.int64)
 
 
 # Orientation (Bay et al.): responses in a disc of radius 6 s at step s, Gaussian 2.5 s,

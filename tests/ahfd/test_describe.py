@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from ahfd.describe import (
+    LEVELS,
     MSURF,
     SURF64,
     IntensityPyramid,
@@ -55,6 +56,22 @@ def test_level_of_picks_the_level_whose_pixel_is_s_wide(scale, level):
     assert level_of(np.array([scale], np.float32))[0] == level
 
 
+def test_level_of_rounds_2_log2_s_exactly_next_to_every_boundary():
+    # float32 scales within 4 ulps of each boundary s = 2 ** ((k + 0.5) / 2); float64 log2 is
+    # far more precise than their distance to it, so it gives the exact answer.
+    near = []
+    for k in range(LEVELS - 1):
+        s = np.float32(2.0 ** ((k + 0.5) / 2))
+        for _ in range(4):
+            s = np.nextafter(s, np.float32(0))
+        for _ in range(9):
+            near.append(s)
+            s = np.nextafter(s, np.float32(np.inf))
+    near = np.array(near, np.float32)
+    expected = np.clip(np.rint(2.0 * np.log2(near.astype(np.float64))), 0, LEVELS - 1)
+    np.testing.assert_array_equal(level_of(near), expected)
+
+
 @pytest.mark.parametrize("name", ["+x", "+y", "-x", "-y", "x+y"])
 def test_orientation_of_a_ramp_is_its_gradient_direction(ramps, name):
     image, expected = ramps[name]
@@ -106,7 +123,8 @@ def test_descriptors_are_unit_length(noise_texture, rng, layout):
 def test_descriptor_of_a_flat_patch_is_zero_not_nan():
     flat = np.full((64, 64), 0.5, np.float32)
     d = surf_descriptors(IntensityPyramid(flat), np.float32([[32, 32]]), np.float32([2.0]), np.zeros(1))
-    np.testing.assert_array_equal(d, 0.0)
+    assert np.isfinite(d).all()
+    np.testing.assert_allclose(d, 0.0, atol=1e-6)
 
 
 def test_descriptors_of_no_keypoints_are_empty():

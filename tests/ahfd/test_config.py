@@ -115,8 +115,6 @@ def test_invalid_values_raise_and_name_the_field(options, message):
 
 
 def test_keypoints_per_block_must_be_positive():
-    if "keypoints_per_block" not in option_names():
-        pytest.skip("this version has no keypoints_per_block option")
     with pytest.raises(InvalidParameterError, match="keypoints_per_block=0 is invalid"):
         AHFDConfig.from_options(keypoints_per_block=0)
 

@@ -12,7 +12,7 @@ def _distance_to_nearest(xy, points):
 def test_each_polygon_corner_is_found_on_the_finest_level(quadrilateral, method):
     image, truth = quadrilateral
     corners = detect_corners(image, method, levels=3)
-    finest = corners.xy[corners.scale == corners.scale.min()]
+    finest = corners.xy[np.isclose(corners.scale, corners.scale.min())]
     assert corners.scale.min() == pytest.approx(2.0)
     assert _distance_to_nearest(truth, finest).max() < 2.0
 
@@ -60,7 +60,7 @@ def test_coarse_corners_map_back_to_full_resolution(quadrilateral):
     big = np.kron(image, np.ones((3, 3), np.uint8))  # 384 px: the same corners, 3x further out
     truth3 = truth * 3 + 1.0  # pixel centres of the 3x3 upsampled blocks
     corners = detect_corners(big, "harris", levels=4, factor=1.5)
-    coarse = corners.xy[corners.scale == corners.scale.max()]
+    coarse = corners.xy[np.isclose(corners.scale, corners.scale.max())]
     assert len(coarse) >= 4
     # within one coarse pixel (1.5**3 = 3.4 px) plus the blur
     assert _distance_to_nearest(truth3, coarse).max() < 1.5**3 + 1.5

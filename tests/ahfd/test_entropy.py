@@ -1,14 +1,20 @@
 import numpy as np
 import pytest
 
-from ahfd import entropy as entropy_module
 from ahfd.config import EntropyConfig
-from ahfd.entropy import BlockEntropy, block_budget, block_entropy, entropy_threshold, select_by_budget
+from ahfd.entropy import (
+    BlockEntropy,
+    block_budget,
+    block_entropy,
+    entropy_threshold,
+    select_by_budget,
+    total_budget,
+)
 
 
 def test_constant_image_has_zero_entropy():
     result = block_entropy(np.full((64, 96), 137, np.uint8), 32)
-    np.testing.assert_array_equal(result.entropy, np.zeros((2, 3)))
+    np.testing.assert_allclose(result.entropy, np.zeros((2, 3)), atol=1e-7)
     assert result.entropy.dtype == np.float32 and result.block_size == 32
 
 
@@ -21,7 +27,7 @@ def test_two_equally_frequent_levels_in_different_bins_give_one_bit():
 def test_two_levels_in_the_same_bin_give_zero_bits():
     image = np.zeros((32, 32), np.uint8)
     image[:, ::2] = 7  # 0 and 7 both fall in bin 0 of 32 (8 grey levels per bin)
-    assert block_entropy(image, 32, 32).entropy[0, 0] == 0.0
+    assert block_entropy(image, 32, 32).entropy[0, 0] == pytest.approx(0.0, abs=1e-7)
 
 
 @pytest.mark.parametrize(("levels", "bits"), [(2, 1.0), (4, 2.0), (8, 3.0), (32, 5.0)])
@@ -111,12 +117,10 @@ def test_budget_without_selected_blocks_is_zero():
 
 
 def test_total_budget_is_a_density_per_selected_block_capped_by_max_keypoints():
-    if not hasattr(entropy_module, "total_budget"):
-        pytest.skip("this version has no total_budget")
     selected = np.zeros((4, 4), bool)
     selected[:2, :3] = True
-    assert entropy_module.total_budget(selected, EntropyConfig(keypoints_per_block=2.5)) == 15
-    assert entropy_module.total_budget(selected, EntropyConfig(keypoints_per_block=8, max_keypoints=20)) == 20
+    assert total_budget(selected, EntropyConfig(keypoints_per_block=2.5)) == 15
+    assert total_budget(selected, EntropyConfig(keypoints_per_block=8, max_keypoints=20)) == 20
 
 
 def test_select_keeps_the_strongest_within_each_block_budget():

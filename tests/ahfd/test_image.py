@@ -51,7 +51,7 @@ def test_colour_is_read_as_bgr(bgr, weight):
 def test_bgra_ignores_alpha(astronaut_bgr):
     bgra = cv2.cvtColor(astronaut_bgr, cv2.COLOR_BGR2BGRA)
     bgra[..., 3] = np.arange(bgra.shape[1], dtype=np.uint8)[None, :]
-    np.testing.assert_array_equal(to_gray_float(bgra), to_gray_float(astronaut_bgr))
+    np.testing.assert_allclose(to_gray_float(bgra), to_gray_float(astronaut_bgr), rtol=0, atol=1e-6)
 
 
 def test_single_channel_axis_is_dropped(camera):

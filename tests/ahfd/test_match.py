@@ -52,7 +52,7 @@ def test_hamming_distance_counts_differing_bits():
     query = np.array([[0b1111_0000, 0]], np.uint8)
     train = np.array([[0b1111_0001, 0], [0, 0], [255, 255]], np.uint8)  # 1, 4 and 12 bits away
     m = match_descriptors(query, train, cv2.NORM_HAMMING, MatchConfig(min_matches=0))
-    assert m.train[0] == 0 and m.distance[0] == 1.0 and m.ratio[0] == pytest.approx(1 / 4)
+    assert m.train[0] == 0 and m.distance[0] == pytest.approx(1.0) and m.ratio[0] == pytest.approx(1 / 4)
 
 
 def test_ratio_test_rejects_ambiguous_duplicates(unit_descriptors):

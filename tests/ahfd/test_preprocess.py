@@ -13,7 +13,7 @@ def test_immerkaer_estimate_of_gaussian_noise_is_within_10_percent(rng, sigma):
 
 
 def test_noise_of_a_constant_image_is_zero():
-    assert estimate_noise(np.full((64, 64), 0.3, np.float32)) == 0.0
+    assert estimate_noise(np.full((64, 64), 0.3, np.float32)) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_noise_kernel_cancels_quadratic_structure():

@@ -9,7 +9,7 @@ from .config import MatchConfig
 from .errors import InvalidParameterError
 from .types import Features, Matches
 
-__all__ = ["adaptive_ratio", "knn2", "match", "match_descriptors"]
+__all__ = ["adaptive_ratio", "knn2", "match", "match_descriptors", "row_distances"]
 
 
 def knn2(query: np.ndarray, train: np.ndarray, norm: int) -> tuple[np.ndarray, np.ndarray]:
@@ -39,6 +39,36 @@ def knn2(query: np.ndarray, train: np.ndarray, norm: int) -> tuple[np.ndarray, n
         dist = np.concatenate([dist, np.full((n, 1), np.inf, np.float32)], 1)
         idx = np.concatenate([idx, np.full((n, 1), -1, np.int32)], 1)
     return dist, idx.astype(np.int32)
+
+
+def row_distances(a: np.ndarray, b: np.ndarray, norm: int) -> np.ndarray:
+    """Distance of each row of ``a`` to the same row of ``b``, in a features' ``norm``.
+
+    Parameters
+    ----------
+    a, b : (N, D)
+        float32 for ``cv2.NORM_L2`` and ``cv2.NORM_L1``, uint8 for ``cv2.NORM_HAMMING``.
+    norm : int
+
+    Returns
+    -------
+    (N,) float32
+
+    Raises
+    ------
+    InvalidParameterError
+        For another norm.
+    """
+    if norm == cv2.NORM_HAMMING:
+        return np.unpackbits(a ^ b, axis=1).sum(1).astype(np.float32)
+    diff = a - b
+    if norm == cv2.NORM_L2:
+        return np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    if norm == cv2.NORM_L1:
+        return np.abs(diff).sum(1, dtype=np.float32)
+    raise InvalidParameterError(
+        f"norm={norm} is not supported here; use cv2.NORM_L2, cv2.NORM_L1 or cv2.NORM_HAMMING"
+    )
 
 
 def adaptive_ratio(ratios: np.ndarray, config: MatchConfig) -> float:

@@ -4,7 +4,7 @@ import pytest
 
 import ahfd
 from ahfd import InvalidParameterError, MatchConfig, match, match_descriptors
-from ahfd.match import adaptive_ratio, knn2
+from ahfd.match import adaptive_ratio, knn2, row_distances
 
 
 @pytest.fixture
@@ -185,3 +185,20 @@ def test_matches_convert_to_points_and_dmatches(camera):
     assert [(d.queryIdx, d.trainIdx) for d in dm] == list(
         zip(m.query.tolist(), m.train.tolist(), strict=True)
     )
+
+
+@pytest.mark.parametrize("norm", [cv2.NORM_L2, cv2.NORM_L1, cv2.NORM_HAMMING])
+def test_row_distances_equal_opencvs_norm_of_each_row(rng, norm):
+    if norm == cv2.NORM_HAMMING:
+        a, b = (rng.integers(0, 256, (20, 32)).astype(np.uint8) for _ in range(2))
+    else:
+        a, b = (rng.normal(size=(20, 64)).astype(np.float32) for _ in range(2))
+    expected = [cv2.norm(x, y, norm) for x, y in zip(a, b, strict=True)]
+    got = row_distances(a, b, norm)
+    assert got.dtype == np.float32 and got.shape == (20,)
+    np.testing.assert_allclose(got, expected, rtol=1e-5)
+
+
+def test_row_distances_reject_other_norms():
+    with pytest.raises(InvalidParameterError, match=r"norm=\d+ is not supported"):
+        row_distances(np.zeros((1, 4), np.float32), np.zeros((1, 4), np.float32), cv2.NORM_INF)

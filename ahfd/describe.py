@@ -5,13 +5,14 @@ samples the level whose pixel is about s wide, on a grid of spacing s that is
 rotated by the keypoint's angle. Central (Sobel) differences on that patch are
 the Haar responses of SURF (span 2 s) already expressed in the keypoint's
 frame, so no per-sample rotation is needed. One compiled kernel
-(:func:`ahfd._kernels.describe_keypoints`) does this keypoint by keypoint
+(:func:`ahfd._kernels.describe.describe_keypoints`) does this keypoint by keypoint
 without the GIL; the functions here prepare its tables and split the work.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -23,6 +24,7 @@ from .types import SIZE_PER_SCALE
 __all__ = [
     "MSURF",
     "SURF64",
+    "SURF_LENGTH",
     "DescriptorLayout",
     "IntensityPyramid",
     "binary_descriptors",
@@ -33,6 +35,8 @@ __all__ = [
 
 #: Levels of every :class:`IntensityPyramid` (``level_of`` never picks a higher one).
 LEVELS = 17
+#: Length of a SURF-family descriptor: 4 x 4 subregions of (sum dx, sum dy, sum |dx|, sum |dy|).
+SURF_LENGTH = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,9 +75,29 @@ class IntensityPyramid:
         return self._levels[k]
 
 
+# Where level_of moves on: s = 2 ** ((k + 0.5) / 2), from IEEE square roots (the same on every machine).
+_QUARTER_OCTAVE = math.sqrt(math.sqrt(2.0))
+_LEVEL_BOUNDS = np.array(
+    [2.0 ** (k // 2) * _QUARTER_OCTAVE * (math.sqrt(2.0) if k % 2 else 1.0) for k in range(LEVELS - 1)]
+)
+
+
 def level_of(scale: np.ndarray) -> np.ndarray:
-    """Pyramid level whose pixel is closest to s wide (k = round(2 log2 s))."""
-    return np.clip(np.rint(2.0 * np.log2(np.maximum(scale, 1e-3))), 0, LEVELS - 1).astype(np.int64)
+    """Pyramid level whose pixel is closest to s wide: k = round(2 log2 s), clipped to the levels.
+
+    Found by comparing s with the boundaries between levels rather than from a
+    logarithm, whose last bit depends on the CPU (numpy's SIMD log2): a scale on
+    a boundary samples the same level on every machine.
+
+    Parameters
+    ----------
+    scale : (N,) float32
+
+    Returns
+    -------
+    (N,) int64 in [0, LEVELS - 1]
+    """
+    return np.searchsorted(_LEVEL_BOUNDS, np.asarray(scale, np.float64), side="right").astype(np.int64)
 
 
 # Orientation (Bay et al.): responses in a disc of radius 6 s at step s, Gaussian 2.5 s,
@@ -157,16 +181,16 @@ def _run(
     Returns
     -------
     angle : (N,) float32
-    descriptors : (N, 64) float32, or (0, 64) without a layout
+    descriptors : (N, SURF_LENGTH) float32, or (0, SURF_LENGTH) without a layout
     """
-    from ._kernels import describe_keypoints  # compiled on first use
+    from ._kernels.describe import describe_keypoints  # loaded on first use
 
     xy = np.ascontiguousarray(xy, np.float32).reshape(-1, 2)
     scale = np.ascontiguousarray(scale, np.float32).reshape(-1)
     n = xy.shape[0]
     orient = angle is None
     angle = np.zeros(n, np.float32) if orient else np.array(angle, np.float32).reshape(-1)
-    out = np.zeros((n if layout is not None else 0, 64), np.float32)
+    out = np.zeros((n if layout is not None else 0, SURF_LENGTH), np.float32)
     if n == 0:
         return angle, out
     levels = pyr.build()
@@ -308,7 +332,7 @@ def binary_descriptors(
         )
     )
     # 6.25 is the authors' setting for SURF-size keypoints.
-    out_kp, desc = cv2.xfeatures2d.TEBLID_create(6.25, size).compute(image_u8, tagged)
+    out_kp, desc = cv2.xfeatures2d.TEBLID.create(6.25, size).compute(image_u8, tagged)
     if desc is None or not out_kp:
         return np.zeros(0, np.int64), np.zeros((0, bits // 8), np.uint8)
     return np.fromiter((k.class_id for k in out_kp), np.int64, len(out_kp)), desc

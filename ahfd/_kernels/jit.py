@@ -52,17 +52,17 @@ def start() -> None:
         try:
             cpu_target.target_context.refresh()
             started = True
-        except ImportError:  # a numba that needs scipy.linalg to start
+        except Exception:  # a numba that needs scipy.linalg to start, or starts otherwise: its own way
             started = False
         finally:
             sys.meta_path = [f for f in sys.meta_path if f is not hide]
         if not started:
             cpu_target.target_context.refresh()
             return
-        from numba.np import arraymath
-
-        # What the check finds when SciPy is installed, without importing scipy.linalg.
-        arraymath._HAVE_BLAS = importlib.util.find_spec("scipy") is not None
+        arraymath = sys.modules.get("numba.np.arraymath")
+        if arraymath is not None and hasattr(arraymath, "_HAVE_BLAS"):
+            # What the check finds when SciPy is installed, without importing scipy.linalg.
+            setattr(arraymath, "_HAVE_BLAS", importlib.util.find_spec("scipy") is not None)  # noqa: B010
 
 
 start()

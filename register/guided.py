@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ahfd.match import row_distances
 from ahfd.types import Features
 
 from .geometry import transform_points
@@ -21,14 +21,6 @@ __all__ = ["GUIDED_CANDIDATES", "guided_pairs", "pairs_near"]
 
 #: Nearest fixed keypoints considered per moving keypoint in guided matching.
 GUIDED_CANDIDATES = 32
-
-
-def _descriptor_distance(a: np.ndarray, b: np.ndarray, norm: int) -> np.ndarray:
-    """Row-wise distance of two descriptor arrays in the features' ``norm`` (Hamming or L2)."""
-    if norm == cv2.NORM_HAMMING:
-        return np.unpackbits(a ^ b, axis=1).sum(1).astype(np.float32)
-    diff = a - b
-    return np.sqrt(np.einsum("ij,ij->i", diff, diff))
 
 
 def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -79,7 +71,7 @@ def pairs_near(
     if im.size == 0:
         return empty, empty
     i_f = idx[im, slot]
-    dist = _descriptor_distance(fm.descriptors[im], ff.descriptors[i_f], fm.norm)
+    dist = row_distances(fm.descriptors[im], ff.descriptors[i_f], fm.norm)
     # Best per moving keypoint, then best per fixed keypoint: a one-to-one set.
     im, i_f, dist = _best_per(im, im, i_f, dist)
     i_f, im, dist = _best_per(i_f, i_f, im, dist)

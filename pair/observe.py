@@ -52,15 +52,17 @@ def log_match(
     canvas, dx = side_by_side(*images)
     observer.image("images", canvas)
     xy1, xy2 = matches.points(*features)
-    strips = np.stack([xy1, xy2 + np.float32([dx, 0.0])], axis=1).astype(np.float32)  # (M, 2, 2)
+    strips = np.stack([xy1, xy2 + np.array([dx, 0.0], np.float32)], axis=1).astype(np.float32)  # (M, 2, 2)
     good = np.zeros(len(matches), bool) if inliers is None else np.asarray(inliers, bool)
     observer.lines("inliers", strips[good], colors=INLIER_RGB, radii=0.6)
     observer.lines("outliers", strips[~good], colors=OUTLIER_RGB, radii=0.4)
     h1, w1 = features[0].image_size
     if H is not None:
-        border = np.float64([[-0.5, -0.5], [w1 - 0.5, -0.5], [w1 - 0.5, h1 - 0.5], [-0.5, h1 - 0.5]])
+        border = np.array(
+            [[-0.5, -0.5], [w1 - 0.5, -0.5], [w1 - 0.5, h1 - 0.5], [-0.5, h1 - 0.5]], np.float64
+        )
         warped = cv2.perspectiveTransform(border.reshape(-1, 1, 2), np.asarray(H, np.float64)).reshape(-1, 2)
-        outline = np.vstack([warped, warped[:1]]).astype(np.float32) + np.float32([dx, 0.0])
+        outline = np.vstack([warped, warped[:1]]).astype(np.float32) + np.array([dx, 0.0], np.float32)
         observer.lines("outline", [outline], colors=OUTLINE_RGB, radii=1.0)
     n, k = len(matches), int(good.sum())
     rows = [

@@ -235,6 +235,7 @@ def run_batch(
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     observer: Observer = NULL_OBSERVER,
+    redo: bool = False,
 ) -> list[dict[str, Any]]:
     """Register every pair not finished yet, write the summary, return every pair's row (manifest order).
 
@@ -247,10 +248,15 @@ def run_batch(
     progress : callable(done, total), optional
     observer : Observer, optional
         Shown each pair's numbers as it finishes and the summary table (``docs/rerun.md``).
+    redo : bool, optional
+        Register the pairs already finished in ``out`` again, replacing their files
+        (``ahfd register-batch --force``).
     """
     config = config or RegisterConfig()
     out = Path(out).resolve()  # workers may run elsewhere: give them absolute paths
-    rows = {s.name: r for s in specs if (r := finished(s, out, config)) is not None}
+    rows: dict[str, dict[str, Any]] = {}
+    if not redo:
+        rows = {s.name: r for s in specs if (r := finished(s, out, config)) is not None}
     todo = [s for s in specs if s.name not in rows]
     done = len(rows)
     if progress is not None:

@@ -11,8 +11,9 @@ import numpy as np
 from typer.testing import CliRunner
 
 import cli
+from cli.commands.demo import SAMPLES
 
-FOLDER = cli.SAMPLES / "panorama"
+FOLDER = SAMPLES / "panorama"
 runner = CliRunner()
 
 
@@ -63,7 +64,7 @@ def test_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "nothing_here" in result.output
     assert not (tmp_path / "p.png").exists()
     result = invoke("stitch", FOLDER, "-o", tmp_path / "p.png", "--work-megapix", "0")
-    assert result.exit_code == 2 and "work_megapix" in result.output
+    assert result.exit_code == 2 and "--work-megapix" in result.stderr
 
 
 def test_masks_by_order_and_by_name(tmp_path: Path) -> None:

@@ -17,12 +17,14 @@ import pytest
 from typer.testing import CliRunner
 
 import cli
+from cli import prestart
+from cli.commands.demo import SAMPLES
 from infra import rerun_observer
 from infra.rerun_observer import recording_contents
 
-PAIR = cli.SAMPLES / "pair"
+PAIR = SAMPLES / "pair"
 IMAGE1, IMAGE2 = PAIR / "image1.png", PAIR / "image2.png"
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "rerun.md"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "rerun.md"
 RERUN = Path(sys.executable).parent / "rerun"
 
 runner = CliRunner()
@@ -133,9 +135,7 @@ def test_demo_records_the_sample_pair(tmp_path: Path) -> None:
 
 def test_stitch_records_the_documented_entities_with_its_counts(tmp_path: Path) -> None:
     rrd, out, report = tmp_path / "pano.rrd", tmp_path / "pano.png", tmp_path / "report.json"
-    result = invoke(
-        "stitch", cli.SAMPLES / "panorama", "-o", out, "--report", report, "--rerun", f"save:{rrd}"
-    )
+    result = invoke("stitch", SAMPLES / "panorama", "-o", out, "--report", report, "--rerun", f"save:{rrd}")
     assert result.exit_code == 0, result.output
     assert f"wrote {rrd}" in result.stdout
     doc = json.loads(report.read_text())
@@ -168,7 +168,7 @@ def small_bench(monkeypatch: pytest.MonkeyPatch) -> tuple[str, ...]:
     """``ahfd bench`` on three synthetic pairs of one source (the CLI has no flags for that)."""
     import functools
 
-    import bench.cli
+    import cli.commands.bench
     from bench.run import BenchConfig
     from bench.transforms import TRANSFORMS
 
@@ -176,7 +176,7 @@ def small_bench(monkeypatch: pytest.MonkeyPatch) -> tuple[str, ...]:
     small = functools.partial(
         BenchConfig, sources=("camera",), transforms=transforms, protocols=("synthetic",)
     )
-    monkeypatch.setattr(bench.cli, "BenchConfig", small)
+    monkeypatch.setattr(cli.commands.bench, "BenchConfig", small)
     return transforms
 
 
@@ -205,7 +205,11 @@ def test_bench_records_a_scalar_per_pair_method_and_metric(
 
 @pytest.mark.parametrize(
     ("spec", "says"),
-    [("bogus", "rerun='bogus' is invalid"), ("save:{out}/in.rrd", "inside --out"), ("save:{old}", "exists")],
+    [
+        ("bogus", "--rerun 'bogus' is invalid"),
+        ("save:{out}/in.rrd", "inside --out"),
+        ("save:{old}", "exists"),
+    ],
 )
 def test_bench_refuses_a_bad_recording_before_any_work(tmp_path: Path, spec: str, says: str) -> None:
     out, old = tmp_path / "out", tmp_path / "old.rrd"
@@ -221,7 +225,7 @@ def test_bench_refuses_a_bad_recording_before_any_work(tmp_path: Path, spec: str
 def test_a_bad_spec_is_a_usage_error_naming_the_forms(tmp_path: Path, spec: str) -> None:
     result = invoke("detect", IMAGE1, "-o", tmp_path / "kp.json", "--rerun", spec)
     assert result.exit_code == 2
-    assert result.stderr.startswith("ahfd: error: rerun=") and result.stderr.count("\n") == 1
+    assert result.stderr.startswith("ahfd: error: --rerun ") and result.stderr.count("\n") == 1
     assert "rerun+http://" in result.stderr or ".rrd" in result.stderr
     assert "Traceback" not in result.output and list(tmp_path.iterdir()) == []
 
@@ -265,7 +269,7 @@ def test_a_failed_command_leaves_no_recording(tmp_path: Path) -> None:
 
 
 def test_an_unverified_match_keeps_its_recording(tmp_path: Path) -> None:
-    panorama = cli.SAMPLES / "panorama"  # crops 1 and 3 barely overlap
+    panorama = SAMPLES / "panorama"  # crops 1 and 3 barely overlap
     rrd, out = tmp_path / "m.rrd", tmp_path / "m.json"
     result = invoke(
         "match", panorama / "panorama_1.png", panorama / "panorama_3.png", "-o", out, "--rerun", f"save:{rrd}"
@@ -367,10 +371,10 @@ def test_register_batch_records_a_scalar_per_pair(tmp_path: Path) -> None:
 def test_the_logging_process_starts_before_the_imports_only_when_asked(
     argv: list[str], starts: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.delenv(cli._PRESTARTED, raising=False)
-    process = cli._launch_rerun(argv)
+    monkeypatch.delenv(prestart.PRESTARTED, raising=False)
+    process = prestart.launch_rerun(argv)
     assert (process is not None) == starts
-    assert cli._launch_rerun(argv) is None, "a process it spawns (a Dask worker) starts none"
+    assert prestart.launch_rerun(argv) is None, "a process it spawns (a Dask worker) starts none"
     if process is not None:
         rerun_observer.adopt_process(process)  # used, or ended when one is running already
         assert process.poll() is not None or rerun_observer._Worker.get()._process is process
@@ -378,7 +382,7 @@ def test_the_logging_process_starts_before_the_imports_only_when_asked(
 
 def test_the_command_records_through_the_process_it_started_first(tmp_path: Path) -> None:
     rrd = tmp_path / "pair.rrd"
-    argv = [str(Path(sys.executable).parent / "ahfd"), "detect", str(cli.SAMPLES / "pair" / "image1.png")]
+    argv = [str(Path(sys.executable).parent / "ahfd"), "detect", str(SAMPLES / "pair" / "image1.png")]
     argv += ["-o", str(tmp_path / "k.json"), "--rerun", f"save:{rrd}"]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr

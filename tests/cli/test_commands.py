@@ -15,10 +15,15 @@ from typer.testing import CliRunner
 import ahfd
 import cli
 from ahfd.config import CORNER_METHODS, AHFDConfig, MatchConfig
+from bench.metrics import corner_error
+from cli.commands.demo import SAMPLES
+from infra.output import write_json
+from pair import load_homography
+from pair.draw import DRAWING_MAX_SIDE
 
-PAIR = cli.SAMPLES / "pair"
+PAIR = SAMPLES / "pair"
 IMAGE1, IMAGE2 = PAIR / "image1.png", PAIR / "image2.png"
-H_TRUE = cli.load_homography(PAIR / "H_1to2.json")
+H_TRUE = load_homography(PAIR / "H_1to2.json")
 
 runner = CliRunner()
 
@@ -44,7 +49,7 @@ def spy_extract(monkeypatch: pytest.MonkeyPatch) -> list[AHFDConfig]:
         seen.append(config)
         return real(image, config, mask, **kw)
 
-    monkeypatch.setattr(cli.ahfd, "extract", extract)
+    monkeypatch.setattr(ahfd, "extract", extract)
     return seen
 
 
@@ -61,12 +66,12 @@ def test_demo_finds_the_known_homography(tmp_path: Path) -> None:
     for word in ("corners", "blobs", "noise sigma", "smoothing sigma", "T_H", "blocks", "tau", "inliers"):
         assert word in result.stdout
     drawing = cv2.imread(str(out))
-    assert drawing is not None and max(drawing.shape[:2]) <= cli.DRAWING_MAX_SIDE
+    assert drawing is not None and max(drawing.shape[:2]) <= DRAWING_MAX_SIDE
     assert files_in(out.parent) == {"demo.png"}
     # The sample panorama is stitched with every crop, larger than any one crop.
     assert re.search(r"^ok: 3 images", result.stdout, re.MULTILINE)
     stitched = cv2.imread(str(panorama))
-    crop = cv2.imread(str(cli.SAMPLES / "panorama" / "panorama_1.png"))
+    crop = cv2.imread(str(SAMPLES / "panorama" / "panorama_1.png"))
     assert stitched.shape[1] > 1.5 * crop.shape[1]
 
 
@@ -130,7 +135,7 @@ def test_match_writes_h_close_to_the_truth(tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     h = np.array(doc["H"])
     assert h.shape == (3, 3) and h[2, 2] == pytest.approx(1.0)
-    assert cli.corner_error(h, H_TRUE, (512, 512)) < 3.0
+    assert corner_error(h, H_TRUE, (512, 512)) < 3.0
     assert doc["verified"] and 4 <= doc["inliers"] <= doc["matches"] <= doc["candidates"]
     assert doc["tau"] >= 0.8 and doc["match_config"] == dataclasses.asdict(
         MatchConfig(ratio=0.8, mutual=True)
@@ -149,7 +154,7 @@ def test_match_without_a_homography_exits_1(tmp_path: Path) -> None:
 
 
 def test_match_of_images_that_do_not_overlap_is_unverified(tmp_path: Path) -> None:
-    panorama = cli.SAMPLES / "panorama"
+    panorama = SAMPLES / "panorama"
     out = tmp_path / "m.json"
     result = invoke("match", panorama / "panorama_1.png", panorama / "panorama_3.png", "-o", out)
     assert result.exit_code == 1 and "unverified" in result.stdout
@@ -185,7 +190,7 @@ def test_failed_write_leaves_no_temporary_file(tmp_path: Path, monkeypatch: pyte
     def broken_replace(src: str, dst: str) -> None:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(cli.os, "replace", broken_replace)
+    monkeypatch.setattr(os, "replace", broken_replace)
     out = tmp_path / "kp.json"
     result = invoke("detect", IMAGE1, "-o", out)
     assert result.exit_code == 2 and str(out) in result.stderr and "No space" in result.stderr
@@ -194,8 +199,8 @@ def test_failed_write_leaves_no_temporary_file(tmp_path: Path, monkeypatch: pyte
 
 def test_atomic_write_replaces_in_one_step(tmp_path: Path) -> None:
     out = tmp_path / "a" / "b.json"
-    cli.write_json(out, {"x": [1.5, float("nan")]})
-    cli.write_json(out, {"x": [2.5]})
+    write_json(out, {"x": [1.5, float("nan")]})
+    write_json(out, {"x": [2.5]})
     assert json.loads(out.read_text()) == {"x": [2.5]}
     assert files_in(out.parent) == {"b.json"}
     assert (out.stat().st_mode & 0o777) == 0o666 & ~_umask()

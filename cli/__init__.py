@@ -1,0 +1,35 @@
+"""``ahfd``: the command line of the AHFD image-stitching and registration project.
+
+Commands (``ahfd COMMAND --help`` for each)::
+
+    ahfd demo                                   # the main job on the embedded samples
+    ahfd detect IMAGE -o keypoints.json --draw keypoints.png
+    ahfd match IMAGE1 IMAGE2 -o match.json --draw matches.png
+    ahfd stitch IMAGES_OR_FOLDER... -o panorama.png [--mode scans] --report report.json
+    ahfd register FIXED MOVING -o warped.png --transform t.json --report r.json
+    ahfd register-batch MANIFEST --out DIR
+    ahfd bench --out out/bench
+
+The package: :mod:`cli.app` (the typer app and the table of commands, loaded on
+dispatch), :mod:`cli.options` (flags generated from the config dataclasses, and the
+``command`` decorator), :mod:`cli.console` (errors, warnings, summaries, progress, exit
+codes), :mod:`cli.outputs` (checked, atomic outputs and ``-`` for standard output),
+:mod:`cli.prestart` (the rerun logging process, started first) and one module per
+command in :mod:`cli.commands`. What the commands do lives in the library (``pair``,
+``stitch``, ``register``, ``bench``); the command bodies only read flags and write files.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from cli.app import app
+from cli.prestart import start
+
+__all__ = ["app", "main"]
+
+
+def main() -> None:
+    """Entry point of the ``ahfd`` console script (and of ``python -m ahfd``)."""
+    start(sys.argv[1:])  # the rerun logging process first, beside the command's imports
+    app(prog_name="ahfd")

@@ -1,0 +1,200 @@
+"""``ahfd register FIXED MOVING`` and ``ahfd register-batch MANIFEST --out DIR``."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import typer
+
+import register as registration
+from cli.console import EXIT_WARNING, counter, detail, echo, fail
+from cli.options import RERUN_OPTIONS, TO_STDOUT, ForceOpt, OptionGroup, attribute_help, command
+from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, stamp, write_document, written
+from infra.io import read_image
+from infra.rerun_observer import RerunSink
+from register.batch import read_manifest, run_batch
+from register.io import check_suffix, read_points, write_registration
+from register.observe import batch_blueprint, register_blueprint
+
+__all__ = ["REGISTER_FLAGS", "REGISTER_OPTIONS", "register", "register_batch", "registration_summary"]
+
+#: Flags of ``ahfd register`` and ``register-batch`` and their types ({field: annotation});
+#: defaults and help come from RegisterConfig. (To become ``register.config.OPTIONS``.)
+_MODELS = ("auto", *registration.MODELS)
+REGISTER_FLAGS: dict[str, Any] = {
+    "model": Literal[_MODELS],
+    "modality": Literal[registration.MODALITIES],
+    "channel": int | None,
+    "match_megapix": float,
+    "ransac_threshold": float,
+    "min_inliers": int,
+    "confident_inliers": int,
+    "refine": Literal[registration.REFINEMENTS],
+    "local": Literal[registration.LOCAL_MODES],
+    "seed": int,
+}
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(registration.RegisterConfig)}
+REGISTER_OPTIONS = OptionGroup(
+    keyword="reg_config",
+    panel="Registration",
+    types=REGISTER_FLAGS,
+    defaults={k: _DEFAULTS[k] for k in REGISTER_FLAGS},
+    build=registration.RegisterConfig,
+    helps=attribute_help(registration.RegisterConfig),
+    when_omitted={"channel": "Luminance when omitted."},
+)
+
+
+def read_mask(path: Path | None) -> np.ndarray | None:
+    """A mask image (non-zero = use; the first channel of a colour image), or None."""
+    if path is None:
+        return None
+    mask = read_image(path)
+    return mask if mask.ndim == 2 else mask[:, :, 0]
+
+
+def registration_summary(name: str, result: registration.Registration) -> list[str]:
+    """Summary lines of one registration: status, model, inliers, overlap scores, doubts, TRE."""
+    lines = [
+        f"{name}: {result.status} ({result.modality} modality, from {result.hypothesis}): {result.model}, "
+        f"{result.inliers} inliers, {result.matches} ratio-test matches, "
+        f"inlier RMSE {result.inlier_rmse:.2f} px",
+        f"  overlap NCC {result.before.ncc:.3f} -> {result.after.ncc:.3f}, "
+        f"MI {result.before.mi:.3f} -> {result.after.mi:.3f}; {result.timings_s['total']:.2f} s",
+        *(f"  doubt: {r}" for r in result.reasons),
+    ]
+    if result.local_warp is not None and result.local is not None:
+        lines.append(f"  local: thin-plate spline on top of the {result.model}: {result.local.reason}")
+    if result.tre is not None:
+        lines.append(
+            f"  TRE over {result.tre.errors.size} points: median {result.tre.median:.2f} px, "
+            f"rTRE {result.tre.rtre:.2%}, max {result.tre.max:.2f} px"
+        )
+    return lines
+
+
+@command(REGISTER_OPTIONS, RERUN_OPTIONS)
+def register(
+    fixed: Annotated[Path, typer.Argument(help="Fixed image (the frame to align onto); never modified.")],
+    moving: Annotated[Path, typer.Argument(help="Moving image (the one to warp); never modified.")],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Warped moving image (PNG/TIFF keep 16 bits; .tif for float)."),
+    ] = None,
+    transform: Annotated[
+        Path | None, typer.Option(help="transform.json: 3x3 moving->fixed, model, sizes" + TO_STDOUT + ".")
+    ] = None,
+    report: Annotated[
+        Path | None, typer.Option(help="report.json: status, inliers, NCC/MI, TRE, times" + TO_STDOUT + ".")
+    ] = None,
+    preview: Annotated[
+        Path | None, typer.Option(help="Checkerboard of fixed and warped moving (PNG).")
+    ] = None,
+    fixed_mask: Annotated[
+        Path | None, typer.Option(help="Mask image of the fixed image (non-zero = use).")
+    ] = None,
+    moving_mask: Annotated[Path | None, typer.Option(help="Mask image of the moving image.")] = None,
+    points_fixed: Annotated[
+        Path | None, typer.Option(help="CSV of fixed points (x,y header), for TRE.")
+    ] = None,
+    points_moving: Annotated[
+        Path | None, typer.Option(help="CSV of the same points in the moving image.")
+    ] = None,
+    force: ForceOpt = False,
+    *,
+    reg_config: registration.RegisterConfig,
+    rerun: RerunSink | None,
+) -> None:
+    """Align MOVING onto FIXED; exit 1 when the result is low_confidence or failed (see the report)."""
+    recording = rerun.path if rerun is not None else None
+    inputs = [p for p in (fixed, moving, fixed_mask, moving_mask, points_fixed, points_moving) if p]
+    outputs = [(out, IMAGE), (transform, JSON), (report, JSON), (preview, IMAGE), (recording, RRD)]
+    check_outputs(outputs, inputs, force)
+    if (points_fixed is None) != (points_moving is None):
+        raise fail("give both --points-fixed and --points-moving, or neither")
+    fixed_image, moving_image = read_image(fixed), read_image(moving)
+    if out is not None:
+        check_suffix(out, moving_image)  # before the work: no silent 16-to-8-bit or float loss
+    points = None
+    if points_fixed is not None and points_moving is not None:
+        points = (read_points(points_fixed), read_points(points_moving))
+    with observing(rerun, images=(), blueprint=register_blueprint) as observer:
+        result = registration.register(
+            fixed_image,
+            moving_image,
+            reg_config,
+            fixed_mask=read_mask(fixed_mask),
+            moving_mask=read_mask(moving_mask),
+            points=points,
+            observer=observer,
+        )
+    write_registration(result, moving_image, fixed_image, warped=out, preview=preview)
+    if transform is not None:  # then the report, last (as write_registration orders them)
+        write_document(transform, stamp(result.transform_dict()))
+    if report is not None:
+        write_document(report, stamp(result.report_dict()))
+    images = [] if result.status == "failed" else [out, preview]  # a failed registration writes none
+    echo([*registration_summary(moving.name, result), *written([transform, report, *images, recording])])
+    detail(["stage times: " + ", ".join(f"{k} {v:.3f} s" for k, v in result.timings_s.items())])
+    if result.status != "ok":
+        raise fail(f"registration {result.status}: {'; '.join(result.reasons)}", EXIT_WARNING)
+
+
+@command(REGISTER_OPTIONS, RERUN_OPTIONS)
+def register_batch(
+    manifest: Annotated[
+        Path, typer.Argument(help="JSON list or CSV of pairs (registration/pairs.json format).")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder: one sub-folder per pair and summary.*.")],
+    workers: Annotated[int, typer.Option(min=1, help="Local worker processes (1: in-process, no Dask).")] = 2,
+    scheduler: Annotated[str | None, typer.Option(help="Address of an existing Dask scheduler.")] = None,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            "-f",
+            help="Replace existing outputs: redo the pairs finished in --out, replace the recording.",
+        ),
+    ] = False,
+    *,
+    reg_config: registration.RegisterConfig,
+    rerun: RerunSink | None,
+) -> None:
+    """Register every pair of MANIFEST into OUT (resumes: finished pairs are not redone without --force)."""
+    if out.exists() and not out.is_dir():
+        raise fail(f"{out}: exists and is not a folder; give a folder for --out")
+    recording = rerun.path if rerun is not None else None
+    check_outputs([(recording, RRD)], [manifest], force)
+    specs = read_manifest(manifest)
+    with (
+        counter("registering") as progress,
+        observing(rerun, images=(), blueprint=batch_blueprint) as observer,
+    ):
+        rows = run_batch(
+            specs,
+            out,
+            reg_config,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            observer=observer,
+            redo=force,
+        )
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "low_confidence", "failed", "error")}
+    resumed = sum(bool(r.get("resumed")) for r in rows)
+    echo(
+        [
+            f"{len(rows)} pairs ({resumed} already done): "
+            + ", ".join(f"{v} {k}" for k, v in counts.items()),
+            f"wrote {out / 'summary.md'} and {out / 'summary.json'}",
+            *written([recording]),
+        ]
+    )
+    if counts["error"]:
+        raise fail(f"{counts['error']} pairs could not be read; see {out / 'summary.md'}", EXIT_WARNING)
+    if counts["ok"] < len(rows):  # the status `register` exits 1 for
+        doubtful = len(rows) - counts["ok"]
+        raise fail(f"{doubtful} pairs are low_confidence or failed; see {out / 'summary.md'}", EXIT_WARNING)

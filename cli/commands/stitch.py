@@ -1,0 +1,193 @@
+"""``ahfd stitch IMAGES_OR_FOLDER... -o OUT``: a panorama or a mosaic of scans, with a report."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import typer
+
+import stitch as stitching
+from cli.console import EXIT_WARNING, detail, echo, fail, steps, warn
+from cli.options import RERUN_OPTIONS, TO_STDOUT, ForceOpt, OptionGroup, attribute_help, command
+from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, stamp, write_document, written
+from infra.output import SIXTEEN_BIT_SUFFIXES, write_image
+from infra.rerun_observer import RerunSink
+from stitch.config import SEAM_FINDERS
+from stitch.observe import stitch_blueprint
+
+__all__ = ["STITCH_FLAGS", "STITCH_OPTIONS", "stitch", "stitch_inputs", "stitch_masks", "stitch_summary"]
+
+#: Suffixes of the files a folder argument of ``ahfd stitch`` contributes.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pgm", ".ppm")
+#: Stages reported by :class:`stitch.Stitcher` (for the progress counter).
+STITCH_STAGES = 12
+
+#: Flags of ``ahfd stitch`` and their types ({field: annotation}); defaults and help come from
+#: StitchConfig. (To become the stitcher's own table, ``stitch.config.OPTIONS``.)
+STITCH_FLAGS: dict[str, Any] = {
+    "mode": Literal[tuple(stitching.MODES)],
+    "warper": Literal[stitching.WARPERS] | None,
+    "work_megapix": float,
+    "compose_megapix": float | None,
+    "range_width": int | None,
+    "crop": bool,
+    "seam_finder": Literal[SEAM_FINDERS],
+    "blend_strength": float,
+}
+STITCH_OPTIONS = OptionGroup(
+    keyword="stitch_config",
+    panel="Stitching",
+    types=STITCH_FLAGS,
+    defaults={k: getattr(stitching.StitchConfig(), k) for k in STITCH_FLAGS},
+    build=stitching.StitchConfig,
+    helps=attribute_help(stitching.StitchConfig),
+    when_omitted={
+        "warper": "When omitted: the mode's ("
+        + ", ".join(f"{m.warper} for {name}" for name, m in stitching.MODES.items())
+        + ").",
+        "compose_megapix": "When omitted: full resolution.",
+        "range_width": "When omitted: every pair is matched.",
+    },
+)
+
+
+def stitch_inputs(items: Sequence[Path]) -> list[Path]:
+    """Image files of the arguments: files as given, folders as their images sorted by name.
+
+    Raises
+    ------
+    StitchError
+        A folder holds no image.
+    """
+    paths: list[Path] = []
+    for item in items:
+        if item.is_dir():
+            found = sorted(p for p in item.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                raise stitching.StitchError(f"{item}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+            paths += found
+        else:
+            paths.append(item)
+    return paths
+
+
+def stitch_masks(specs: Sequence[str], paths: Sequence[Path]) -> list[Path | None] | None:
+    """Feature masks of ``ahfd stitch --mask``, one entry per image (None: no mask).
+
+    Either every ``--mask`` is a file, the k-th for the k-th image (as many masks as
+    images), or every one is ``IMAGE=MASK``, IMAGE being an input's file name or its path
+    as given (images not named get no mask).
+
+    Raises
+    ------
+    StitchError
+        Naming the spec: mixed forms, a count that does not match, an unknown or
+        ambiguous image, an image given twice.
+    """
+    if not specs:
+        return None
+    paired = ["=" in spec and not Path(spec).is_file() for spec in specs]
+    if not any(paired):
+        if len(specs) != len(paths):
+            raise stitching.StitchError(
+                f"{len(specs)} --mask files for {len(paths)} images; give one per image, in the images' "
+                "order, or pair them as --mask IMAGE=MASK"
+            )
+        return [Path(spec) for spec in specs]
+    if not all(paired):
+        raise stitching.StitchError(
+            f"--mask {specs[paired.index(False)]}: give every mask as IMAGE=MASK, or every mask as a "
+            "plain file (one per image, in order), not both"
+        )
+    masks: list[Path | None] = [None] * len(paths)
+    for spec in specs:
+        image, _, mask = spec.partition("=")
+        hits = [k for k, p in enumerate(paths) if str(p) == image] or [
+            k for k, p in enumerate(paths) if p.name == image
+        ]
+        if not hits:
+            known = ", ".join(p.name for p in paths)
+            raise stitching.StitchError(f"--mask {spec}: {image} is not one of the images ({known})")
+        if len(hits) > 1:
+            raise stitching.StitchError(f"--mask {spec}: several images are named {image}; give its path")
+        if masks[hits[0]] is not None:
+            raise stitching.StitchError(f"--mask {spec}: {image} already has a mask; give one per image")
+        masks[hits[0]] = Path(mask)
+    return masks
+
+
+def stitch_summary(report: stitching.StitchReport) -> list[str]:
+    """Summary lines of a stitching: what was made, and every image left out with its reason."""
+    lines = [
+        f"{report.status}: {len(report.images_used)} images in a {report.size[1]} x {report.size[0]} px "
+        f"{report.mode} ({report.warper}), reprojection error {report.reprojection_error_px:.2f} px, "
+        f"{report.timings_s['total']:.2f} s"
+    ]
+    lines += [f"dropped {d.image}: {d.reason}" for d in report.images_dropped]
+    return lines
+
+
+def stage_times(timings: dict[str, float]) -> list[str]:
+    """``--verbose`` lines: the time of each stage."""
+    return ["stage times: " + ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in timings.items())]
+
+
+@command(STITCH_OPTIONS, RERUN_OPTIONS)
+def stitch(
+    images: Annotated[
+        list[Path], typer.Argument(help="Overlapping images, or folders of them, in order; never modified.")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Write the panorama here (PNG, JPEG, TIFF).")],
+    report: Annotated[
+        Path | None, typer.Option("--report", help="Write the stitch report as JSON here" + TO_STDOUT + ".")
+    ] = None,
+    mask: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--mask",
+            metavar="MASK|IMAGE=MASK",
+            help="Feature mask (non-zero where features may be found): once per image in the images' "
+            "order, or IMAGE=MASK for some images (IMAGE: file name or path as given). Repeatable.",
+        ),
+    ] = None,
+    force: ForceOpt = False,
+    *,
+    stitch_config: stitching.StitchConfig,
+    rerun: RerunSink | None,
+) -> None:
+    """Stitch overlapping photos (--mode panorama) or scans (--mode scans) into one image.
+
+    16-bit inputs give a 16-bit panorama (PNG, TIFF, PPM, JPEG 2000; other formats are
+    written 8-bit, with a warning). Exit 1 when some images could not be placed (the
+    panorama of the others is still written and the report says why each was dropped).
+    """
+    paths = stitch_inputs(images)
+    masks = stitch_masks(mask or [], paths)
+    recording = rerun.path if rerun is not None else None
+    inputs = [*paths, *(m for m in masks or [] if m is not None)]
+    check_outputs([(out, IMAGE), (report, JSON), (recording, RRD)], inputs, force)
+    names = [p.name for p in paths]
+    layout = functools.partial(stitch_blueprint, names)
+    with observing(rerun, images=names, blueprint=layout) as observer, steps(STITCH_STAGES) as step:
+        panorama, result = stitching.Stitcher(stitch_config).stitch(
+            paths, masks, observer=observer, progress=lambda stage: step(stage.replace("_", " "))
+        )
+        result = dataclasses.replace(result, output=str(out))
+        if panorama.dtype != np.uint8 and out.suffix.lower() not in SIXTEEN_BIT_SUFFIXES:
+            warn(
+                f"{out}: {out.suffix} holds 8 bits per channel; the 16-bit panorama is written as 8-bit "
+                f"(use {' or '.join(SIXTEEN_BIT_SUFFIXES[:2])} to keep 16 bits)"
+            )
+            panorama = stitching.to_bgr8(panorama)
+        write_image(out, panorama)
+        if report:
+            write_document(report, stamp(result.to_dict()))
+    echo([*stitch_summary(result), *written([out, report, recording])])
+    detail(stage_times(result.timings_s))
+    if result.status != "ok":
+        raise fail("not every image is in the panorama; see the reasons above", EXIT_WARNING)

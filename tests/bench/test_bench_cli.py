@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+import cv2
+import skimage.data
 from typer.testing import CliRunner
 
 import cli
@@ -43,3 +45,17 @@ def test_bench_refuses_to_overwrite_a_report_without_force(tmp_path: Path) -> No
     result = CliRunner().invoke(cli.app, ["bench", "--quick", "--workers", "1", "--out", str(out)])
     assert result.exit_code == 2
     assert (out / "report.md").read_text() == "earlier run"
+
+
+def test_unknown_methods_are_a_warning_and_the_bar_stays_off_stdout(tmp_path: Path) -> None:
+    images = tmp_path / "images"
+    images.mkdir()
+    cv2.imwrite(str(images / "cam.png"), cv2.resize(skimage.data.camera(), (256, 256)))
+    out = tmp_path / "out"
+    args = ["bench", "-o", str(out), "--methods", "orb,unknown", "--workers", "1", "--quick"]
+    result = CliRunner().invoke(cli.app, [*args, "--images", str(images)])
+    assert result.exit_code == 0, result.output
+    assert "ahfd: warning: unknown method 'unknown' skipped" in result.stderr
+    assert result.stdout.count("\n") == 1 and result.stdout.startswith(
+        f"{len(json.loads((out / 'report.json').read_text())['rows'])} method-pair results"
+    )

@@ -74,6 +74,22 @@ def test_register_batch_cli(tmp_path, camera):
         app, ["register-batch", str(tmp_path / "pairs.csv"), "--out", str(tmp_path / "out"), "--workers", "1"]
     )
     assert "(1 already done)" in r.output
+    report = tmp_path / "out" / "p1" / "report.json"
+    report.write_text(report.read_text().replace('"inliers"', '"inliers_before"', 1))  # marks the old one
+    r = runner.invoke(
+        app,
+        [
+            "register-batch",
+            str(tmp_path / "pairs.csv"),
+            "--out",
+            str(tmp_path / "out"),
+            "--workers",
+            "1",
+            "-f",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert "(0 already done)" in r.output and '"inliers_before"' not in report.read_text()
 
 
 def test_register_refuses_a_suffix_that_loses_bits_before_any_work(tmp_path, camera):

@@ -21,7 +21,11 @@ command in :mod:`cli.commands`. What the commands do lives in the library (``pai
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import os
 import sys
+from typing import NoReturn
 
 from cli.app import app
 from cli.prestart import start
@@ -29,7 +33,29 @@ from cli.prestart import start
 __all__ = ["app", "main"]
 
 
-def main() -> None:
+def main() -> NoReturn:
     """Entry point of the ``ahfd`` console script (and of ``python -m ahfd``)."""
     start(sys.argv[1:])  # the rerun logging process first, beside the command's imports
-    app(prog_name="ahfd")
+    try:
+        app(prog_name="ahfd")
+    except SystemExit as done:
+        _exit(done.code)
+    _exit(0)
+
+
+def _exit(code: object) -> NoReturn:
+    """End the process with ``code`` once the exit handlers have run, without the interpreter's teardown.
+
+    The teardown unloads what the command loaded, and numba's compiled code alone takes
+    about 0.45 s to unload (an ``ahfd stitch`` of three small images took 2.2 s, 1.75 s with
+    this). Exit handlers still run (files, logging, the rerun process, Dask), and both
+    streams are flushed; every output was already written and closed atomically.
+    """
+    if code is not None and not isinstance(code, int):
+        sys.stderr.write(f"{code}\n")
+        code = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing more can be said
+            stream.flush()
+    os._exit(code or 0)

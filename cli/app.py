@@ -25,6 +25,7 @@ from typer.core import TyperCommand, TyperGroup
 from typer.main import get_command_from_info
 from typer.models import CommandInfo
 
+from cli.coerce import PlainParams
 from cli.console import EXIT_CODES_HELP, EXIT_INTERRUPTED, EXIT_USAGE, error
 
 __all__ = ["COMMANDS", "CommandGroup", "Entry", "app", "load"]
@@ -99,12 +100,16 @@ def load(name: str) -> click.Command:
     if name not in _loaded:
         entry = COMMANDS[name]
         function = getattr(importlib.import_module(entry.module), entry.function)
-        info = CommandInfo(name=name, callback=function, epilog=EXIT_CODES_HELP)
+        info = CommandInfo(name=name, cls=Command, callback=function, epilog=EXIT_CODES_HELP)
         _loaded[name] = get_command_from_info(info, pretty_exceptions_short=True, rich_markup_mode="rich")
     return _loaded[name]
 
 
-class CommandGroup(TyperGroup):
+class Command(PlainParams, TyperCommand):
+    """An ``ahfd`` command: typer's, its flags converted without pydantic (:mod:`cli.coerce`)."""
+
+
+class CommandGroup(PlainParams, TyperGroup):
     """The ``ahfd`` group: commands from :data:`COMMANDS`, errors as ``ahfd: error: ...``."""
 
     _listing = False

@@ -295,11 +295,12 @@ def test_a_command_in_a_pipe_writes_no_bar(tmp_path: Path) -> None:
 
 
 def _modules_after(*args: str) -> set[str]:
+    """The modules loaded by ``ahfd ARGS``, as the exit handlers see them (:func:`cli.main` runs them)."""
     code = (
-        "import sys, cli\n"
+        "import atexit, sys, cli\n"
+        "atexit.register(lambda: sys.stderr.write(' '.join(sorted(sys.modules))))\n"
         f"sys.argv = ['ahfd', *{list(args)!r}]\n"
-        "try:\n    cli.main()\nexcept SystemExit:\n    pass\n"
-        "sys.stderr.write(' '.join(sorted(sys.modules)))\n"
+        "cli.main()\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     return set(done.stderr.split())

@@ -118,27 +118,32 @@ def detail(lines: Sequence[str]) -> None:
 def name_flags(message: str, flags: Mapping[str, str]) -> str:
     """``message`` with config field names turned into the flags that set them.
 
-    ``work_megapix=0.0 is invalid`` becomes ``--work-megapix 0.0 is invalid``; a
-    ``BenchConfig.`` prefix goes; a bare name is turned only when it has an underscore
-    (``reproj_threshold``), so that words like ``mode`` in prose stay words.
+    ``work_megapix=0.0 is invalid`` becomes ``--work-megapix 0.0 is invalid`` and
+    ``BenchConfig.methods is empty`` becomes ``--methods is empty``; a bare name is turned
+    only when it has an underscore (``reproj_threshold``), so that words like ``mode`` in
+    prose stay words.
 
     Parameters
     ----------
     message : str
     flags : mapping
         ``{field: "--flag"}`` of the command.
+
+    Returns
+    -------
+    str
     """
     if not flags:
         return message
     names = "|".join(sorted(map(re.escape, flags), key=len, reverse=True))
 
     def flag(match: re.Match[str]) -> str:
-        name, assigned = match.group(1), match.group(2)
+        prefix, name, assigned = match.group(1), match.group(2), match.group(3)
         if assigned:
             return f"{flags[name]} "
-        return flags[name] if "_" in name else match.group(0)
+        return flags[name] if prefix or "_" in name else match.group(0)
 
-    return re.sub(rf"(?<![\w.-])(?:[A-Z]\w*Config\.)?({names})\b(=)?", flag, message)
+    return re.sub(rf"(?<![\w.-])([A-Z]\w*Config\.)?({names})\b(=)?", flag, message)
 
 
 def _bar_shown() -> bool:

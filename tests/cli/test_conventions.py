@@ -101,6 +101,7 @@ def test_name_flags_turns_fields_into_flags_and_leaves_words() -> None:
     flags = {"work_megapix": "--work-megapix", "mode": "--mode", "workers": "--workers"}
     assert console.name_flags("work_megapix=0.0 is invalid", flags) == "--work-megapix 0.0 is invalid"
     assert console.name_flags("BenchConfig.workers=0 is invalid", flags) == "--workers 0 is invalid"
+    assert console.name_flags("BenchConfig.workers must be >= 1", flags) == "--workers must be >= 1"
     assert console.name_flags("use work_megapix > 0", flags) == "use --work-megapix > 0"
     assert console.name_flags("the mode's warper", flags) == "the mode's warper"
     assert console.name_flags("mode='x' is invalid", flags) == "--mode 'x' is invalid"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -16,26 +16,15 @@ from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, stamp, write
 from infra.io import read_image
 from infra.rerun_observer import RerunSink
 from register.batch import read_manifest, run_batch
+from register.config import OPTIONS
 from register.io import check_suffix, read_points, write_registration
 from register.observe import batch_blueprint, register_blueprint
 
 __all__ = ["REGISTER_FLAGS", "REGISTER_OPTIONS", "register", "register_batch", "registration_summary"]
 
-#: Flags of ``ahfd register`` and ``register-batch`` and their types ({field: annotation});
-#: defaults and help come from RegisterConfig. (To become ``register.config.OPTIONS``.)
-_MODELS = ("auto", *registration.MODELS)
-REGISTER_FLAGS: dict[str, Any] = {
-    "model": Literal[_MODELS],
-    "modality": Literal[registration.MODALITIES],
-    "channel": int | None,
-    "match_megapix": float,
-    "ransac_threshold": float,
-    "min_inliers": int,
-    "confident_inliers": int,
-    "refine": Literal[registration.REFINEMENTS],
-    "local": Literal[registration.LOCAL_MODES],
-    "seed": int,
-}
+#: Flags of ``ahfd register`` and ``register-batch`` and their types ({field: annotation}): the
+#: registration's own table; defaults and help come from RegisterConfig.
+REGISTER_FLAGS: dict[str, Any] = OPTIONS
 _DEFAULTS = {f.name: f.default for f in dataclasses.fields(registration.RegisterConfig)}
 REGISTER_OPTIONS = OptionGroup(
     keyword="reg_config",

@@ -6,7 +6,7 @@ import dataclasses
 import functools
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -17,7 +17,7 @@ from cli.options import RERUN_OPTIONS, TO_STDOUT, ForceOpt, OptionGroup, attribu
 from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, stamp, write_document, written
 from infra.output import SIXTEEN_BIT_SUFFIXES, write_image
 from infra.rerun_observer import RerunSink
-from stitch.config import SEAM_FINDERS
+from stitch.config import OPTIONS
 from stitch.observe import stitch_blueprint
 
 __all__ = ["STITCH_FLAGS", "STITCH_OPTIONS", "stitch", "stitch_inputs", "stitch_masks", "stitch_summary"]
@@ -27,18 +27,9 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".j
 #: Stages reported by :class:`stitch.Stitcher` (for the progress counter).
 STITCH_STAGES = 12
 
-#: Flags of ``ahfd stitch`` and their types ({field: annotation}); defaults and help come from
-#: StitchConfig. (To become the stitcher's own table, ``stitch.config.OPTIONS``.)
-STITCH_FLAGS: dict[str, Any] = {
-    "mode": Literal[tuple(stitching.MODES)],
-    "warper": Literal[stitching.WARPERS] | None,
-    "work_megapix": float,
-    "compose_megapix": float | None,
-    "range_width": int | None,
-    "crop": bool,
-    "seam_finder": Literal[SEAM_FINDERS],
-    "blend_strength": float,
-}
+#: Flags of ``ahfd stitch`` and their types ({field: annotation}): the stitcher's own table;
+#: defaults and help come from StitchConfig.
+STITCH_FLAGS: dict[str, Any] = OPTIONS
 STITCH_OPTIONS = OptionGroup(
     keyword="stitch_config",
     panel="Stitching",

@@ -12,7 +12,7 @@ pairs), :mod:`bench.evaluate` (one pair, every method), :mod:`bench.metrics`,
 :mod:`bench.results` (typed results), :mod:`bench.run` (:func:`run_bench`:
 a :class:`BenchConfig` in, a :class:`BenchReport` out), :mod:`bench.tables`,
 :mod:`bench.figures` and :mod:`bench.report` (writes tables, JSON and
-figures); :mod:`bench.cli` is the command line. Metric definitions are in
+figures); the command line is ``cli/commands/bench.py``. Metric definitions are in
 ``docs/metrics.md``.
 """
 

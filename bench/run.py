@@ -35,8 +35,7 @@ from .observe import log_outcome, log_plan, log_skipped
 from .plan import PairTask, plan
 from .results import BenchReport, Environment, PairOutcome, PairResult, Skipped
 
-# BenchConfig is re-exported: bench.cli and older callers import it from here.
-__all__ = ["BenchConfig", "Progress", "run_bench"]
+__all__ = ["Progress", "run_bench"]
 
 #: ``progress(done, total)``, called after each finished pair (and once with 0 at the start).
 Progress = Callable[[int, int], None]

@@ -4,7 +4,7 @@ NULL_OBSERVER, and recorded.
 Two workloads, as the CLI runs them (reading the files is left out):
 
 - ``pair``: extract samples/pair/image1.png and image2.png, match, fit a homography
-  (``cli.run_pair`` minus the reading), and log the match;
+  (``pair.run.run_pair`` minus the reading), and log the match;
 - ``stitch``: stitch samples/panorama/panorama_*.png with the default configuration
   (``ahfd stitch samples/panorama``: detection, pairs, cameras, warping, seams, blending,
   and with logging on, every ``detect/`` and ``stitch/`` entity of docs/rerun.md).
@@ -47,13 +47,16 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "samples"
 sys.path.insert(0, str(ROOT))
 
-import cli  # noqa: E402
 import stitch as stitching  # noqa: E402
 from ahfd import AHFDConfig, MatchConfig, extract, match  # noqa: E402
-from ahfd.observe import NULL_OBSERVER, Observer, log_match, log_preprocessed  # noqa: E402
+from ahfd.observe import NULL_OBSERVER, Observer, log_preprocessed  # noqa: E402
+from infra.io import read_image  # noqa: E402
 from infra.rerun_observer import make_observer  # noqa: E402
+from pair.homography import HomographyConfig, estimate_homography  # noqa: E402
+from pair.observe import log_match  # noqa: E402
 from stitch.observe import stitch_blueprint  # noqa: E402
 
 MODES = ("off", "null", "save", "log")
@@ -61,7 +64,7 @@ MODES = ("off", "null", "save", "log")
 
 def pair_job(images: list[np.ndarray]) -> Callable[[Observer | None], None]:
     """The demo's work on the sample pair, logging to ``observer`` (None = no argument at all)."""
-    config, match_config, homography = AHFDConfig(), MatchConfig(), cli.HomographyConfig()
+    config, match_config, homography = AHFDConfig(), MatchConfig(), HomographyConfig()
 
     def run(observer: Observer | None) -> None:
         if observer is None:
@@ -70,7 +73,7 @@ def pair_job(images: list[np.ndarray]) -> Callable[[Observer | None], None]:
             f1 = extract(images[0], config, observer=observer.scoped("detect/image1"))
             f2 = extract(images[1], config, observer=observer.scoped("detect/image2"))
         matches = match(f1, f2, match_config)
-        fit = cli.estimate_homography(f1, f2, matches, homography)
+        fit = estimate_homography(f1, f2, matches, homography)
         if observer is not None:
             log_match(
                 observer.scoped("match/pair"), (images[0], images[1]), (f1, f2), matches, fit.H, fit.inliers
@@ -118,7 +121,7 @@ def timed(
 
 def command_seconds(mode: str, folder: Path, run: int) -> float:
     """Wall time of one ``ahfd stitch samples/panorama`` in a fresh interpreter (``save`` or off)."""
-    argv = [str(Path(sys.executable).parent / "ahfd"), "stitch", str(cli.SAMPLES / "panorama")]
+    argv = [str(Path(sys.executable).parent / "ahfd"), "stitch", str(SAMPLES / "panorama")]
     argv += ["-o", str(folder / f"cmd{run}.png"), "--force"]
     if mode == "save":
         argv += ["--rerun", f"save:{folder / f'cmd{run}.rrd'}"]
@@ -151,10 +154,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeat", type=int, default=15, help="interleaved repetitions per workload")
     ap.add_argument("--commands", type=int, default=0, help="whole `ahfd stitch` commands per mode")
     args = ap.parse_args(argv)
-    pair = [cli.read_image(cli.SAMPLES / "pair" / f"image{k}.png") for k in (1, 2)]
-    crops = sorted((cli.SAMPLES / "panorama").glob("panorama_*.png"))
+    pair = [read_image(SAMPLES / "pair" / f"image{k}.png") for k in (1, 2)]
+    crops = sorted((SAMPLES / "panorama").glob("panorama_*.png"))
     names = [p.name for p in crops]
-    jobs = {"pair": pair_job(pair), "stitch": stitch_job([cli.read_image(p) for p in crops], names)}
+    jobs = {"pair": pair_job(pair), "stitch": stitch_job([read_image(p) for p in crops], names)}
     layouts: dict[str, dict[str, Any]] = {
         "pair": {"images": ("image1", "image2"), "pairs": ("pair",)},
         "stitch": {"images": names, "blueprint": functools.partial(stitch_blueprint, names)},

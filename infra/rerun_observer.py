@@ -463,7 +463,7 @@ class ProcessObserver(_Forwarding):
 
 def adopt_process(process: subprocess.Popen[bytes] | None) -> None:
     """Log through ``process``, a logging process started earlier with :func:`infra.rerun_worker.launch`
-    (``cli.py`` starts one before its own imports when ``--rerun`` asks for logging, so that rerun's
+    (``cli.prestart`` starts one before its own imports when ``--rerun`` asks for logging, so that rerun's
     import overlaps them); None does nothing."""
     if process is None or _Worker.get(process)._process is process:
         return

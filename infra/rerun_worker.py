@@ -501,7 +501,7 @@ def main() -> None:
     # Ctrl-C is the parent's to handle: this process ends when the parent's input ends.
     with contextlib.suppress(ValueError, OSError):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # rerun first, before the parent asks for anything: started early (cli.py), the import runs beside
+    # rerun first, before the parent asks for anything: started early (cli.prestart), the import runs beside
     # the parent's own imports.
     unavailable = None
     try:

@@ -193,14 +193,15 @@ def finished(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
         return None
     if any(payload.get(k) != v for k, v in _recorded(spec, config).items()):
         return None
-    tre = payload.get("tre") if isinstance(payload.get("tre"), dict) else {}
-    timings = payload.get("timings_s") if isinstance(payload.get("timings_s"), dict) else {}
+    tre, timings, local = (payload.get(k) for k in ("tre", "timings_s", "local"))
+    tre = tre if isinstance(tre, dict) else {}
+    timings = timings if isinstance(timings, dict) else {}
     row = {
         "name": spec.name,
         "kind": spec.kind,
         "status": payload["status"],
         "model": f"{payload.get('model')} + spline"
-        if isinstance(payload.get("local"), dict) and payload["local"].get("used")
+        if isinstance(local, dict) and local.get("used")
         else payload.get("model"),
         "inliers": payload.get("inliers"),
         "reasons": list(payload.get("reasons") or []),

@@ -9,8 +9,9 @@ from typing import Any
 import pytest
 
 from ahfd.observe import Observer
+from bench.config import BenchConfig
 from bench.observe import METRICS, bench_blueprint, metric_values
-from bench.run import BenchConfig, run_bench
+from bench.run import run_bench
 from bench.transforms import TRANSFORMS
 from infra.rerun_observer import make_observer, recording_contents, recording_rows
 

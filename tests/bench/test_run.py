@@ -7,13 +7,9 @@ import dataclasses
 import json
 from pathlib import Path
 
-import cv2
 import pytest
-import skimage.data
-import typer
-from typer.testing import CliRunner
 
-from bench import cli, figures, report
+from bench import figures, report
 from bench.config import BenchConfig
 from bench.run import run_bench
 
@@ -90,24 +86,3 @@ def test_dask_cluster_gives_the_in_process_results() -> None:
     assert dask.execution.startswith("local Dask cluster") and dask.at_once == 2 and dask.cv_threads == 1
     assert [(r.pair, r.method) for r in dask.rows] == [(r.pair, r.method) for r in local.rows]
     assert [r.metrics for r in dask.rows] == [r.metrics for r in local.rows]
-
-
-def test_cli_refuses_to_overwrite_and_runs(tmp_path: Path, manifest: Path) -> None:
-    app = typer.Typer()
-    app.command("bench")(cli.bench)
-    app.command("other")(lambda: None)  # with two commands Typer keeps the "bench" name
-    runner = CliRunner()
-    busy = tmp_path / "busy"
-    busy.mkdir()
-    (busy / "keep.txt").write_text("x")
-    result = runner.invoke(app, ["bench", "--out", str(busy)])
-    assert result.exit_code == 2 and "--force" in result.output
-    images = tmp_path / "images"
-    images.mkdir()
-    cv2.imwrite(str(images / "cam.png"), cv2.resize(skimage.data.camera(), (256, 256)))
-    out = tmp_path / "cli-out"
-    args = ["bench", "--out", str(out), "--methods", "orb,unknown", "--workers", "1", "--quick"]
-    result = runner.invoke(app, [*args, "--images", str(images), "--manifest", str(manifest)])
-    assert result.exit_code == 0, result.output
-    assert "unknown" in result.output and (out / "report.json").is_file()
-    _check_outputs(out, synthetic=True, real=True)

@@ -169,7 +169,7 @@ def small_bench(monkeypatch: pytest.MonkeyPatch) -> tuple[str, ...]:
     import functools
 
     import cli.commands.bench
-    from bench.run import BenchConfig
+    from bench.config import BenchConfig
     from bench.transforms import TRANSFORMS
 
     transforms = tuple(TRANSFORMS)[:3]

@@ -9,7 +9,6 @@ import typing
 
 import pytest
 
-import cli
 from register.config import LOCAL_MODES, MODALITIES, OPTIONS, REFINEMENTS, RegisterConfig
 from register.models import MODELS
 from register.represent import BY_MODALITY
@@ -55,7 +54,3 @@ def test_the_model_help_does_not_repeat_the_table():
 def test_a_model_outside_the_table_is_refused_naming_the_choices():
     with pytest.raises(ValueError, match="choose auto or one of translation, rigid"):
         RegisterConfig(model="quadratic")
-
-
-def test_the_cli_offers_the_same_options():
-    assert dict(cli.REGISTER_OPTIONS.types) == OPTIONS

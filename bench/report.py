@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from infra.output import stamp
+
 from .figures import CURVE_FIGURE, FIGURES, write_figures
 from .methods import METHODS, is_baseline
 from .results import BenchReport
@@ -237,7 +239,7 @@ def _write_all(report: BenchReport, folder: Path) -> list[str]:
 
     syn, real = synthetic_table(report), real_table(report)
     put("report.md", _markdown(report))
-    put("report.json", json.dumps(report_json(report), indent=1, allow_nan=False))
+    put("report.json", json.dumps(stamp(report_json(report)), indent=1, allow_nan=False))
     put("table_synthetic.md", syn.markdown(SYNTHETIC_FORMATS))
     put("table_synthetic.csv", syn.csv())
     put("table_synthetic_wide.csv", synthetic_wide(report).csv())

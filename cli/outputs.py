@@ -7,9 +7,7 @@ recording is an output like the others.
 
 from __future__ import annotations
 
-import json
 import os
-import re
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -19,9 +17,8 @@ import cv2
 
 from cli import prestart
 from cli.console import take_stdout, warn
-from infra.output import OutputError, jsonable, write_json
+from infra.output import OutputError, json_text, stamp, write_json
 from infra.rerun_observer import RerunSink, adopt_process, open_observer
-from pair.payload import versions
 
 __all__ = [
     "IMAGE",
@@ -42,10 +39,6 @@ __all__ = [
 JSON, NPY, IMAGE, RRD = "json", "npy", "image", "rrd"
 #: The output path that means standard output (JSON documents only).
 STDOUT = "-"
-#: Version of the layout of the documents the CLI stamps (stitch and registration reports,
-#: transforms) until their writers record their own.
-SCHEMA_VERSION = 1
-_NUMBER_LIST = re.compile(r"\[\s+(-?[0-9][-+.0-9eE]*(?:,\s+-?[0-9][-+.0-9eE]*)*)\s+\]")
 
 
 def to_stdout(path: Path | str | None) -> bool:
@@ -109,11 +102,6 @@ def _check_one(path: Path, kind: str, earlier: Sequence[Path], inputs: Sequence[
         raise OutputError(f"{path}: descriptors are saved as NumPy arrays; use a .npy file name")
 
 
-def stamp(payload: Mapping[str, Any], schema: int = SCHEMA_VERSION) -> dict[str, Any]:
-    """``payload`` after ``ahfd_version`` and ``schema_version`` (its own values win if it has them)."""
-    return {**versions(schema), **payload}
-
-
 def write_document(path: Path | str, payload: Mapping[str, Any]) -> None:
     """Write a JSON document atomically, or to standard output when ``path`` is ``-``.
 
@@ -122,9 +110,7 @@ def write_document(path: Path | str, payload: Mapping[str, Any]) -> None:
     if not to_stdout(path):
         write_json(Path(path), payload)
         return
-    text = json.dumps(jsonable(payload), indent=1, allow_nan=False)
-    text = _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text)
-    sys.stdout.write(text + "\n")
+    sys.stdout.write(json_text(payload))
     sys.stdout.flush()
 
 

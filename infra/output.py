@@ -19,13 +19,19 @@ from typing import Any
 import cv2
 import numpy as np
 
+import ahfd
+
 from .errors import OutputError
 
 __all__ = [
     "FLOAT_SUFFIXES",
+    "SCHEMA_VERSION",
     "SIXTEEN_BIT_SUFFIXES",
     "OutputError",
+    "json_text",
     "jsonable",
+    "stamp",
+    "versions",
     "write_atomic",
     "write_image",
     "write_json",
@@ -35,7 +41,20 @@ __all__ = [
 #: Image suffixes OpenCV writes with 16 bits per channel, and those it writes as float.
 SIXTEEN_BIT_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".ppm", ".pnm", ".jp2")
 FLOAT_SUFFIXES = (".tif", ".tiff")
+#: Version of the layout of the project's JSON documents (reports, transforms, features), raised
+#: when a field changes meaning or goes away; every document records it beside ``ahfd_version``.
+SCHEMA_VERSION = 1
 _NUMBER_LIST = re.compile(r"\[\s+(-?[0-9][-+.0-9eE]*(?:,\s+-?[0-9][-+.0-9eE]*)*)\s+\]")
+
+
+def versions(schema: int = SCHEMA_VERSION) -> dict[str, Any]:
+    """``{"ahfd_version": ..., "schema_version": schema}``, the first fields of every document."""
+    return {"ahfd_version": ahfd.__version__, "schema_version": schema}
+
+
+def stamp(payload: Mapping[str, Any], schema: int = SCHEMA_VERSION) -> dict[str, Any]:
+    """``payload`` after :func:`versions` (its own values win if it has them)."""
+    return {**versions(schema), **payload}
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -79,11 +98,16 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-def write_json(path: Path, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` atomically as indented JSON, each list of numbers on one line."""
+def json_text(payload: Mapping[str, Any]) -> str:
+    """``payload`` as indented JSON, each list of numbers on one line, ending in a newline."""
     text = json.dumps(jsonable(payload), indent=1, allow_nan=False)
     text = _NUMBER_LIST.sub(lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text)
-    write_atomic(path, (text + "\n").encode("utf-8"))
+    return text + "\n"
+
+
+def write_json(path: Path, payload: Mapping[str, Any]) -> None:
+    """Write ``payload`` atomically as :func:`json_text`."""
+    write_atomic(path, json_text(payload).encode("utf-8"))
 
 
 def write_npy(path: Path, array: np.ndarray) -> None:

@@ -14,12 +14,11 @@ Modules: :mod:`pair.homography` (settings and the robust fit), :mod:`pair.run` (
 
 from .draw import draw_keypoints, draw_matches
 from .homography import ESTIMATORS, Estimate, HomographyConfig, estimate_homography, load_homography
-from .payload import SCHEMA_VERSION, features_brief, features_payload, match_payload
+from .payload import features_brief, features_payload, match_payload
 from .run import PairResult, run_pair
 
 __all__ = [
     "ESTIMATORS",
-    "SCHEMA_VERSION",
     "Estimate",
     "HomographyConfig",
     "PairResult",

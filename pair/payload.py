@@ -2,7 +2,7 @@
 ``ahfd match`` write), as plain builtins ready for :func:`infra.output.write_json`.
 
 Every document starts with ``ahfd_version`` (the package's version) and ``schema_version``
-(:data:`SCHEMA_VERSION`, raised when a field changes meaning or goes away).
+(:data:`infra.output.SCHEMA_VERSION`), by :func:`infra.output.versions`.
 """
 
 from __future__ import annotations
@@ -13,22 +13,14 @@ from typing import Any
 
 import numpy as np
 
-import ahfd
 from ahfd.config import AHFDConfig, MatchConfig
 from ahfd.types import BLOB, CORNER, Features
+from infra.output import versions
 
 from .homography import HomographyConfig
 from .run import PairResult
 
-__all__ = ["SCHEMA_VERSION", "f32", "features_brief", "features_payload", "match_payload", "versions"]
-
-#: Version of the layout of the documents below.
-SCHEMA_VERSION = 1
-
-
-def versions(schema: int = SCHEMA_VERSION) -> dict[str, Any]:
-    """``{"ahfd_version": ..., "schema_version": schema}``, the first fields of every document."""
-    return {"ahfd_version": ahfd.__version__, "schema_version": schema}
+__all__ = ["f32", "features_brief", "features_payload", "match_payload"]
 
 
 def f32(values: np.ndarray) -> list[Any]:

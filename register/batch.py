@@ -24,7 +24,7 @@ from ahfd.errors import AHFDError
 from ahfd.observe import NULL_OBSERVER, Observer
 from infra.cluster import close_client, map_completed, open_client
 from infra.io import read_image
-from infra.output import write_atomic, write_json
+from infra.output import stamp, write_atomic, write_json
 
 from .config import RegisterConfig
 from .errors import RegisterError
@@ -154,7 +154,8 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
         message = str(exc) if isinstance(exc, (AHFDError, OSError)) else f"{type(exc).__name__}: {exc}"
         row.update(status="error", reasons=[message.strip()])
         write_json(
-            folder / "report.json", {"name": spec.name, "status": "error", "reasons": [message.strip()]}
+            folder / "report.json",
+            stamp({"name": spec.name, "status": "error", "reasons": [message.strip()]}),
         )
     row["time_s"] = round(time.perf_counter() - t0, 4)
     return row
@@ -298,7 +299,7 @@ def success(row: dict[str, Any]) -> bool | None:
 
 def write_summary(rows: Sequence[dict[str, Any]], out: Path) -> None:
     """``summary.json`` (every row) and ``summary.md`` (a table by kind, then every pair)."""
-    write_json(out / "summary.json", {"pairs": list(rows)})
+    write_json(out / "summary.json", stamp({"pairs": list(rows)}))
     lines = [
         "# Registration summary",
         "",

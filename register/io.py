@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from ahfd.observe import gray_u8
-from infra.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, write_image, write_json
+from infra.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, stamp, write_image, write_json
 
 from .errors import RegisterError
 from .types import Registration
@@ -187,9 +187,9 @@ def write_registration(
         if preview is not None:
             write_image(preview, checkerboard(fixed, image))
     if transform is not None:
-        write_json(transform, registration.transform_dict())
+        write_json(transform, stamp(registration.transform_dict()))
     if report is not None:
-        write_json(report, {**registration.report_dict(), **(extra or {})})
+        write_json(report, stamp({**registration.report_dict(), **(extra or {})}))
 
 
 def check_suffix(path: Path, image: np.ndarray, what: str = "the warped image") -> None:

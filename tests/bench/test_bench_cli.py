@@ -7,8 +7,10 @@ import cv2
 import skimage.data
 from typer.testing import CliRunner
 
+import ahfd
 import cli
 from bench.methods import METHODS
+from infra.output import SCHEMA_VERSION
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "homography" / "pairs.json"
 
@@ -29,7 +31,9 @@ def test_quick_bench_writes_every_output(tmp_path: Path) -> None:
         "fig7_keypoints.png",
     ):
         assert (out / name).stat().st_size > 0, name
-    rows = json.loads((out / "report.json").read_text())["rows"]
+    document = json.loads((out / "report.json").read_text())
+    assert document["ahfd_version"] == ahfd.__version__ and document["schema_version"] == SCHEMA_VERSION
+    rows = document["rows"]
     methods = {r["method"] for r in rows}
     assert methods == set(METHODS)
     assert all(r["metrics"]["keypoints1"] > 0 for r in rows)

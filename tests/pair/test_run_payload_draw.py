@@ -11,8 +11,8 @@ import pytest
 
 import ahfd
 from ahfd.config import AHFDConfig, MatchConfig
+from infra.output import SCHEMA_VERSION
 from pair import (
-    SCHEMA_VERSION,
     HomographyConfig,
     PairResult,
     draw_keypoints,

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from register_cases import KNOWN, make_moving
 
+import ahfd
 import register
+from infra.output import SCHEMA_VERSION
 from register.batch import read_manifest, run_batch
 
 
@@ -53,6 +55,9 @@ def test_batch_layout_errors_and_resume(manifest, tmp_path):
         tre["max_px"], abs=1e-3
     )
     assert json.loads((out / "summary.json").read_text())["pairs"][0]["name"] == "good/1"
+    for doc in ("good/1/transform.json", "good/1/report.json", "missing/report.json", "summary.json"):
+        fields = json.loads((out / doc).read_text())
+        assert fields["ahfd_version"] == ahfd.__version__ and fields["schema_version"] == SCHEMA_VERSION, doc
     assert "| synthetic | 2 | 1 | 0 | 0 | 1 | 1/1 |" in (out / "summary.md").read_text()
     again = run_batch(read_manifest(manifest), out, workers=1)
     assert again[0].get("resumed") and not again[1].get("resumed")  # errors are retried

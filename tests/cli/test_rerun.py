@@ -232,10 +232,8 @@ def test_a_bad_spec_is_a_usage_error_naming_the_forms(tmp_path: Path, spec: str)
 
 def test_connect_to_nothing_warns_and_the_command_completes(tmp_path: Path) -> None:
     url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
-    start = time.perf_counter()
     result = invoke("match", IMAGE1, IMAGE2, "-o", tmp_path / "m.json", "--rerun", f"connect:{url}")
-    assert result.exit_code == 0, result.output
-    assert time.perf_counter() - start < 10
+    assert result.exit_code == 0, result.output  # the probe's bounded wait: tests/infra
     assert "ahfd: warning: rerun: no viewer at" in result.stderr and url in result.stderr
     assert "homography:" in result.stdout and (tmp_path / "m.json").exists()
 

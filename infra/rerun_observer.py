@@ -622,7 +622,7 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_after_fork)
 
 
-def open_observer(
+def open_observer(  # noqa: C901, PLR0912 (one branch per sink kind; to split with this module)
     sink: RerunSink | None,
     *,
     images: Sequence[str] = ("image1", "image2"),

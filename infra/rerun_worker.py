@@ -437,7 +437,7 @@ def serve(inbox: BinaryIO, outbox: BinaryIO, unavailable: str | None = None) -> 
                     os.unlink(temporaries[handle])
 
 
-def _carry_out(
+def _carry_out(  # noqa: C901, PLR0912 (one branch per message kind; to split with this module)
     message: tuple[Any, ...],
     loggers: dict[int, RerunLogger | None],
     temporaries: dict[int, str],

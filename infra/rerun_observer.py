@@ -23,28 +23,24 @@ Sinks:
 Every recording carries a default blueprint (:func:`default_blueprint`, or the
 command's own), described with :data:`rrb`, a stand-in for ``rerun.blueprint`` that
 needs no rerun import. Entity paths are documented in ``docs/rerun.md``.
+
+The spec (:mod:`infra.rerun_spec`), the default layout (:mod:`infra.rerun_blueprint`),
+the logging process (:mod:`infra.rerun_process`) and the readers of a recording
+(:mod:`infra.rerun_recording`) live in their own modules; their public names are
+re-exported here.
 """
 
 from __future__ import annotations
 
-import atexit
-import collections
-import contextlib
-import itertools
 import os
 import pickle
-import queue
 import subprocess
 import sys
 import tempfile
-import threading
-import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
-from urllib.parse import urlsplit
+from typing import Any
 
 import cv2
 import numpy as np
@@ -54,6 +50,17 @@ from ahfd.observe import NULL_OBSERVER, Observer
 
 from . import rerun_worker
 from .extras import require
+from .rerun_blueprint import default_blueprint as default_blueprint
+from .rerun_blueprint import detection_view as detection_view
+from .rerun_process import ANSWER_TIMEOUT as ANSWER_TIMEOUT
+from .rerun_process import Worker as _Worker
+from .rerun_recording import recording_contents as recording_contents
+from .rerun_recording import recording_rows as recording_rows
+from .rerun_spec import DEFAULT_URL as DEFAULT_URL
+from .rerun_spec import SPEC_FORMS as SPEC_FORMS
+from .rerun_spec import RerunSink as RerunSink
+from .rerun_spec import endpoint
+from .rerun_spec import parse_rerun_spec as parse_rerun_spec
 from .rerun_worker import (
     APPLICATION_ID,
     SPAWN_PORT,
@@ -81,102 +88,9 @@ __all__ = [
     "rrb",
 ]
 
-#: Where ``connect`` streams by default (also the viewer ``spawn`` starts).
-DEFAULT_URL = f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
-#: Longest wait for the logging process to finish a flush or a close, in seconds (it may
-#: still be importing rerun, then encoding a backlog, then waiting for a viewer).
-ANSWER_TIMEOUT = 120.0
-#: The accepted forms, for error messages.
-SPEC_FORMS = "off, spawn, save:PATH.rrd or connect:URL (e.g. connect:rerun+http://127.0.0.1:9876/proxy)"
-_SCHEMES = {"rerun": 443, "rerun+http": 80, "rerun+https": 443}
-
 
 class RerunUnavailableWarning(UserWarning):
     """The viewer cannot be reached or started; the work goes on without logging."""
-
-
-@dataclass(frozen=True)
-class RerunSink:
-    """Where a :class:`RerunObserver` sends its data, as parsed from a spec.
-
-    Attributes
-    ----------
-    kind : {"spawn", "save", "connect"}
-    target : str
-        The ``.rrd`` path for ``save``, the gRPC URL for ``connect``, ``""`` for ``spawn``.
-    """
-
-    kind: Literal["spawn", "save", "connect"]
-    target: str = ""
-
-    @property
-    def path(self) -> Path | None:
-        """The recording file of a ``save`` sink, else None."""
-        return Path(self.target) if self.kind == "save" else None
-
-    def __str__(self) -> str:
-        return f"{self.kind}:{self.target}" if self.target else self.kind
-
-
-def parse_rerun_spec(spec: str | None) -> RerunSink | None:
-    """Parse ``off``, ``spawn``, ``save:PATH.rrd`` or ``connect[:URL]``.
-
-    Parameters
-    ----------
-    spec : str or None
-        None, ``""`` and ``"off"`` mean no logging.
-
-    Returns
-    -------
-    RerunSink or None
-
-    Raises
-    ------
-    InvalidParameterError
-        Naming the accepted forms, for anything else.
-    """
-    text = (spec or "").strip()
-    kind, sep, target = text.partition(":")
-    kind = kind.lower()
-    if kind in ("", "off", "none") and not sep:
-        return None
-    if kind == "spawn" and not target:
-        return RerunSink("spawn")
-    if kind == "save":
-        path = Path(target).expanduser()
-        if not target or path.suffix != ".rrd":
-            raise InvalidParameterError(
-                f"rerun={spec!r} is invalid: save needs a .rrd file name, e.g. save:out/run.rrd"
-            )
-        return RerunSink("save", str(path))
-    if kind == "connect":
-        return RerunSink("connect", _grpc_url(spec or "", target))
-    raise InvalidParameterError(f"rerun={spec!r} is invalid: use {SPEC_FORMS}")
-
-
-def _grpc_url(spec: str, target: str) -> str:
-    """The full gRPC URL of ``connect:target``."""
-    if not target:
-        return DEFAULT_URL
-    bare = "://" not in target
-    parts = urlsplit(f"rerun+http://{target}" if bare else target)
-    try:
-        port = parts.port
-    except ValueError:
-        port = -1
-    valid = parts.scheme in _SCHEMES and parts.hostname and port != -1
-    if not valid or parts.path not in ("", "/", "/proxy"):
-        raise InvalidParameterError(
-            f"rerun={spec!r} is invalid: connect needs a viewer URL rerun+http://HOST:PORT/proxy "
-            f"(also rerun:// or rerun+https://), or HOST[:PORT]"
-        )
-    netloc = f"{parts.netloc}:{SPAWN_PORT}" if bare and port is None else parts.netloc
-    return f"{parts.scheme}://{netloc}/proxy"
-
-
-def _endpoint(url: str) -> tuple[str, int]:
-    parts = urlsplit(url)
-    return parts.hostname or "127.0.0.1", parts.port or _SCHEMES.get(parts.scheme, 80)
 
 
 def has_display() -> bool:
@@ -184,95 +98,6 @@ def has_display() -> bool:
     if not sys.platform.startswith("linux"):
         return True
     return any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
-
-
-# --------------------------------------------------------------------------------------
-# The default layout.
-# --------------------------------------------------------------------------------------
-
-
-def default_blueprint(images: Sequence[str] = ("image1", "image2"), pairs: Sequence[str] = ("pair",)) -> Any:
-    """The default viewer layout: matched pairs on top, each image's detection below.
-
-    Each image ``detect/<image>`` gets tabs *keypoints* (both branches over the
-    preprocessed image), *entropy* (heat image and selected blocks over the
-    preprocessed image) and *input*; each pair ``match/<pair>`` one view of the
-    side-by-side images with the match lines and the warped outline. A side
-    column holds the adaptive choices and matching summaries as text (tabs) and a
-    plot of the scalars. About 35 blueprint entities for a pair: 5 ms to encode,
-    once per recording.
-
-    Parameters
-    ----------
-    images : sequence of str
-        Names under ``detect/``.
-    pairs : sequence of str
-        Names under ``match/``.
-
-    Returns
-    -------
-    dict
-        A layout description (:data:`rrb`), built into a ``rerun.blueprint.Blueprint`` where
-        rerun is imported.
-    """
-    detection = detection_view
-    texts = [
-        *(rrb.TextDocumentView(name=f"{p}: matching", origin=f"match/{p}/summary") for p in pairs),
-        *(rrb.TextDocumentView(name=f"{n}: adaptive", origin=f"detect/{n}/adaptive") for n in images),
-    ]
-    plot = rrb.TimeSeriesView(
-        name="scalars",
-        origin="/",
-        contents=[
-            *(f"detect/{n}/adaptive/**" for n in images),
-            *(f"match/{p}/summary/**" for p in pairs),
-        ],
-        interaction=rrb.PlotInteraction(points_display="Always"),
-    )
-    side = rrb.Vertical(rrb.Tabs(*texts, name="text"), plot, row_shares=[2, 1])
-    rows = []
-    if pairs:
-        rows.append(rrb.Horizontal(*(rrb.Spatial2DView(name=p, origin=f"match/{p}") for p in pairs)))
-    if images:
-        rows.append(rrb.Horizontal(*(detection(n) for n in images)))
-    if not rows:
-        return rrb.Blueprint(auto_views=True)
-    main = rrb.Vertical(*rows, row_shares=[1] * len(rows)) if len(rows) > 1 else rows[0]
-    return rrb.Blueprint(rrb.Horizontal(main, side, column_shares=[3, 1]), collapse_panels=False)
-
-
-def detection_view(name: str) -> Any:
-    """The tabs of one image's detection, ``detect/<name>``: keypoints, entropy and input.
-
-    Parameters
-    ----------
-    name : str
-
-    Returns
-    -------
-    dict
-        A layout description of ``rerun.blueprint.Tabs`` (:data:`rrb`).
-    """
-    origin = f"detect/{name}"
-    return rrb.Tabs(
-        rrb.Spatial2DView(
-            name=f"{name}: keypoints",
-            origin=origin,
-            contents=["$origin/preprocessed", "$origin/keypoints/**"],
-        ),
-        rrb.Spatial2DView(
-            name=f"{name}: entropy",
-            origin=origin,
-            contents=["$origin/preprocessed", "$origin/entropy/**"],
-        ),
-        rrb.Spatial2DView(name=f"{name}: input", origin=origin, contents=["$origin/input"]),
-        name=name,
-    )
-
-
-# --------------------------------------------------------------------------------------
-# The observers.
-# --------------------------------------------------------------------------------------
 
 
 def _warn(message: str) -> None:
@@ -472,157 +297,7 @@ def adopt_process(process: subprocess.Popen[bytes] | None) -> None:
     process.wait()
 
 
-class _Worker:
-    """The logging process of this interpreter (one per process id), with its writer and reader threads."""
-
-    _current: _Worker | None = None
-    _lock = threading.Lock()
-
-    @classmethod
-    def get(cls, process: subprocess.Popen[bytes] | None = None) -> _Worker:
-        """The running worker; when there is none (or it died, or this is a forked child), one on
-        ``process`` or on a newly started process."""
-        with cls._lock:
-            worker = cls._current
-            if worker is None or not worker.alive:
-                worker = cls._current = cls(process)
-                atexit.register(worker.stop)
-            return worker
-
-    def __init__(self, process: subprocess.Popen[bytes] | None = None) -> None:
-        self._pid = os.getpid()
-        self._process = process or rerun_worker.launch()
-        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
-        self._lock = threading.Lock()
-        self._answers: dict[int, threading.Event] = {}
-        self._answered: set[int] = set()  # tokens the process answered (not merely woken by its end)
-        self._warnings: dict[int, list[str]] = collections.defaultdict(list)
-        self._ids = itertools.count(1)
-        self._alive = True
-        self._writer = threading.Thread(target=self._write, name="rerun-writer", daemon=True)
-        self._writer.start()
-        threading.Thread(target=self._read, name="rerun-reader", daemon=True).start()
-
-    @property
-    def alive(self) -> bool:
-        return self._alive and self._pid == os.getpid()
-
-    @property
-    def running(self) -> bool:
-        """Whether the process has not ended (it may still finish what it was sent)."""
-        return self._process.poll() is None
-
-    def problem(self) -> str:
-        code = self._process.poll()
-        if code is None:
-            return f"still busy after {ANSWER_TIMEOUT:.0f} s"
-        return f"it ended with exit code {code}"
-
-    def forget(self) -> None:
-        """In a forked child: close this process's copies of the pipes (the parent keeps its own)."""
-        self._alive = False
-        for pipe in (self._process.stdin, self._process.stdout):
-            if pipe is not None:
-                with contextlib.suppress(OSError, ValueError):
-                    os.close(pipe.fileno())
-
-    def open(self, kind: str, target: str, temporary: str | None, layout: Any) -> int:
-        handle = next(self._ids)
-        self.send(("open", handle, kind, target, temporary, layout))
-        return handle
-
-    def send(self, message: tuple[Any, ...]) -> None:
-        if self.alive:
-            self._outbox.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
-
-    def ask(self, op: str, handle: int, *args: Any) -> bool:
-        """Send ``(op, handle, *args, token)`` and wait for its answer; False when none came."""
-        token = next(self._ids)
-        answered = threading.Event()
-        with self._lock:
-            if not self.alive:
-                return False
-            self._answers[token] = answered
-        self.send((op, handle, *args, token))
-        deadline = time.monotonic() + ANSWER_TIMEOUT
-        while not answered.wait(1.0):  # a busy process is waited for; an ended one is not
-            if not self.running or time.monotonic() > deadline:
-                with self._lock:
-                    self._answers.pop(token, None)
-                return False
-        with self._lock:
-            if token in self._answered:
-                self._answered.discard(token)
-                return True
-            return False
-
-    def warnings(self, handle: int) -> list[str]:
-        with self._lock:
-            return self._warnings.pop(handle, [])
-
-    def _write(self) -> None:
-        pipe = self._process.stdin
-        if pipe is None:  # never: Popen(stdin=PIPE)
-            return
-        try:
-            while (data := self._outbox.get()) is not None:
-                pipe.write(data)
-                if self._outbox.empty():
-                    pipe.flush()
-            pipe.close()
-        except (OSError, ValueError):  # the process went away
-            self._ended()
-
-    def _read(self) -> None:
-        pipe = self._process.stdout
-        if pipe is None:  # never: Popen(stdout=PIPE)
-            return
-        try:
-            while True:
-                kind, key, *rest = pickle.load(pipe)
-                with self._lock:
-                    if kind == "warn":
-                        self._warnings[key].append(rest[0])
-                    elif kind == "done" and key in self._answers:
-                        self._answered.add(key)
-                        self._answers.pop(key).set()
-        except (EOFError, OSError, pickle.UnpicklingError, ValueError):
-            pass
-        self._ended()
-
-    def _ended(self) -> None:
-        with self._lock:
-            self._alive = False
-            waiting, self._answers = list(self._answers.values()), {}
-        for answered in waiting:
-            answered.set()
-
-    def stop(self) -> None:
-        """End the process once it has carried out what was sent (at exit)."""
-        if self._pid != os.getpid():
-            return
-        self._outbox.put(None)
-        self._writer.join(ANSWER_TIMEOUT)
-        try:
-            self._process.wait(ANSWER_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            self._process.kill()
-
-
-def _forget_after_fork() -> None:
-    """A forked child neither uses nor keeps open its parent's logging process (a new one starts
-    on the child's first recording)."""
-    worker, _Worker._current = _Worker._current, None
-    _Worker._lock = threading.Lock()
-    if worker is not None:
-        worker.forget()
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_forget_after_fork)
-
-
-def open_observer(  # noqa: C901, PLR0912 (one branch per sink kind; to split with this module)
+def open_observer(
     sink: RerunSink | None,
     *,
     images: Sequence[str] = ("image1", "image2"),
@@ -665,40 +340,12 @@ def open_observer(  # noqa: C901, PLR0912 (one branch per sink kind; to split wi
         return NULL_OBSERVER
     require("rerun", f"--rerun {sink.kind}")
     warn = warn or _warn
-    if sink.kind == "connect":
-        reason = reachable(*_endpoint(sink.target))
-        if reason is not None:
-            warn(
-                f"rerun: no viewer at {sink.target} ({reason}); continuing without logging. "
-                "Start one with `rerun`, or record with --rerun save:PATH.rrd"
-            )
-            return NULL_OBSERVER
-    elif sink.kind == "spawn":
-        reason = _spawn_problem()
-        if reason is not None:
-            warn(f"rerun: cannot spawn a viewer: {reason}; continuing without logging")
-            return NULL_OBSERVER
-    layout = blueprint() if callable(blueprint) else blueprint
-    if layout is None:
-        layout = default_blueprint(images, pairs)
-    if background:
-        try:
-            pickle.dumps(layout)
-        except Exception as exc:
-            raise InvalidParameterError(
-                f"blueprint={layout!r} cannot be sent to the logging process ({exc}): describe it with "
-                "infra.rerun_observer.rrb in place of rerun.blueprint, or pass background=False"
-            ) from None
-    temporary = None
-    if sink.kind == "save":
-        path = Path(sink.target)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-            os.close(fd)
-        except OSError as exc:
-            raise InvalidParameterError(f"{path}: cannot be written ({exc.strerror or exc})") from None
-        temporary = Path(name)
+    unusable = _unusable_viewer(sink)
+    if unusable is not None:
+        warn(unusable)
+        return NULL_OBSERVER
+    layout = _layout(blueprint, images, pairs, background)
+    temporary = _temporary_file(sink)
     if background:
         try:
             return ProcessObserver(sink, temporary, layout, warn)
@@ -711,6 +358,54 @@ def open_observer(  # noqa: C901, PLR0912 (one branch per sink kind; to split wi
         sink.kind, sink.target, None if temporary is None else str(temporary), layout, warn
     )
     return NULL_OBSERVER if logger is None else RerunObserver(logger)
+
+
+def _unusable_viewer(sink: RerunSink) -> str | None:
+    """The warning when the viewer of a ``connect`` or ``spawn`` sink cannot be reached or started,
+    else None."""
+    if sink.kind == "connect":
+        reason = reachable(*endpoint(sink.target))
+        if reason is not None:
+            return (
+                f"rerun: no viewer at {sink.target} ({reason}); continuing without logging. "
+                "Start one with `rerun`, or record with --rerun save:PATH.rrd"
+            )
+    elif sink.kind == "spawn":
+        reason = _spawn_problem()
+        if reason is not None:
+            return f"rerun: cannot spawn a viewer: {reason}; continuing without logging"
+    return None
+
+
+def _layout(blueprint: Any, images: Sequence[str], pairs: Sequence[str], background: bool) -> Any:
+    """The recording's layout: ``blueprint`` (called if callable), else :func:`default_blueprint`;
+    for the logging process, checked to be plain data."""
+    layout = blueprint() if callable(blueprint) else blueprint
+    if layout is None:
+        layout = default_blueprint(images, pairs)
+    if background:
+        try:
+            pickle.dumps(layout)
+        except Exception as exc:
+            raise InvalidParameterError(
+                f"blueprint={layout!r} cannot be sent to the logging process ({exc}): describe it with "
+                "infra.rerun_observer.rrb in place of rerun.blueprint, or pass background=False"
+            ) from None
+    return layout
+
+
+def _temporary_file(sink: RerunSink) -> Path | None:
+    """For a ``save`` sink: a new empty file beside its path, streamed into and renamed at close."""
+    if sink.kind != "save":
+        return None
+    path = Path(sink.target)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise InvalidParameterError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+    return Path(name)
 
 
 def _spawn_problem() -> str | None:
@@ -752,108 +447,3 @@ def make_observer(spec: str | None, **options: Any) -> Observer:
     ...     f = ahfd.extract(np.zeros((64, 64), np.uint8), observer=observer.scoped("detect/image"))
     """
     return open_observer(parse_rerun_spec(spec), **options)
-
-
-# --------------------------------------------------------------------------------------
-# Reading a recording back.
-# --------------------------------------------------------------------------------------
-
-
-#: The component whose length is the instance count of an archetype (others may be one splat value).
-_PRIMARY = {
-    "Points2D": "positions",
-    "LineStrips2D": "strips",
-    "Boxes2D": "half_sizes",
-    "Image": "buffer",
-    "EncodedImage": "blob",
-    "TextDocument": "text",
-    "Scalars": "scalars",
-    "BarChart": "values",
-}
-
-
-def recording_contents(path: str | Path) -> dict[str, dict[str, int]]:
-    """What a ``.rrd`` recording holds: instances per archetype per entity, at its last log.
-
-    Parameters
-    ----------
-    path : str or Path
-
-    Returns
-    -------
-    dict
-        ``{entity path (no leading /): {archetype: instances}}``, e.g.
-        ``{"detect/image1/keypoints/corner": {"Points2D": 998}}``. Instances are
-        points, strips, boxes, images (1) or documents (1) of the entity's last
-        row (0 for an empty batch). Rerun's own entities (``__properties``) are
-        left out.
-    """
-    from rerun.chunk import RrdReader
-
-    contents: dict[str, dict[str, int]] = {}
-    for chunk in RrdReader(str(path)).stream().to_chunks():
-        entity = chunk.entity_path.strip("/")
-        if entity.startswith("__") or chunk.num_rows == 0:
-            continue
-        batch = chunk.to_record_batch()
-        found: dict[str, int] = {}
-        for field, column in zip(batch.schema, batch.columns, strict=True):
-            meta = field.metadata or {}
-            if meta.get(b"rerun:kind") != b"data" or b"rerun:archetype" not in meta:
-                continue
-            archetype = meta[b"rerun:archetype"].decode().rpartition(".")[2]
-            component = field.name.rpartition(":")[2]
-            last = column[batch.num_rows - 1]
-            count = len(last) if last.is_valid else 0
-            if archetype in _PRIMARY:
-                if component == _PRIMARY[archetype]:
-                    found[archetype] = count
-            else:  # the longest component
-                found[archetype] = max(found.get(archetype, 0), count)
-        contents.setdefault(entity, {}).update(found)
-    return contents
-
-
-def recording_rows(path: str | Path, timeline: str | None = None) -> dict[str, dict[str, int]]:
-    """How many times each archetype was logged per entity of a ``.rrd`` recording.
-
-    Parameters
-    ----------
-    path : str or Path
-    timeline : str, optional
-        Count only rows that have a time on this timeline (e.g. ``"pair"``).
-
-    Returns
-    -------
-    dict
-        ``{entity path (no leading /): {archetype: rows}}``, e.g.
-        ``{"stitch/pairs/inliers": {"Scalars": 3}}`` for one scalar per pair
-        (one row per :meth:`~ahfd.observe.Observer.scalar` call, one per step of
-        :meth:`~ahfd.observe.Observer.series`). Rerun's own entities
-        (``__properties``) are left out.
-    """
-    import pyarrow.compute as pc
-    from rerun.chunk import RrdReader
-
-    rows: dict[str, dict[str, int]] = {}
-    for chunk in RrdReader(str(path)).stream().to_chunks():
-        entity = chunk.entity_path.strip("/")
-        if entity.startswith("__") or chunk.num_rows == 0:
-            continue
-        batch = chunk.to_record_batch()
-        if timeline is not None and timeline not in batch.schema.names:
-            continue
-        logged: dict[str, Any] = {}  # archetype -> rows where one of its components is present
-        for field, column in zip(batch.schema, batch.columns, strict=True):
-            meta = field.metadata or {}
-            if meta.get(b"rerun:kind") != b"data" or b"rerun:archetype" not in meta:
-                continue
-            archetype = meta[b"rerun:archetype"].decode().rpartition(".")[2]
-            present = column.is_valid()
-            logged[archetype] = pc.or_(logged[archetype], present) if archetype in logged else present
-        found = rows.setdefault(entity, {})
-        for archetype, present in logged.items():
-            if timeline is not None:
-                present = pc.and_(present, batch.column(timeline).is_valid())
-            found[archetype] = found.get(archetype, 0) + int(pc.sum(present).as_py() or 0)
-    return {e: f for e, f in rows.items() if f}

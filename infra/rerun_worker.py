@@ -408,89 +408,106 @@ def serve(inbox: BinaryIO, outbox: BinaryIO, unavailable: str | None = None) -> 
     ``unavailable``: why rerun cannot be used here (its import failed); every recording is then
     refused with that reason, and flushes and closes are still answered.
     """
-    loggers: dict[int, RerunLogger | None] = {}  # None: could not open
-    temporaries: dict[int, str] = {}
-    failed: set[int] = set()  # a call failed: the rest of the calls are dropped, the recording is kept
 
     def reply(*message: Any) -> None:
         with contextlib.suppress(OSError):  # the parent went away: nobody to tell
             pickle.dump(message, outbox, protocol=pickle.HIGHEST_PROTOCOL)
             outbox.flush()
 
-    def warner(handle: int) -> Callable[[str], None]:
-        return lambda message: reply("warn", handle, message)
-
+    session = _Session(reply, unavailable)
     try:
         while True:
             try:
                 message = pickle.load(inbox)
             except (EOFError, OSError, pickle.UnpicklingError):  # the parent ended (or was killed mid-write)
                 break
-            _carry_out(message, loggers, temporaries, failed, reply, warner, unavailable)
+            _carry_out(session, message)
     finally:
-        for handle, logger in loggers.items():  # the parent ended without closing these
+        for handle, logger in session.loggers.items():  # the parent ended without closing these
             if logger is not None:
                 with contextlib.suppress(Exception):
                     logger.recording.disconnect()
-            if handle in temporaries:
+            if handle in session.temporaries:
                 with contextlib.suppress(OSError):
-                    os.unlink(temporaries[handle])
+                    os.unlink(session.temporaries[handle])
 
 
-def _carry_out(  # noqa: C901, PLR0912 (one branch per message kind; to split with this module)
-    message: tuple[Any, ...],
-    loggers: dict[int, RerunLogger | None],
-    temporaries: dict[int, str],
-    failed: set[int],
-    reply: Callable[..., None],
-    warner: Callable[[int], Callable[[str], None]],
-    unavailable: str | None,
-) -> None:
-    """One message of :func:`serve`."""
+class _Session:
+    """What :func:`serve` keeps between messages: the open recordings, by handle."""
+
+    def __init__(self, reply: Callable[..., None], unavailable: str | None) -> None:
+        self.reply = reply
+        self.unavailable = unavailable
+        self.loggers: dict[int, RerunLogger | None] = {}  # None: could not open
+        self.temporaries: dict[int, str] = {}
+        self.failed: set[int] = set()  # a call failed: the rest are dropped, the recording is kept
+
+    def warner(self, handle: int) -> Callable[[str], None]:
+        return lambda message: self.reply("warn", handle, message)
+
+
+def _carry_out(session: _Session, message: tuple[Any, ...]) -> None:
+    """One message of :func:`serve`: ``(op, handle, *arguments)``, carried out by ``_OPS[op]``."""
     op, handle = message[0], message[1]
-    logger = loggers.get(handle)
+    carry_out = _OPS.get(op)
+    if carry_out is None:
+        return
     try:
-        if op == "open":
-            kind, target, temporary, layout = message[2:]
-            if temporary is not None:
-                temporaries[handle] = temporary
-            try:
-                if unavailable is not None:
-                    raise RuntimeError(unavailable)
-                loggers[handle] = open_recording(kind, target, temporary, layout, warner(handle))
-            except Exception as exc:  # e.g. rerun failing to start: the command goes on
-                loggers[handle] = None
-                reply("warn", handle, f"rerun: cannot open the recording ({exc}); continuing without logging")
-        elif op == "call":
-            verb, args, kwargs = message[2:]
-            if logger is not None and handle not in failed:
-                getattr(logger, verb)(*args, **kwargs)
-        elif op == "flush":
-            if logger is not None:
-                logger.flush()
-            reply("done", message[2])
-        elif op == "close":
-            keep, token = message[2:]
-            loggers.pop(handle, None)
-            temporary = temporaries.pop(handle, None)
-            failed.discard(handle)
-            try:
-                if logger is not None:
-                    logger.close(keep=keep)
-                elif temporary is not None:  # never opened: nothing to keep
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(temporary)
-            except OSError as exc:  # e.g. the target is a folder, or open elsewhere (Windows)
-                if temporary is not None:
-                    with contextlib.suppress(OSError):
-                        os.unlink(temporary)
-                reply("warn", handle, f"rerun: could not move the recording into place ({exc})")
-            reply("done", token)
+        carry_out(session, handle, *message[2:])
     except Exception as exc:  # a bad call must not stop the pipeline; report it once
-        failed.add(handle)
-        reply("warn", handle, f"rerun: logging failed ({type(exc).__name__}: {exc}); the rest is not logged")
+        session.failed.add(handle)
+        session.reply(
+            "warn", handle, f"rerun: logging failed ({type(exc).__name__}: {exc}); the rest is not logged"
+        )
         if op in ("flush", "close"):
-            reply("done", message[-1])
+            session.reply("done", message[-1])
+
+
+def _open(session: _Session, handle: int, kind: str, target: str, temporary: str | None, layout: Any) -> None:
+    if temporary is not None:
+        session.temporaries[handle] = temporary
+    try:
+        if session.unavailable is not None:
+            raise RuntimeError(session.unavailable)
+        session.loggers[handle] = open_recording(kind, target, temporary, layout, session.warner(handle))
+    except Exception as exc:  # e.g. rerun failing to start: the command goes on
+        session.loggers[handle] = None
+        session.reply("warn", handle, f"rerun: cannot open the recording ({exc}); continuing without logging")
+
+
+def _call(session: _Session, handle: int, verb: str, args: tuple[Any, ...], kwargs: dict[str, Any]) -> None:
+    logger = session.loggers.get(handle)
+    if logger is not None and handle not in session.failed:
+        getattr(logger, verb)(*args, **kwargs)
+
+
+def _flush(session: _Session, handle: int, token: int) -> None:
+    logger = session.loggers.get(handle)
+    if logger is not None:
+        logger.flush()
+    session.reply("done", token)
+
+
+def _close(session: _Session, handle: int, keep: bool, token: int) -> None:
+    logger = session.loggers.pop(handle, None)
+    temporary = session.temporaries.pop(handle, None)
+    session.failed.discard(handle)
+    try:
+        if logger is not None:
+            logger.close(keep=keep)
+        elif temporary is not None:  # never opened: nothing to keep
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(temporary)
+    except OSError as exc:  # e.g. the target is a folder, or open elsewhere (Windows)
+        if temporary is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(temporary)
+        session.reply("warn", handle, f"rerun: could not move the recording into place ({exc})")
+    session.reply("done", token)
+
+
+#: The messages of the parent, by op (see the module's docstring).
+_OPS: dict[str, Callable[..., None]] = {"open": _open, "call": _call, "flush": _flush, "close": _close}
 
 
 def main() -> None:

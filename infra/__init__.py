@@ -7,8 +7,10 @@ Nothing here is detector code, and the detector (:mod:`ahfd`) imports nothing fr
 - :mod:`infra.timing`: stage timers.
 - :mod:`infra.cluster`: Dask clients for batch work (extra ``[batch]``).
 - :mod:`infra.extras`: the one-line error for a missing optional dependency.
-- :mod:`infra.rerun_observer`, :mod:`infra.rerun_worker`: the rerun sink (extra ``[rerun]``).
-- :mod:`infra.visuals`: drawing helpers the application's observer hooks share.
+- the rerun sink (extra ``[rerun]``): :mod:`infra.rerun_observer` (the observers and
+  ``open_observer``), :mod:`infra.rerun_spec` (``--rerun`` specs), :mod:`infra.rerun_blueprint`
+  (layouts), :mod:`infra.rerun_process` (the logging process), :mod:`infra.rerun_worker` (what
+  that process runs) and :mod:`infra.rerun_recording` (reading recordings back).
 
 Modules are imported on use; importing this package loads none of them.
 """

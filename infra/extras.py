@@ -13,6 +13,8 @@ EXTRAS = {
     "rerun": ("rerun",),
     "batch": ("distributed",),
     "bench": ("matplotlib",),
+    "tiff": ("imagecodecs",),
+    "geo": ("rasterio",),
 }
 
 

@@ -10,6 +10,7 @@ fill it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -19,13 +20,16 @@ import numpy as np
 from ahfd.types import Features
 
 from .errors import StitchError
-from .types import PairFit
+from .types import Camera, ControlPoints, PairFit
 
 __all__ = [
     "MODES",
     "Mode",
     "bundle_adjust",
+    "control_points",
+    "describe_cameras",
     "estimate_cameras",
+    "hugin_angles",
     "image_features",
     "matches_info",
     "reprojection_error",
@@ -199,3 +203,98 @@ def reprojection_error(
     if not sq:
         return float("nan")
     return float(np.sqrt(np.concatenate(sq).mean()))
+
+
+def hugin_angles(rot: np.ndarray) -> tuple[float, float, float]:
+    """Hugin's yaw, pitch and roll in degrees of a camera-to-panorama rotation ``rot`` (3, 3).
+
+    OpenCV's frame (x right, y down, z forward): ``rot = Ry(yaw) @ Rx(pitch) @ Rz(roll)``, with
+    ``Ry(a) = [[cos a, 0, sin a], [0, 1, 0], [-sin a, 0, cos a]]`` (the view turns right),
+    ``Rx(a) = [[1, 0, 0], [0, cos a, -sin a], [0, sin a, cos a]]`` (up) and
+    ``Rz(a) = [[cos a, -sin a, 0], [sin a, cos a, 0], [0, 0, 1]]`` (the picture turns
+    clockwise), as Hugin's ``pano_trafo`` maps them. ``rot`` is made orthonormal first.
+    """
+    u, _, vt = np.linalg.svd(np.asarray(rot, np.float64))
+    r = u @ vt
+    pitch = math.asin(min(1.0, max(-1.0, -r[1, 2])))
+    yaw = math.atan2(r[0, 2], r[2, 2])
+    roll = math.atan2(r[1, 0], r[1, 1])
+    return math.degrees(yaw), math.degrees(pitch), math.degrees(roll)
+
+
+def _to_input(x: float, scale: float) -> float:
+    """An x or y coordinate of an image resized by ``scale`` (``cv2.resize``'s pixel centres) in
+    the input image."""
+    return (x + 0.5) / scale - 0.5
+
+
+def describe_cameras(
+    cameras: Sequence[cv2.detail.CameraParams],
+    keep: Sequence[int],
+    names: Sequence[str],
+    sizes: Sequence[tuple[int, int]],
+    scales: tuple[float, float],
+    mode: Mode,
+) -> tuple[Camera, ...]:
+    """The final cameras (work scale) in the input images' pixels, as composed.
+
+    Parameters
+    ----------
+    cameras : sequence of cv2.detail.CameraParams
+        Of the used images, at the work scale.
+    keep : sequence of int
+        Input positions of the used images.
+    names : sequence of str
+        Names of all inputs.
+    sizes : sequence of (int, int)
+        Input (height, width) of the used images.
+    scales : (float, float)
+        Work and compose scales.
+    mode : Mode
+    """
+    work, compose = scales
+    aspect = compose / work  # the composed camera matrix is the work one times this (scaled_k)
+    out = []
+    for cam, k, size in zip(cameras, keep, sizes, strict=True):
+        rot = np.asarray(cam.R, np.float64)
+        yaw, pitch, roll = hugin_angles(rot)
+        out.append(
+            Camera(
+                image=names[k],
+                index=int(k),
+                size=(int(size[0]), int(size[1])),
+                focal_px=round(float(cam.focal) / work, 6),
+                principal_point=(
+                    round(_to_input(cam.ppx * aspect, compose), 6),
+                    round(_to_input(cam.ppy * aspect, compose), 6),
+                ),
+                aspect=round(float(cam.aspect), 8),
+                rotation=tuple((round(a, 8), round(b, 8), round(c, 8)) for a, b, c in rot.tolist()),
+                yaw_pitch_roll_deg=(
+                    None if mode.model == "affine" else (round(yaw, 6), round(pitch, 6), round(roll, 6))
+                ),
+            )
+        )
+    return tuple(out)
+
+
+def control_points(
+    features: Sequence[Features],
+    keep: Sequence[int],
+    fits: Sequence[PairFit],
+    work_scale: float,
+    confidence_threshold: float,
+    limit: int,
+) -> tuple[ControlPoints, ...]:
+    """Up to ``limit`` inlier matches of every confident pair of used images, spread evenly over
+    the inliers, in input pixels (``images`` are positions in ``keep``)."""
+    index = {k: n for n, k in enumerate(keep)}
+    out = []
+    for f in fits:
+        if f.i not in index or f.j not in index or f.inliers == 0 or f.confidence < confidence_threshold:
+            continue
+        pick = np.unique(np.linspace(0, f.inliers - 1, min(limit, f.inliers)).round().astype(np.intp))
+        first = (features[f.i].xy[f.query[pick]].astype(np.float64) + 0.5) / work_scale - 0.5
+        second = (features[f.j].xy[f.train[pick]].astype(np.float64) + 0.5) / work_scale - 0.5
+        out.append(ControlPoints((index[f.i], index[f.j]), first, second))
+    return tuple(out)

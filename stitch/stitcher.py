@@ -23,6 +23,8 @@ from infra.timing import Timer
 
 from .cameras import (
     bundle_adjust,
+    control_points,
+    describe_cameras,
     estimate_cameras,
     image_features,
     matches_info,
@@ -37,10 +39,13 @@ from .load import ImageInput, load
 from .observe import log_pairs, log_stitch
 from .pairs import Fitting, coverages, find_features, largest_component, match_pairs
 from .seam import find_seams
-from .types import Dropped, PairFit, PairInfo, StitchReport
-from .warp import check_canvas, warp_images
+from .types import Camera, Canvas, ControlPoints, Dropped, PairFit, PairInfo, StitchReport
+from .warp import check_canvas, warp_images, warp_scale
 
-__all__ = ["Stitcher", "stitch"]
+__all__ = ["CONTROL_POINTS", "Stitcher", "stitch"]
+
+#: Inlier matches kept per pair in the report, for a Hugin project's control points.
+CONTROL_POINTS = 40
 
 
 class Stitcher:
@@ -121,7 +126,8 @@ class Stitcher:
             sizes = [loaded.sizes[k] for k in keep]
             composed = [(round(h * scales.compose), round(w * scales.compose)) for h, w in sizes]
             limits = (c.max_canvas_side, c.max_canvas_megapix)
-            check_canvas(cameras, composed, kept, scales.compose / scales.work, surface, limits)
+            aspect = scales.compose / scales.work
+            x0, y0, _, _ = check_canvas(cameras, composed, kept, aspect, surface, limits)
             low = warp_images([loaded.seam[k] for k in keep], cameras, scales.seam / scales.work, surface)
         with timer("compensate"):
             gains = fit_gains(low, c.exposure)
@@ -135,7 +141,19 @@ class Stitcher:
         if c.crop:
             with timer("crop"):
                 panorama, origin = crop(panorama, mask)
-        report = make_report(c, panorama, kept, dropped, names, fits, error, coverage, timer.total())
+        geometry = (
+            describe_cameras(cameras, keep, names, sizes, (scales.work, scales.compose), mode),
+            Canvas(
+                round(warp_scale(cameras) * aspect, 6),
+                scales.compose,
+                (x0 + origin[0], y0 + origin[1]),
+                (int(panorama.shape[0]), int(panorama.shape[1])),
+            ),
+            control_points(features, keep, fits, scales.work, threshold, CONTROL_POINTS),
+        )
+        report = make_report(
+            c, panorama, kept, dropped, names, fits, error, coverage, timer.total(), geometry
+        )
         if observer.enabled:
             log_stitch(observer, report, panorama, cameras, sizes, (scales.work, scales.compose), origin, c)
         return panorama, report
@@ -151,8 +169,11 @@ def make_report(
     error: float,
     coverage: Sequence[float],
     timings: dict[str, float],
+    geometry: tuple[tuple[Camera, ...], Canvas, tuple[ControlPoints, ...]],
 ) -> StitchReport:
-    """The report of a stitch: figures rounded to 4 decimals."""
+    """The report of a stitch: figures rounded to 4 decimals; ``geometry`` is the cameras, the
+    canvas and the control points."""
+    cams, canvas, points = geometry
     return StitchReport(
         status="ok" if not dropped else "partial",
         mode=config.mode,
@@ -166,6 +187,9 @@ def make_report(
         entropy_coverage={n: round(v, 4) for n, v in zip(names, coverage, strict=True)},
         size=(int(panorama.shape[0]), int(panorama.shape[1])),
         timings_s=timings,
+        cameras=cams,
+        canvas=canvas,
+        control_points=points,
     )
 
 

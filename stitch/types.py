@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Dropped", "PairFit", "PairInfo", "StitchReport"]
+__all__ = ["Camera", "Canvas", "ControlPoints", "Dropped", "PairFit", "PairInfo", "StitchReport"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +86,93 @@ class PairInfo:
 
 
 @dataclass(frozen=True)
+class Camera:
+    """One used image's camera, as the panorama was composed with it, in the input image's pixels.
+
+    A pixel ``x`` of the input image (OpenCV's convention: integers at pixel centres) looks along
+    the ray ``R @ inv(K) @ [x, y, 1]`` of the panorama's frame (x right, y down, z forward), with
+    ``K = [[f, 0, cx], [0, f * aspect, cy], [0, 0, 1]]``; :class:`Canvas` places rays on the
+    panorama. In scans mode ``R`` is the affine camera of ``cv2.detail.AffineBasedEstimator``
+    (not a rotation) and there are no angles.
+
+    Attributes
+    ----------
+    image : str
+        Its name.
+    index : int
+        Its position among the inputs.
+    size : (int, int)
+        (height, width) of the input image, in pixels.
+    focal_px : float
+        Focal length ``f``, in input pixels.
+    principal_point : (float, float)
+        ``(cx, cy)``, in input pixels.
+    aspect : float
+        Vertical over horizontal focal length.
+    rotation : tuple of 3 tuples of 3 floats
+        ``R`` (camera to panorama frame), row by row.
+    yaw_pitch_roll_deg : (float, float, float) or None
+        ``R`` as Hugin's yaw, pitch and roll in degrees (``R = Ry(yaw) Rx(pitch) Rz(roll)``:
+        yaw turns the view right, pitch up, roll turns the picture clockwise), the angles of this
+        camera in an equirectangular panorama of the same frame; None in scans mode.
+    """
+
+    image: str
+    index: int
+    size: tuple[int, int]
+    focal_px: float
+    principal_point: tuple[float, float]
+    aspect: float
+    rotation: tuple[tuple[float, float, float], ...]
+    yaw_pitch_roll_deg: tuple[float, float, float] | None
+
+
+@dataclass(frozen=True)
+class Canvas:
+    """Where the panorama lies on the warper's projection surface.
+
+    A ray of :class:`Camera` is projected by ``cv2.PyRotationWarper(warper, scale)`` (the
+    report's ``warper``) to surface pixel ``(u, v)``; panorama pixel ``(i, j)`` is surface pixel
+    ``(corner[0] + i, corner[1] + j)``. Re-rendering at ``k`` times the size: ``k * scale`` and
+    ``k * corner``.
+
+    Attributes
+    ----------
+    scale : float
+        The warper's scale (surface pixels per radian for the angular surfaces): the cameras'
+        median focal length at the compose scale.
+    compose_scale : float
+        Panorama pixels per input pixel at which the images were composed (1: full resolution).
+    corner : (int, int)
+        (x, y) of the panorama's top-left pixel on the surface (after the crop).
+    size : (int, int)
+        (height, width) of the panorama.
+    """
+
+    scale: float
+    compose_scale: float
+    corner: tuple[int, int]
+    size: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class ControlPoints:
+    """Inlier matches of one pair of used images, in input pixels (a subsample).
+
+    Attributes
+    ----------
+    images : (int, int)
+        Positions of the two images in ``StitchReport.cameras``.
+    first, second : (K, 2) float64
+        (x, y) of the matched points in the first and in the second image.
+    """
+
+    images: tuple[int, int]
+    first: np.ndarray
+    second: np.ndarray
+
+
+@dataclass(frozen=True)
 class StitchReport:
     """How a stitch went.
 
@@ -116,6 +203,13 @@ class StitchReport:
         (height, width) of the panorama.
     timings_s : dict
         Seconds per stage, and ``"total"``.
+    cameras : tuple of Camera
+        The camera of each used image, in the order of ``images_used``.
+    canvas : Canvas or None
+        Where the panorama lies on the projection surface.
+    control_points : tuple of ControlPoints
+        Up to :data:`stitch.stitcher.CONTROL_POINTS` inlier matches per confident pair of used
+        images, for a Hugin project (:mod:`stitch.pto`); not in :meth:`to_dict`.
     """
 
     status: str
@@ -129,10 +223,15 @@ class StitchReport:
     size: tuple[int, int]
     timings_s: dict[str, float] = field(default_factory=dict)
     output: str | None = None
+    cameras: tuple[Camera, ...] = ()
+    canvas: Canvas | None = None
+    control_points: tuple[ControlPoints, ...] = field(default=(), repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
-        """The report as JSON-ready builtins."""
-        return _lists(dataclasses.asdict(self))
+        """The report as JSON-ready builtins (without the control points)."""
+        out = _lists(dataclasses.asdict(dataclasses.replace(self, control_points=())))
+        del out["control_points"]
+        return out
 
 
 def _lists(value: Any) -> Any:

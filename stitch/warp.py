@@ -121,8 +121,8 @@ def check_canvas(
     aspect: float,
     surface: str,
     limits: tuple[int, float],
-) -> tuple[int, int]:
-    """The composed canvas size ``(height, width)``, refused when too large.
+) -> tuple[int, int, int, int]:
+    """The composed canvas ``(x, y, width, height)`` on the surface, refused when too large.
 
     Parameters
     ----------
@@ -137,6 +137,12 @@ def check_canvas(
         ``cv2.PyRotationWarper`` type.
     limits : (int, float)
         Largest side in pixels and largest area in megapixels.
+
+    Returns
+    -------
+    (x, y, width, height) : int
+        The union of the images' ``warpRoi``: (x, y) is the composed panorama's top-left
+        on the surface (the maps' rois share it; ``warpRoi`` is a pixel wider and taller).
 
     Raises
     ------
@@ -160,7 +166,7 @@ def check_canvas(
             "--warper cylindrical or spherical, --mode scans for flat documents, or a smaller "
             "--compose-megapix"
         )
-    return height, width
+    return x0, y0, width, height
 
 
 #: Projection maps of images of at least this many pixels are computed on a grid

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
@@ -15,12 +16,21 @@ import stitch as stitching
 from cli.console import EXIT_WARNING, detail, echo, fail, steps, warn
 from cli.options import RERUN_OPTIONS, TO_STDOUT, ForceOpt, OptionGroup, attribute_help, command
 from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, stamp, write_document, written
-from infra.output import SIXTEEN_BIT_SUFFIXES, write_image
+from infra.output import SIXTEEN_BIT_SUFFIXES, OutputError, write_atomic, write_image
 from infra.rerun_observer import RerunSink
 from stitch.config import OPTIONS
 from stitch.observe import stitch_blueprint
+from stitch.pto import check_pto, pto_text
 
-__all__ = ["STITCH_FLAGS", "STITCH_OPTIONS", "stitch", "stitch_inputs", "stitch_masks", "stitch_summary"]
+__all__ = [
+    "STITCH_FLAGS",
+    "STITCH_OPTIONS",
+    "pto_files",
+    "stitch",
+    "stitch_inputs",
+    "stitch_masks",
+    "stitch_summary",
+]
 
 #: Suffixes of the files a folder argument of ``ahfd stitch`` contributes.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".jp2", ".pgm", ".ppm")
@@ -123,6 +133,29 @@ def stitch_summary(report: stitching.StitchReport) -> list[str]:
     return lines
 
 
+def check_pto_path(pto: Path | None, config: stitching.StitchConfig) -> None:
+    """Refuse ``--pto`` before any work: a name not ending in .pto, scans, a warper Hugin lacks."""
+    if pto is None:
+        return
+    if pto.suffix.lower() != ".pto":
+        raise OutputError(f"{pto}: a Hugin project is a .pto file; use a name ending in .pto")
+    check_pto(config.mode, config.warper)
+
+
+def pto_files(project: Path, paths: Sequence[Path], report: stitching.StitchReport) -> list[str]:
+    """The used images' files as ``project`` names them: relative to its folder (absolute when
+    no relative path exists, as across Windows drives)."""
+    folder = project.resolve().parent
+    files = []
+    for camera in report.cameras:
+        path = paths[camera.index].resolve()
+        try:
+            files.append(os.path.relpath(path, folder))
+        except ValueError:
+            files.append(str(path))
+    return files
+
+
 def stage_times(timings: dict[str, float]) -> list[str]:
     """``--verbose`` lines: the time of each stage."""
     return ["stage times: " + ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in timings.items())]
@@ -146,6 +179,15 @@ def stitch(
             "order, or IMAGE=MASK for some images (IMAGE: file name or path as given). Repeatable.",
         ),
     ] = None,
+    pto: Annotated[
+        Path | None,
+        typer.Option(
+            "--pto",
+            help="Also write the stitch as a Hugin project (.pto: cameras, projection, canvas, control "
+            "points) that Hugin's nona renders to this panorama and autooptimiser refines; "
+            "--mode panorama only.",
+        ),
+    ] = None,
     force: ForceOpt = False,
     *,
     stitch_config: stitching.StitchConfig,
@@ -161,7 +203,8 @@ def stitch(
     masks = stitch_masks(mask or [], paths)
     recording = rerun.path if rerun is not None else None
     inputs = [*paths, *(m for m in masks or [] if m is not None)]
-    check_outputs([(out, IMAGE), (report, JSON), (recording, RRD)], inputs, force)
+    check_pto_path(pto, stitch_config)
+    check_outputs([(out, IMAGE), (report, JSON), (recording, RRD), (pto, JSON)], inputs, force)
     names = [p.name for p in paths]
     layout = functools.partial(stitch_blueprint, names)
     with observing(rerun, images=names, blueprint=layout) as observer, steps(STITCH_STAGES) as step:
@@ -176,9 +219,11 @@ def stitch(
             )
             panorama = stitching.to_bgr8(panorama)
         write_image(out, panorama)
+        if pto:
+            write_atomic(pto, pto_text(result, pto_files(pto, paths, result)).encode())
         if report:
             write_document(report, stamp(result.to_dict()))
-    echo([*stitch_summary(result), *written([out, report, recording])])
+    echo([*stitch_summary(result), *written([out, report, pto, recording])])
     detail(stage_times(result.timings_s))
     if result.status != "ok":
         raise fail("not every image is in the panorama; see the reasons above", EXIT_WARNING)

@@ -109,3 +109,30 @@ def test_16_bit_images_give_a_16_bit_png_and_an_8_bit_jpeg(tmp_path: Path) -> No
     result = invoke("stitch", *paths, "-o", tmp_path / "p8.jpg")
     assert result.exit_code == 0 and "written as 8-bit" in result.output
     assert cv2.imread(str(tmp_path / "p8.jpg"), cv2.IMREAD_UNCHANGED).dtype == np.uint8
+
+
+def test_pto_is_written_beside_the_panorama_and_report(tmp_path: Path) -> None:
+    out, report, project = tmp_path / "pano.png", tmp_path / "report.json", tmp_path / "hugin" / "pano.pto"
+    result = invoke("stitch", FOLDER, "-o", out, "--report", report, "--pto", project)
+    assert result.exit_code == 0, result.output
+    assert f"wrote {project}" in result.output
+    text = project.read_text()
+    names = [line.rpartition('n"')[2].rstrip('"') for line in text.splitlines() if line.startswith("i ")]
+    assert [(project.parent / n).resolve() for n in names] == sorted(
+        p.resolve() for p in FOLDER.glob("*.png")
+    )
+    assert sum(line.startswith("c ") for line in text.splitlines()) > 20
+    data = json.loads(report.read_text())
+    assert [c["image"] for c in data["cameras"]] == data["images_used"]
+    assert data["canvas"]["size"] == data["size"] and "control_points" not in data
+
+
+def test_pto_is_refused_before_any_work_for_scans_and_other_names(tmp_path: Path) -> None:
+    out = tmp_path / "pano.png"
+    result = invoke("stitch", FOLDER, "-o", out, "--pto", tmp_path / "p.pto", "--mode", "scans")
+    assert result.exit_code == 2 and "--pto needs --mode panorama" in result.output
+    result = invoke("stitch", FOLDER, "-o", out, "--pto", tmp_path / "p.pto", "--warper", "paniniA2B1")
+    assert result.exit_code == 2 and "--warper" in result.output and "cylindrical" in result.output
+    result = invoke("stitch", FOLDER, "-o", out, "--pto", tmp_path / "p.txt")
+    assert result.exit_code == 2 and ".pto" in result.output
+    assert not out.exists() and not list(tmp_path.iterdir())

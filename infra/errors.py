@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ahfd.errors import AHFDError
 
-__all__ = ["MissingExtraError", "OutputError"]
+__all__ = ["MetadataError", "MissingExtraError", "OutputError"]
 
 
 class OutputError(AHFDError):
@@ -13,3 +13,7 @@ class OutputError(AHFDError):
 
 class MissingExtraError(AHFDError, ImportError):
     """A feature needs an optional dependency that is not installed; the message names the extra."""
+
+
+class MetadataError(AHFDError, ValueError):
+    """Image metadata (pixel size, georeference) is invalid or cannot follow an operation."""

@@ -1,9 +1,12 @@
-"""Reading image files as OpenCV shows them, with clear errors naming the file."""
+"""Reading image files as OpenCV shows them, with clear errors naming the file.
+
+TIFFs go through tifffile (:mod:`infra.tiff`), so that libtiff's warnings about tags it does not
+know (GeoTIFF's) never reach the terminal, with what OpenCV gives for them otherwise; the other
+formats through OpenCV. :func:`infra.raster.read_raster` adds the metadata.
+"""
 
 from __future__ import annotations
 
-import struct
-from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -11,84 +14,47 @@ import numpy as np
 
 from ahfd.errors import InvalidImageError
 
-__all__ = ["exif_orientation", "read_image"]
+from .orientation import ORIENTATIONS, exif_orientation
+
+__all__ = ["check_file", "decode_opencv", "exif_orientation", "is_tiff", "read_head", "read_image"]
+
+_TIFF_MAGIC = (b"II*\0", b"MM\0*", b"II+\0", b"MM\0+")
 
 
-#: EXIF orientation (1..8) -> the transform OpenCV applies in ``cv::ApplyExifOrientation``.
-_ORIENT: dict[int, Callable[[np.ndarray], np.ndarray]] = {
-    1: lambda a: a,
-    2: lambda a: a[:, ::-1],
-    3: lambda a: a[::-1, ::-1],
-    4: lambda a: a[::-1],
-    5: lambda a: a.swapaxes(0, 1),
-    6: lambda a: a.swapaxes(0, 1)[:, ::-1],
-    7: lambda a: a.swapaxes(0, 1)[::-1, ::-1],
-    8: lambda a: a.swapaxes(0, 1)[::-1],
-}
+def is_tiff(head: bytes) -> bool:
+    """Whether the first bytes of a file are a TIFF or BigTIFF header."""
+    return head[:4] in _TIFF_MAGIC
 
 
-def exif_orientation(exif: bytes) -> int:
-    """The orientation tag (0x0112) of a TIFF-structured EXIF block, 1 when absent or invalid.
-
-    Parameters
-    ----------
-    exif : bytes
-        EXIF as ``cv2.imdecodeWithMetadata`` returns it (starting ``II*`` or ``MM*``).
-
-    Returns
-    -------
-    int
-        1..8.
-    """
-    order = {b"II": "<", b"MM": ">"}.get(exif[:2])
-    if order is None or len(exif) < 8:
-        return 1
-    (ifd,) = struct.unpack_from(order + "I", exif, 4)
-    if ifd + 2 > len(exif):
-        return 1
-    (entries,) = struct.unpack_from(order + "H", exif, ifd)
-    for k in range(entries):
-        at = ifd + 2 + 12 * k
-        if at + 12 > len(exif):
-            break
-        tag, kind = struct.unpack_from(order + "HH", exif, at)
-        if tag == 0x0112 and kind == 3:  # SHORT
-            (value,) = struct.unpack_from(order + "H", exif, at + 8)
-            return value if value in _ORIENT else 1
-    return 1
-
-
-def read_image(path: str | Path) -> np.ndarray:
-    """Read an image file with all its channels and depth, upright as OpenCV shows it.
-
-    Decodes with ``cv2.IMREAD_UNCHANGED`` (8/16-bit or float, grey/BGR/BGRA kept) and
-    then applies the EXIF orientation exactly as ``cv2.imread`` does for its other modes.
-
-    Parameters
-    ----------
-    path : str or Path
-
-    Returns
-    -------
-    ndarray
-        ``(H, W)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, C-contiguous.
-
-    Raises
-    ------
-    InvalidImageError
-        Naming the file, for a missing, empty, unreadable or undecodable file.
-    """
-    path = Path(path)
+def check_file(path: Path) -> None:
+    """Raise :class:`InvalidImageError` naming ``path`` unless it is an existing, non-empty file."""
     if not path.exists():
         raise InvalidImageError(f"{path}: no such file; check the path")
     if path.is_dir():
         raise InvalidImageError(f"{path}: is a folder; give an image file")
     try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise InvalidImageError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
+    if size == 0:
+        raise InvalidImageError(f"{path}: the file is empty (0 bytes); re-export or re-download it")
+
+
+def read_head(path: Path, size: int = 16) -> bytes:
+    """The first ``size`` bytes of an existing file (its magic number), naming it on failure."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(size)
+    except OSError as exc:
+        raise InvalidImageError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
+
+
+def decode_opencv(path: Path) -> np.ndarray:
+    """Decode a (non-TIFF) image file with OpenCV, unchanged, EXIF orientation applied."""
+    try:
         buf = np.fromfile(path, np.uint8)
     except OSError as exc:
         raise InvalidImageError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
-    if buf.size == 0:
-        raise InvalidImageError(f"{path}: the file is empty (0 bytes); re-export or re-download it")
     image, kinds, blobs = cv2.imdecodeWithMetadata(buf, cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
         raise InvalidImageError(
@@ -98,4 +64,44 @@ def read_image(path: str | Path) -> np.ndarray:
         bytes(b) for k, b in zip(np.ravel(kinds).tolist(), blobs, strict=True) if k == cv2.IMAGE_METADATA_EXIF
     ]
     orientation = exif_orientation(exif[0]) if exif else 1
-    return np.ascontiguousarray(_ORIENT[orientation](image))
+    return np.ascontiguousarray(ORIENTATIONS[orientation](image))
+
+
+def read_image(path: str | Path, *, level: int = 0) -> np.ndarray:
+    """Read an image file with all its channels and depth, upright as OpenCV shows it.
+
+    Decodes like ``cv2.IMREAD_UNCHANGED`` (8/16-bit or float, grey/BGR/BGRA kept) and then
+    applies the EXIF (or TIFF) orientation exactly as ``cv2.imread`` does for its other modes.
+    TIFFs are read by tifffile with OpenCV's conventions (BGR order, palettes applied, 1-bit as
+    0/255); a TIFF with other channel counts than 1, 3 or 4 gives them all, in file order.
+
+    Parameters
+    ----------
+    path : str or Path
+    level : int
+        Pyramid level of a tiled TIFF (0 = full resolution); other files have only level 0.
+
+    Returns
+    -------
+    ndarray
+        ``(H, W)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, C-contiguous.
+
+    Raises
+    ------
+    InvalidImageError
+        Naming the file, for a missing, empty, unreadable or undecodable file, or a level it has not.
+    MissingExtraError
+        A TIFF compression that needs ``pip install 'ahfd[tiff]'``.
+    """
+    path = Path(path)
+    check_file(path)
+    if is_tiff(read_head(path)):
+        from .tiff import read_tiff  # tifffile is loaded only for TIFFs
+
+        image = read_tiff(path, level=level)
+        return np.ascontiguousarray(ORIENTATIONS[image.orientation](image.pixels))
+    if level:
+        raise InvalidImageError(
+            f"{path}: level {level} asked for, the file has one (0); only TIFFs have pyramids"
+        )
+    return decode_opencv(path)

@@ -332,10 +332,12 @@ class ImageMeta:
         return self.resampled(scale_matrix(float(sx), float(sy)))
 
     def describe_pixel_size(self) -> str:
-        """``"0.5 µm pixels"`` (or ``"0.5 x 0.25 µm"``), for messages; ``""`` when there is none."""
+        """``"0.5 µm pixels"`` (``"0.5 x 0.25 µm pixels"``, ``"2, no unit"``) for messages, or ``""``."""
         if self.pixel_size is None:
             return ""
-        return f"{_size_text(self.pixel_size, self.unit or '(no unit)')} pixels"
+        if self.unit is None:
+            return f"{_size_text(self.pixel_size, '')}, no unit".replace(" ,", ",")
+        return f"{_size_text(self.pixel_size, self.unit)} pixels"
 
 
 @dataclass(frozen=True, eq=False)

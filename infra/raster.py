@@ -195,6 +195,8 @@ def _lost_pixel_size(meta: ImageMeta, tif: bool) -> list[str]:
     what = f"the pixel size ({meta.describe_pixel_size()})"
     if not tif:
         return [f"{what}: write .tif or .ome.tif to keep it"]
+    if meta.unit is None:
+        return [f"{what}: give its unit (µm, mm, m, in) to keep it"]
     if length_unit(meta.unit) is None:
-        return [f"{what}: its unit is not a length a TIFF can hold; give the unit (µm, mm, m, in)"]
+        return [f"{what}: {meta.unit} is not a length a TIFF holds; convert it to µm, mm, m or in"]
     return []

@@ -21,10 +21,12 @@ from .errors import MetadataError, OutputError
 from .extras import require
 from .meta import Georef, ImageMeta
 
-__all__ = ["COG_BLOCK", "encode_geotiff", "read_georef"]
+__all__ = ["COG_BLOCK", "DEFLATE_LEVEL", "encode_geotiff", "read_georef"]
 
 #: Block side of the COGs written (GDAL's default), and the dtypes GDAL stores.
 COG_BLOCK = 512
+#: GDAL's deflate level: a 12 Mpx COG in 0.8 s (12.3 MB) against 2.7 s (11.0 MB) at its default 6.
+DEFLATE_LEVEL = 1
 _DTYPES = ("uint8", "int8", "uint16", "int16", "uint32", "int32", "int64", "uint64", "float32", "float64")
 
 # GDAL's warnings arrive as log records of "rasterio"; without a handler Python would print them.
@@ -140,6 +142,7 @@ def _profile(rasterio: Any, georef: Georef, data: np.ndarray, tiled: bool | None
         "crs": crs,
         "transform": rasterio.Affine(*georef.transform),
         "compress": "deflate",
+        "level" if tiled is not False else "zlevel": DEFLATE_LEVEL,  # COG's name, GTiff's
         "predictor": 2 if data.dtype.kind in "ui" else 1,
         "bigtiff": "IF_SAFER",
     }

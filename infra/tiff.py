@@ -28,7 +28,16 @@ from ahfd.errors import AHFDError, InvalidImageError
 from .errors import MissingExtraError, OutputError
 from .meta import LENGTH_UNITS, ImageMeta, length_unit, scale_matrix
 
-__all__ = ["GEO_TAGS", "TiffImage", "encode_tiff", "read_tiff"]
+__all__ = [
+    "BIGTIFF_ABOVE",
+    "DEFLATE_LEVEL",
+    "GEO_TAGS",
+    "TILE",
+    "TILE_ABOVE",
+    "TiffImage",
+    "encode_tiff",
+    "read_tiff",
+]
 
 #: GeoTIFF tags: ModelPixelScale, ModelTiepoint, ModelTransformation, GeoKeyDirectory.
 GEO_TAGS = (33550, 33922, 34264, 34735)
@@ -50,6 +59,9 @@ _RESOLUTION_UNITS = {2: "in", 3: "cm"}
 TILE_ABOVE = 4096
 BIGTIFF_ABOVE = 2**31
 TILE = (512, 512)
+#: Deflate level 1 with the horizontal predictor: on a 12 Mpx photograph 0.25 s and 8.3 MB,
+#: against 0.82 s and 7.6 MB at level 6 (OpenCV's LZW: 0.34 s, 8.7 MB).
+DEFLATE_LEVEL = 1
 
 # tifffile logs what it cannot parse; without a handler Python's last resort prints it to stderr.
 logging.getLogger("tifffile").addHandler(logging.NullHandler())
@@ -326,7 +338,7 @@ def encode_tiff(pixels: np.ndarray, meta: ImageMeta, *, ome: bool, tiled: bool |
         bigtiff=data.nbytes > BIGTIFF_ABOVE,
         ome=ome,
         compression="zlib",
-        compressionargs={"level": 6},
+        compressionargs={"level": DEFLATE_LEVEL},
         **kwargs,
     )
     return buf.getvalue()

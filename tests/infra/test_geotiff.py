@@ -36,6 +36,20 @@ def test_overview_levels_are_georeferenced_as_gdal_does(geotiff: Path) -> None:
             np.testing.assert_array_equal(raster.pixels, ds.read(1))
 
 
+def test_gdal_has_nothing_to_say_about_what_is_written(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # GDAL's warnings (an unknown creation option, say) reach the "rasterio" logger, not the terminal.
+    image = np.zeros((600, 700, 3), np.uint16)
+    with caplog.at_level("DEBUG", logger="rasterio"):
+        for tiled in (None, False):
+            write_raster(
+                tmp_path / "quiet.tif", image, ImageMeta(georef=Georef("EPSG:32633", TRANSFORM)), tiled=tiled
+            )
+            read_raster(tmp_path / "quiet.tif")
+    assert [r.getMessage() for r in caplog.records if r.levelno >= 30] == []
+
+
 def test_reading_a_geotiff_prints_nothing(geotiff: Path, capfd: pytest.CaptureFixture[str]) -> None:
     cv2.imread(str(geotiff), cv2.IMREAD_UNCHANGED)
     assert "33550" in capfd.readouterr().err  # what OpenCV's libtiff says, so the file can fail this test

@@ -326,10 +326,10 @@ class ImageMeta:
 
     def scaled(self, factor: float | tuple[float, float]) -> ImageMeta:
         """Metadata of this image resized by ``factor`` (``cv2.resize``'s convention; ``(sx, sy)`` or one)."""
-        sx, sy = (factor, factor) if isinstance(factor, (int, float)) else factor
+        sx, sy = np.broadcast_to(np.asarray(factor, np.float64), (2,)).tolist()
         if not (sx > 0 and sy > 0):
             raise MetadataError(f"a scale factor must be positive, got {factor!r}")
-        return self.resampled(scale_matrix(float(sx), float(sy)))
+        return self.resampled(scale_matrix(sx, sy))
 
     def describe_pixel_size(self) -> str:
         """``"0.5 µm pixels"`` (``"0.5 x 0.25 µm pixels"``, ``"2, no unit"``) for messages, or ``""``."""

@@ -124,7 +124,7 @@ def _with_georef(path: Path, meta: ImageMeta, to_level0: np.ndarray) -> ImageMet
     return dataclasses.replace(meta, pixel_size=georef.pixel_size, unit=length_unit(units) or units)
 
 
-def write_raster(path: Path, pixels: np.ndarray, meta: ImageMeta, *, tiled: bool | None = None) -> None:
+def write_raster(path: str | Path, pixels: np.ndarray, meta: ImageMeta, *, tiled: bool | None = None) -> None:
     """Write an image and what of its metadata the suffix can hold, atomically.
 
     By suffix: ``.ome.tif``/``.ome.tiff``: OME-TIFF with ``PhysicalSizeX/Y`` and their unit;
@@ -135,7 +135,7 @@ def write_raster(path: Path, pixels: np.ndarray, meta: ImageMeta, *, tiled: bool
 
     Parameters
     ----------
-    path : Path
+    path : str or Path
     pixels : ndarray
         ``(H, W)`` or ``(H, W, C)``, dtype and channels kept; 3/4 channels BGR(A) (stored RGB(A)).
     meta : ImageMeta
@@ -166,7 +166,7 @@ def write_raster(path: Path, pixels: np.ndarray, meta: ImageMeta, *, tiled: bool
         write_image(path, pixels)
 
 
-def lost_metadata(path: Path, meta: ImageMeta) -> list[str]:
+def lost_metadata(path: str | Path, meta: ImageMeta) -> list[str]:
     """What writing ``meta`` to ``path`` with :func:`write_raster` would lose.
 
     Returns

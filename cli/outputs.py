@@ -21,6 +21,7 @@ from infra.output import OutputError, json_text, stamp, write_json
 from infra.rerun_observer import RerunSink, adopt_process, open_observer
 
 __all__ = [
+    "FILE",
     "IMAGE",
     "JSON",
     "NPY",
@@ -34,9 +35,10 @@ __all__ = [
     "write_document",
 ]
 
-#: Output kinds: JSON (any name, or ``-``), NumPy ``.npy``, images (any suffix OpenCV can encode)
-#: and rerun recordings (``.rrd``, enforced by :func:`infra.rerun_observer.parse_rerun_spec`).
-JSON, NPY, IMAGE, RRD = "json", "npy", "image", "rrd"
+#: Output kinds: JSON (any name, or ``-``), NumPy ``.npy``, images (any suffix OpenCV can encode),
+#: rerun recordings (``.rrd``, enforced by :func:`infra.rerun_observer.parse_rerun_spec`) and other
+#: files whose writer checks the suffix itself (Hugin projects, point files, exported transforms).
+JSON, NPY, IMAGE, RRD, FILE = "json", "npy", "image", "rrd", "file"
 #: The output path that means standard output (JSON documents only).
 STDOUT = "-"
 

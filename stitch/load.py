@@ -19,6 +19,8 @@ import numpy as np
 
 from ahfd.errors import InvalidImageError
 from infra.io import read_image
+from infra.meta import ImageMeta
+from infra.raster import read_raster
 
 from .errors import StitchError
 from .threads import map2
@@ -83,6 +85,8 @@ class Loaded:
     full : tuple of (ndarray or None)
         BGR at full resolution and the input's depth; None for an image read again, one
         at a time, when composed (inputs above ``keep_megapix`` in all).
+    metas : tuple of ImageMeta
+        What each file says beside its pixels (pixel size, ...); empty metadata for arrays.
     """
 
     names: tuple[str, ...]
@@ -94,6 +98,7 @@ class Loaded:
     work_masks: tuple[np.ndarray | None, ...]
     seam: tuple[np.ndarray, ...]
     full: tuple[np.ndarray | None, ...]
+    metas: tuple[ImageMeta, ...] = ()
 
 
 def to_bgr8(image: np.ndarray) -> np.ndarray:
@@ -123,13 +128,22 @@ def read_input(source: ImageInput, name: str) -> np.ndarray:
     StitchError
         For an unreadable, empty or undecodable file, or an array that is no image.
     """
+    return _read_input(source, name)[0]
+
+
+def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta]:
+    """:func:`read_input` and the file's metadata (empty for an array)."""
     try:
-        img = read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
+        if isinstance(source, (str, Path)):
+            raster = read_raster(source)
+            img, meta = raster.pixels, raster.meta
+        else:
+            img, meta = np.asarray(source), ImageMeta()
     except InvalidImageError as exc:
         raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
     if img.ndim not in (2, 3) or img.shape[0] < 16 or img.shape[1] < 16:
         raise StitchError(f"{name}: shape {img.shape} is not an image of at least 16 x 16 px; leave it out")
-    return to_bgr(img)
+    return to_bgr(img), meta
 
 
 def read_mask(source: ImageInput, name: str, size: tuple[int, int]) -> np.ndarray:
@@ -228,12 +242,12 @@ def load(
     """
     images = list(images)
     names, mask_list = _checked(images, masks, names)
-    first = read_input(images[0], names[0])
+    first, first_meta = _read_input(images[0], names[0])
     scales = scales_for(first.shape, *megapix)
     keep_files = len(images) * first.shape[0] * first.shape[1] <= keep_megapix * 1e6
 
     def prepare(k: int) -> tuple[Any, ...]:
-        full = first if k == 0 else read_input(images[k], names[k])
+        full, meta = (first, first_meta) if k == 0 else _read_input(images[k], names[k])
         work = to_bgr8(resize(full, scales.work))
         seam = (
             resize(work, scales.seam / scales.work)
@@ -245,9 +259,10 @@ def load(
         if source is not None:
             mask = resize(read_mask(source, names[k], full.shape[:2]), scales.work, cv2.INTER_NEAREST)
         kept = full if keep_files or not isinstance(images[k], (str, Path)) else None
-        return work, seam, mask, kept, (int(full.shape[0]), int(full.shape[1])), full.dtype
+        return work, seam, mask, kept, (int(full.shape[0]), int(full.shape[1])), full.dtype, meta
 
-    work, seam, work_masks, full, sizes, dtypes = zip(*map2(prepare, range(len(images))), strict=True)
+    prepared = zip(*map2(prepare, range(len(images))), strict=True)
+    work, seam, work_masks, full, sizes, dtypes, metas = prepared
     return Loaded(
         names=names,
         sources=tuple(images),
@@ -258,6 +273,7 @@ def load(
         work_masks=work_masks,
         seam=seam,
         full=full,
+        metas=metas,
     )
 
 

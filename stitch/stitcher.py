@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ahfd.observe import NULL_OBSERVER, Observer
+from infra.meta import ImageMeta
 from infra.timing import Timer
 
 from .cameras import (
@@ -38,8 +39,9 @@ from .exposure import fit_gains
 from .load import ImageInput, load
 from .observe import log_pairs, log_stitch
 from .pairs import Fitting, coverages, find_features, largest_component, match_pairs
+from .pixel_size import panorama_pixel_size
 from .seam import find_seams
-from .types import Camera, Canvas, ControlPoints, Dropped, PairFit, PairInfo, StitchReport
+from .types import Camera, Canvas, ControlPoints, Dropped, PairFit, PairInfo, PixelSize, StitchReport
 from .warp import check_canvas, warp_images, warp_scale
 
 __all__ = ["CONTROL_POINTS", "Stitcher", "stitch"]
@@ -152,7 +154,7 @@ class Stitcher:
             control_points(features, keep, fits, scales.work, threshold, CONTROL_POINTS),
         )
         report = make_report(
-            c, panorama, kept, dropped, names, fits, error, coverage, timer.total(), geometry
+            c, panorama, kept, dropped, names, fits, error, coverage, timer.total(), geometry, loaded.metas
         )
         if observer.enabled:
             log_stitch(observer, report, panorama, cameras, sizes, (scales.work, scales.compose), origin, c)
@@ -170,10 +172,12 @@ def make_report(
     coverage: Sequence[float],
     timings: dict[str, float],
     geometry: tuple[tuple[Camera, ...], Canvas, tuple[ControlPoints, ...]],
+    metas: Sequence[ImageMeta] = (),
 ) -> StitchReport:
     """The report of a stitch: figures rounded to 4 decimals; ``geometry`` is the cameras, the
-    canvas and the control points."""
+    canvas and the control points, ``metas`` the inputs' metadata (for the pixel size)."""
     cams, canvas, points = geometry
+    pixel_size = panorama_pixel_size(metas, cams, canvas, config.surface) if metas else PixelSize()
     return StitchReport(
         status="ok" if not dropped else "partial",
         mode=config.mode,
@@ -190,6 +194,7 @@ def make_report(
         cameras=cams,
         canvas=canvas,
         control_points=points,
+        pixel_size=pixel_size,
     )
 
 

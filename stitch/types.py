@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from infra.meta import ImageMeta
+
 __all__ = ["Camera", "Canvas", "ControlPoints", "Dropped", "PairFit", "PairInfo", "StitchReport"]
 
 
@@ -173,6 +175,29 @@ class ControlPoints:
 
 
 @dataclass(frozen=True)
+class PixelSize:
+    """The panorama's pixel size, or why it has none.
+
+    Attributes
+    ----------
+    size : (float, float) or None
+        Physical (x, y) size of a panorama pixel, in ``unit``.
+    unit : str or None
+    reason : str
+        Why ``size`` is None (``""`` when it is known, or when no input had a pixel size).
+    """
+
+    size: tuple[float, float] | None = None
+    unit: str | None = None
+    reason: str = ""
+
+    @property
+    def meta(self) -> ImageMeta:
+        """The panorama's metadata for :func:`infra.raster.write_raster`."""
+        return ImageMeta(pixel_size=self.size, unit=self.unit if self.size is not None else None)
+
+
+@dataclass(frozen=True)
 class StitchReport:
     """How a stitch went.
 
@@ -210,6 +235,8 @@ class StitchReport:
     control_points : tuple of ControlPoints
         Up to :data:`stitch.stitcher.CONTROL_POINTS` inlier matches per confident pair of used
         images, for a Hugin project (:mod:`stitch.pto`); not in :meth:`to_dict`.
+    pixel_size : PixelSize
+        The physical size of the panorama's pixels, from the inputs' (:mod:`stitch.pixel_size`).
     """
 
     status: str
@@ -226,6 +253,7 @@ class StitchReport:
     cameras: tuple[Camera, ...] = ()
     canvas: Canvas | None = None
     control_points: tuple[ControlPoints, ...] = field(default=(), repr=False, compare=False)
+    pixel_size: PixelSize = field(default_factory=PixelSize)
 
     def to_dict(self) -> dict[str, Any]:
         """The report as JSON-ready builtins (without the control points)."""

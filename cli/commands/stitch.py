@@ -15,8 +15,10 @@ import typer
 import stitch as stitching
 from cli.console import EXIT_WARNING, detail, echo, fail, steps, warn
 from cli.options import RERUN_OPTIONS, TO_STDOUT, ForceOpt, OptionGroup, attribute_help, command
-from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, stamp, write_document, written
-from infra.output import SIXTEEN_BIT_SUFFIXES, OutputError, write_atomic, write_image
+from cli.outputs import FILE, IMAGE, JSON, RRD, check_outputs, observing, stamp, write_document, written
+from infra.meta import ImageMeta
+from infra.output import SIXTEEN_BIT_SUFFIXES, OutputError, write_atomic
+from infra.raster import lost_metadata, write_raster
 from infra.rerun_observer import RerunSink
 from stitch.config import OPTIONS
 from stitch.observe import stitch_blueprint
@@ -156,6 +158,16 @@ def pto_files(project: Path, paths: Sequence[Path], report: stitching.StitchRepo
     return files
 
 
+def _output_meta(out: Path, report: stitching.StitchReport) -> ImageMeta:
+    """The panorama's metadata (its pixel size), with a warning for what cannot be kept."""
+    pixels = report.pixel_size
+    if pixels.reason:
+        warn(f"{out}: gets no pixel size: {pixels.reason}")
+    for lost in lost_metadata(out, pixels.meta):
+        warn(f"{out}: loses {lost}")
+    return pixels.meta
+
+
 def stage_times(timings: dict[str, float]) -> list[str]:
     """``--verbose`` lines: the time of each stage."""
     return ["stage times: " + ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in timings.items())]
@@ -204,7 +216,7 @@ def stitch(
     recording = rerun.path if rerun is not None else None
     inputs = [*paths, *(m for m in masks or [] if m is not None)]
     check_pto_path(pto, stitch_config)
-    check_outputs([(out, IMAGE), (report, JSON), (recording, RRD), (pto, JSON)], inputs, force)
+    check_outputs([(out, IMAGE), (report, JSON), (recording, RRD), (pto, FILE)], inputs, force)
     names = [p.name for p in paths]
     layout = functools.partial(stitch_blueprint, names)
     with observing(rerun, images=names, blueprint=layout) as observer, steps(STITCH_STAGES) as step:
@@ -218,7 +230,7 @@ def stitch(
                 f"(use {' or '.join(SIXTEEN_BIT_SUFFIXES[:2])} to keep 16 bits)"
             )
             panorama = stitching.to_bgr8(panorama)
-        write_image(out, panorama)
+        write_raster(out, panorama, _output_meta(out, result))
         if pto:
             write_atomic(pto, pto_text(result, pto_files(pto, paths, result)).encode())
         if report:

@@ -3,12 +3,15 @@
 >>> import register
 >>> result = register.register(fixed, moving)          # doctest: +SKIP
 >>> result.status, result.model, result.matrix         # doctest: +SKIP
+>>> result.transform.save("transform.json")            # doctest: +SKIP
+>>> register.Transform.load("transform.json").inverse_points(xy_fixed)  # doctest: +SKIP
 """
 
 from .config import LOCAL_MODES, MODALITIES, MODELS, REFINEMENTS, LocalConfig, RegisterConfig
 from .errors import RegisterError
 from .local import LOCAL_MODELS, LocalFit
 from .pipeline import register
+from .transform import Transform
 from .types import TRE, Overlap, Registration
 from .warp import LocalWarp
 
@@ -26,5 +29,6 @@ __all__ = [
     "RegisterConfig",
     "RegisterError",
     "Registration",
+    "Transform",
     "register",
 ]

@@ -69,8 +69,9 @@ class ThinPlateSpline:
         Spline centres, fixed-frame pixels.
     weights : (K, 2) float64
     affine : (3, 2) float64
-    scale : float
-        Pixels per spline unit (a hundredth of the fixed image's diagonal).
+    scale : float or (float, float)
+        Pixels per spline unit (a hundredth of the fixed image's diagonal); a pair (x, y) after
+        :meth:`rescaled` by different factors in x and y (``u = q / scale`` per axis).
     smoothing : float
         The smoothing it was fitted with (per centre: ``smoothing / matches in its cell``).
     """
@@ -81,7 +82,7 @@ class ThinPlateSpline:
     centres: np.ndarray
     weights: np.ndarray
     affine: np.ndarray
-    scale: float
+    scale: float | tuple[float, float]
     smoothing: float
 
     @classmethod
@@ -101,12 +102,13 @@ class ThinPlateSpline:
     @classmethod
     def from_dict(cls, payload: Mapping[str, Any], matrix: np.ndarray) -> ThinPlateSpline:
         """The spline of a :meth:`to_dict` payload, on top of ``matrix`` (``transform.json``'s)."""
+        scale = payload["scale"]
         return cls(
             np.asarray(matrix, np.float64),
             np.asarray(payload["centres"], np.float64).reshape(-1, 2),
             np.asarray(payload["weights"], np.float64).reshape(-1, 2),
             np.asarray(payload["affine"], np.float64).reshape(3, 2),
-            float(payload["scale"]),
+            (float(scale[0]), float(scale[1])) if isinstance(scale, (list, tuple)) else float(scale),
             float(payload["smoothing"]),
         )
 
@@ -114,9 +116,10 @@ class ThinPlateSpline:
         """``f(q)`` for (N, 2) fixed-frame points: (N, 2) float64."""
         q = np.asarray(q, np.float64).reshape(-1, 2)
         out = np.empty_like(q)
-        c = self.centres / self.scale
+        scale = np.asarray(self.scale, np.float64)
+        c = self.centres / scale
         for s in range(0, len(q), _CHUNK):
-            u = q[s : s + _CHUNK] / self.scale
+            u = q[s : s + _CHUNK] / scale
             out[s : s + _CHUNK] = np.c_[np.ones(len(u)), u] @ self.affine + _kernel(u, c) @ self.weights
         return out
 
@@ -135,11 +138,36 @@ class ThinPlateSpline:
         """Moving (x, y) per point of a grid over an output image (:func:`register.warp.invert_on_grid`)."""
         return invert_on_grid(self.displacement, self.matrix, out_size, step, out_to_fixed, moving_to_out)
 
+    def rescaled(self, moving_resize: np.ndarray, fixed_resize: np.ndarray) -> ThinPlateSpline:
+        """The same mapping between the images resized (:meth:`register.warp.LocalWarp.rescaled`), exactly.
+
+        In the resized fixed frame ``q' = S q`` (``S`` = ``fixed_resize``, linear part ``A``) the field
+        is ``f'(q') = A f(S^-1 q')``: the centres move with ``S``, the scale is multiplied by ``A``'s
+        diagonal (so ``u - c_i`` is unchanged), the affine part's constant absorbs the shift, and the
+        weights and affine part are multiplied by ``A``.
+        """
+        fixed_resize = np.asarray(fixed_resize, np.float64)
+        gain, shift = np.diag(fixed_resize)[:2], fixed_resize[:2, 2]
+        scale = np.asarray(self.scale, np.float64) * gain
+        affine = self.affine.copy()
+        affine[0] -= (shift / scale) @ affine[1:]
+        new_scale: float | tuple[float, float] = (
+            float(scale[0]) if scale[0] == scale[1] else (float(scale[0]), float(scale[1]))
+        )
+        return ThinPlateSpline(
+            fixed_resize @ self.matrix @ np.linalg.inv(np.asarray(moving_resize, np.float64)),
+            self.centres * gain + shift,
+            self.weights * gain,
+            affine * gain,
+            new_scale,
+            self.smoothing,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "kind": self.kind,
             "formula": FORMULA,
-            "scale": self.scale,
+            "scale": list(self.scale) if isinstance(self.scale, tuple) else self.scale,
             "smoothing": self.smoothing,
             "centres": self.centres.tolist(),
             "weights": self.weights.tolist(),

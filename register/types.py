@@ -9,6 +9,7 @@ import numpy as np
 
 from .geometry import transform_points
 from .local import LocalFit
+from .transform import Transform
 from .warp import LocalWarp
 
 __all__ = ["STATUSES", "TRE", "Overlap", "Registration"]
@@ -147,23 +148,27 @@ class Registration:
         """The local model on top of ``matrix``, when the local refinement used one."""
         return None if self.local is None else self.local.warp
 
+    @property
+    def transform(self) -> Transform:
+        """The full mapping, moving -> fixed (``matrix`` and the local model), as a :class:`Transform`."""
+        return Transform(
+            self.matrix,
+            self.model,
+            self.fixed_size,
+            self.moving_size,
+            self.local_warp,
+            inliers=self.inliers,
+            status=self.status,
+        )
+
     def map_points(self, xy_moving: np.ndarray) -> np.ndarray:
         """Moving points (N, 2) in the fixed frame through the full mapping: (N, 2) float64."""
         warp = self.local_warp
         return warp.map_points(xy_moving) if warp is not None else transform_points(self.matrix, xy_moving)
 
     def transform_dict(self) -> dict[str, Any]:
-        """The ``transform.json`` payload (schema in ``docs/register.md``)."""
-        return {
-            "model": self.model,
-            "matrix": self.matrix.tolist(),
-            "direction": "moving_to_fixed",
-            "fixed_size": list(self.fixed_size),
-            "moving_size": list(self.moving_size),
-            "inliers": self.inliers,
-            "status": self.status,
-            "local": None if self.local_warp is None else self.local_warp.to_dict(),
-        }
+        """The ``transform.json`` payload, stamped (:meth:`Transform.to_dict`; ``docs/register.md``)."""
+        return self.transform.to_dict()
 
     def report_dict(self) -> dict[str, Any]:
         """The ``report.json`` payload (schema in ``docs/register.md``)."""

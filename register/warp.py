@@ -18,10 +18,24 @@ import numpy as np
 
 from .geometry import transform_points
 
-__all__ = ["INVERSE_TOLERANCE", "LocalWarp", "grid_step", "invert_on_grid", "remap_maps"]
+__all__ = [
+    "INVERSE_TOLERANCE",
+    "POINTS_TOLERANCE",
+    "LocalWarp",
+    "grid_step",
+    "invert_on_grid",
+    "remap_maps",
+    "solve_field",
+]
 
 #: The inverse of a local model is iterated until it moves less than this (pixels).
 INVERSE_TOLERANCE = 0.01
+#: Points are inverted through a local model until ``q + f(q)`` is this close to them (pixels).
+POINTS_TOLERANCE = 1e-5
+#: Fixed-point steps before :func:`solve_field` switches to Newton's method, and steps in all.
+_FIXED_POINT_STEPS, _MAX_STEPS = 8, 60
+#: Finite-difference step (pixels) of the Jacobian of ``f`` in Newton's method.
+_JACOBIAN_STEP = 1e-3
 
 
 class LocalWarp(Protocol):
@@ -97,6 +111,18 @@ class LocalWarp(Protocol):
         (see :func:`invert_on_grid`)."""
         ...
 
+    def rescaled(self, moving_resize: np.ndarray, fixed_resize: np.ndarray) -> LocalWarp:
+        """The same mapping between the two images resized: ``x' = resize @ x`` in each frame.
+
+        Parameters
+        ----------
+        moving_resize, fixed_resize : (3, 3)
+            Axis-aligned scale and shift, ``[[sx, 0, tx], [0, sy, ty], [0, 0, 1]]`` (for
+            ``cv2.resize``: ``t = 0.5 s - 0.5``). The model's matrix becomes
+            ``fixed_resize @ matrix @ moving_resize^-1`` and its field follows exactly.
+        """
+        ...
+
     def to_dict(self) -> dict[str, Any]:
         """JSON types, with ``kind``: the ``local`` entry of ``transform.json``."""
         ...
@@ -146,6 +172,60 @@ def invert_on_grid(
     if moving_to_out is not None:
         back = np.asarray(moving_to_out, np.float64) @ back
     return transform_points(back, q).reshape(*gx.shape, 2).astype(np.float32)
+
+
+def solve_field(
+    displacement: Callable[[np.ndarray], np.ndarray], x: np.ndarray, tolerance: float = POINTS_TOLERANCE
+) -> np.ndarray:
+    """The points ``q`` with ``q + f(q) = x``: the inverse of a local model's field, point by point.
+
+    Fixed-point steps ``q <- x - f(q)`` first (one evaluation of ``f`` each; they converge as
+    fast as ``|grad f|`` is small), then Newton's method with a finite-difference Jacobian for
+    the points left, until ``|q + f(q) - x| < tolerance`` everywhere; each step works on the
+    points not yet converged only.
+
+    Parameters
+    ----------
+    displacement : callable
+        ``f``: (N, 2) fixed-frame points -> (N, 2) displacements.
+    x : (N, 2)
+        Fixed-frame points, pixels.
+
+    Returns
+    -------
+    (N, 2) float64
+        ``q``; NaN for a point that did not converge (where the field folds).
+    """
+    x = np.asarray(x, np.float64).reshape(-1, 2)
+    q = x.copy()
+    active = np.arange(len(x))
+    for step in range(_MAX_STEPS):
+        if not len(active):
+            return q
+        qa = q[active]
+        fq = displacement(qa)
+        residual = qa + fq - x[active]
+        moving = ~(np.abs(residual).max(1) < tolerance)  # NaN stays in, and ends NaN
+        active, qa, fq, residual = active[moving], qa[moving], fq[moving], residual[moving]
+        if step < _FIXED_POINT_STEPS:
+            q[active] = qa - residual
+            continue
+        h = _JACOBIAN_STEP
+        jx = (displacement(qa + np.array([h, 0.0])) - fq) / h
+        jy = (displacement(qa + np.array([0.0, h])) - fq) / h
+        a, b, c, d = 1.0 + jx[:, 0], jy[:, 0], jx[:, 1], 1.0 + jy[:, 1]
+        det = a * d - b * c
+        ok = np.abs(det) > 1e-12
+        det = np.where(ok, det, 1.0)
+        newton = (
+            np.c_[d * residual[:, 0] - b * residual[:, 1], a * residual[:, 1] - c * residual[:, 0]]
+            / det[:, None]
+        )
+        q[active] = qa - np.where(ok[:, None], newton, residual)
+    if len(active):  # a last check of the final step
+        bad = np.abs(q[active] + displacement(q[active]) - x[active]).max(1) >= tolerance
+        q[active[bad | ~np.isfinite(q[active]).all(1)]] = np.nan
+    return q
 
 
 def grid_step(out_size: tuple[int, int], points: float = 1e5) -> int:

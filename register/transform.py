@@ -209,12 +209,12 @@ class Transform:
             )
         else:
             step = grid_step((h, w))
-            out = remap_tiles(src, self._source_grid((h, w), step, to_fixed), step, (h, w))
+            out = remap_tiles(src, self.source_grid((h, w), step, to_fixed), step, (h, w))
         if image.ndim == 3 and out.ndim == 2:
             out = out[:, :, None]
         return out.astype(image.dtype, copy=False)
 
-    def _source_grid(self, size: tuple[int, int], step: int, to_fixed: np.ndarray | None) -> np.ndarray:
+    def source_grid(self, size: tuple[int, int], step: int, to_fixed: np.ndarray | None = None) -> np.ndarray:
         """Moving (x, y) per point of the grid every ``step`` output pixels (``LocalWarp.inverse_grid``)."""
         assert self.local is not None
         if not self.inverted:

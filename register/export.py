@@ -39,8 +39,9 @@ __all__ = [
 #: A homography's displacement field is refined until bilinear interpolation between its grid
 #: points reproduces the mapping to this (moving pixels).
 FIELD_TOLERANCE = 0.01
-#: The finest field grid (pixels) the refinement goes to.
+#: The finest grid (pixels) and the most points the refinement of a homography's field goes to.
 _FINEST_STEP = 2
+_FIELD_POINTS = 4_000_000
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,10 @@ class ExportOptions:
         Physical position of the centre of each image's first pixel (ITK only). Default 0.
     field_step : int or None
         Spacing (fixed pixels) of the displacement field of a homography or local model (ITK);
-        None: :func:`register.warp.grid_step` for a local model, and for a homography the
-        coarsest step from it down that reproduces the mapping within :data:`FIELD_TOLERANCE`.
+        None: a local model's is the grid :meth:`Transform.warp` uses (:func:`register.warp.grid_step`,
+        8 px or more: ITK then resamples as our warp does); a homography's, from that step down,
+        the coarsest whose bilinear interpolation reproduces it within :data:`FIELD_TOLERANCE`.
+        A finer step follows a spline more closely (2 px: within about 0.01 px).
     map_step : int or None
         Spacing (fixed pixels) of the inverse maps of a local model (OpenCV); 1 writes full
         ``cv2.remap`` maps of the fixed image's size; None: :func:`register.warp.grid_step`.
@@ -133,22 +136,34 @@ def _grid(size: tuple[int, int], step: int) -> np.ndarray:
 
 
 def _field_step(transform: Transform, options: ExportOptions) -> int:
-    """The field's spacing: given, the warp's grid for a local model, or refined for a homography."""
+    """The field's spacing: given; a local model's is the grid :meth:`Transform.warp` samples its inverse
+    on (so that ITK resamples as our warp does); a homography's is refined from that step down until
+    bilinear interpolation between its points reproduces it within :data:`FIELD_TOLERANCE` at the cells'
+    centres (where it is worst), at most :data:`_FIELD_POINTS` points."""
     if options.field_step is not None:
         return options.field_step
     step = grid_step(transform.fixed_size)
     if transform.local is not None:
         return step
-    while step > _FINEST_STEP:  # bilinear between grid points must reproduce the homography
+    while step > _FINEST_STEP:
         grid = _grid(transform.fixed_size, step)
-        mid = (grid[:-1, :-1] + grid[1:, 1:]) / 2  # cell centres: where bilinear is worst
+        mid = (grid[:-1, :-1] + grid[1:, 1:]) / 2
         source = transform.inverse_points(grid.reshape(-1, 2)).reshape(grid.shape)
         bilinear = (source[:-1, :-1] + source[1:, 1:] + source[:-1, 1:] + source[1:, :-1]) / 4
         exact = transform.inverse_points(mid.reshape(-1, 2)).reshape(mid.shape)
-        if np.abs(bilinear - exact).max() <= FIELD_TOLERANCE:
+        finer = max(_FINEST_STEP, step // 2)
+        if (
+            np.abs(bilinear - exact).max() <= FIELD_TOLERANCE
+            or _grid_points(transform, finer) > _FIELD_POINTS
+        ):
             break
-        step = max(_FINEST_STEP, step // 2)
+        step = finer
     return step
+
+
+def _grid_points(transform: Transform, step: int) -> int:
+    h, w = transform.fixed_size
+    return ((h - 1) // step + 2) * ((w - 1) // step + 2)
 
 
 def _displacement_field(transform: Transform, options: ExportOptions) -> tuple[np.ndarray, int]:

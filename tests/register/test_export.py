@@ -133,3 +133,29 @@ def test_unknown_suffixes_and_options_are_refused(tmp_path):
         ExportOptions(fixed_spacing=(0.0, 1.0))
     with pytest.raises(RegisterError, match="field_step"):
         ExportOptions(field_step=0)
+
+
+@pytest.mark.parametrize(
+    ("transform", "options"),
+    [
+        (
+            Transform(
+                np.array([[1.0, 0.1, 5.0], [-0.05, 0.9, 3.0], [8e-4, 5e-4, 1.0]]), "homography", SIZE, SIZE
+            ),
+            None,
+        ),
+        (TRANSFORMS["spline"](), ExportOptions(field_step=2)),
+    ],
+    ids=["strong homography", "spline, 2 px field"],
+)
+def test_the_field_is_refined_until_bilinear_reproduces_the_mapping(tmp_path, transform, options):
+    """Between grid points (cell centres, the worst place) ITK's field is within 0.01 px of the mapping."""
+    sitk = pytest.importorskip("SimpleITK")
+    itk = sitk.ReadTransform(str(export_transform(transform, tmp_path / "t.tfm", options)[0]))
+    step = 8 if options is None else 2
+    gy, gx = np.mgrid[0 : SIZE[0] - step : 24, 0 : SIZE[1] - step : 24] + step / 2
+    xf = np.c_[gx.ravel(), gy.ravel()] + 0.37 * step  # not aligned with any grid of the refinement
+    got = np.array([itk.TransformPoint(tuple(p)) for p in xf])
+    assert np.abs(got - transform.inverse_points(xf)).max() < 0.012
+    spacing = itk.GetFixedParameters()[4:6]
+    assert max(spacing) < 8  # finer than the warp's grid: the refinement (or the option) took it

@@ -34,6 +34,9 @@ __all__ = [
     "export_transform",
     "field_path",
     "itk_affine_matrix",
+    "opencv_maps",
+    "write_itk",
+    "write_opencv",
 ]
 
 #: A homography's displacement field is refined until bilinear interpolation between its grid

@@ -13,7 +13,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -330,6 +332,50 @@ class ImageMeta:
         if not (sx > 0 and sy > 0):
             raise MetadataError(f"a scale factor must be positive, got {factor!r}")
         return self.resampled(scale_matrix(sx, sy))
+
+    @property
+    def has_grid(self) -> bool:
+        """Whether it places the pixels in physical or map space (a pixel size or a georeference)."""
+        return self.pixel_size is not None or self.georef is not None
+
+    def grid_dict(self) -> dict[str, Any] | None:
+        """The pixel size and georeference as JSON types (None when it has neither), for the
+        documents that record which grid an image lay on (``transform.json``)."""
+        if not self.has_grid:
+            return None
+        g = self.georef
+        return {
+            "pixel_size": None if self.pixel_size is None else list(self.pixel_size),
+            "unit": self.unit,
+            "crs": None if g is None else g.crs,
+            "geotransform": None if g is None else list(g.transform),
+        }
+
+    @classmethod
+    def from_grid_dict(cls, payload: Any) -> ImageMeta:
+        """The metadata of a :meth:`grid_dict` payload (None: none).
+
+        Raises
+        ------
+        MetadataError
+            When the payload is not one.
+        """
+        if payload is None:
+            return cls()
+        if not isinstance(payload, Mapping):
+            raise MetadataError(f"an image grid is a JSON object, got {type(payload).__name__}")
+        try:
+            size, geotransform = payload.get("pixel_size"), payload.get("geotransform")
+            crs = str(payload.get("crs") or "")
+            georef = None if geotransform is None else Georef(crs, tuple(geotransform))
+            unit = payload.get("unit")
+            return cls(
+                pixel_size=None if size is None else (float(size[0]), float(size[1])),
+                unit=None if unit is None else str(unit),
+                georef=georef,
+            )
+        except (TypeError, ValueError, IndexError, KeyError) as exc:
+            raise MetadataError(f"an image grid has malformed fields ({exc})") from None
 
     def describe_pixel_size(self) -> str:
         """``"0.5 µm pixels"`` (``"0.5 x 0.25 µm pixels"``, ``"2, no unit"``) for messages, or ``""``."""

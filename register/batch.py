@@ -1,6 +1,7 @@
 """Many registrations from a manifest, on Dask: :func:`run_batch`.
 
-Layout of ``out``: ``<pair name>/`` holds ``warped.png`` (``.tif`` for float images),
+Layout of ``out``: ``<pair name>/`` holds ``warped.png`` (``.tif`` for float images and
+for a fixed image with a pixel size or georeference, ``.ome.tif`` for an OME-TIFF one),
 ``transform.json`` and ``report.json``; ``summary.json`` and ``summary.md`` list every
 pair. A pair whose ``report.json`` exists with a status other than ``error``, and
 records the same options and input files as this run's, is finished and not redone,
@@ -23,8 +24,9 @@ import numpy as np
 from ahfd.errors import AHFDError
 from ahfd.observe import NULL_OBSERVER, Observer
 from infra.cluster import close_client, map_completed, open_client
-from infra.io import read_image
+from infra.meta import ImageMeta
 from infra.output import stamp, write_atomic, write_json
+from infra.raster import read_raster
 
 from .config import RegisterConfig
 from .errors import RegisterError
@@ -118,8 +120,12 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
     return specs
 
 
-def _warped_name(moving: np.ndarray) -> str:
-    return "warped.tif" if moving.dtype.kind == "f" else "warped.png"
+def _warped_name(moving: np.ndarray, fixed: ImageMeta) -> str:
+    """PNG, or TIFF for float images and for a fixed grid with a pixel size or georeference
+    (OME-TIFF when the fixed image is one), so that the warped image keeps it."""
+    if fixed.format == "ome-tiff" and fixed.has_grid:
+        return "warped.ome.tif"
+    return "warped.tif" if moving.dtype.kind == "f" or fixed.has_grid else "warped.png"
 
 
 def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any]:
@@ -128,7 +134,8 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
     t0 = time.perf_counter()
     row: dict[str, Any] = {"name": spec.name, "kind": spec.kind}
     try:
-        fixed, moving = read_image(spec.fixed), read_image(spec.moving)
+        fixed_raster, moving_raster = read_raster(spec.fixed), read_raster(spec.moving)
+        fixed, moving = fixed_raster.pixels, moving_raster.pixels
         points = None
         if spec.points_fixed is not None and spec.points_moving is not None:
             points = (read_points(spec.points_fixed), read_points(spec.points_moving))
@@ -137,10 +144,11 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
             result,
             moving,
             fixed,
-            warped=folder / _warped_name(moving),
+            warped=folder / _warped_name(moving, fixed_raster.meta),
             transform=folder / "transform.json",
             report=folder / "report.json",
             extra={"name": spec.name, "kind": spec.kind, **_recorded(spec, config)},
+            metas=(fixed_raster.meta, moving_raster.meta),
         )
         row.update(
             status=result.status,

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ahfd.observe import gray_u8
+from infra.meta import ImageMeta
 from infra.output import FLOAT_SUFFIXES, SIXTEEN_BIT_SUFFIXES, stamp, write_image, write_json
+from infra.raster import write_raster
 
 from .errors import RegisterError
 from .points import read_points
+from .shift import centre_shift
+from .transform import Transform
 from .types import Registration
 
 __all__ = ["check_suffix", "checkerboard", "overlay", "read_points", "warp_moving", "write_registration"]
@@ -74,6 +80,7 @@ def write_registration(
     report: Path | None = None,
     preview: Path | None = None,
     extra: dict | None = None,
+    metas: tuple[ImageMeta, ImageMeta] | None = None,
 ) -> None:
     """Write the requested outputs atomically, the report last.
 
@@ -83,8 +90,11 @@ def write_registration(
     may be replaced), so that no image stands beside a failed report.
 
     The warped image keeps the moving image's dtype and channels: use
-    :func:`check_suffix` first (PNG/TIFF hold 16 bits; float images need TIFF).
+    :func:`check_suffix` first (PNG/TIFF hold 16 bits; float images need TIFF). It lies on
+    the fixed image's grid, so it takes the fixed image's metadata (``metas``: the fixed and
+    the moving image's), as far as its format holds them (:func:`infra.raster.lost_metadata`).
     """
+    fixed_meta = metas[0] if metas is not None else ImageMeta()
     if registration.status == "failed":
         for path in (warped, preview):
             if path is not None and path.is_file():
@@ -92,13 +102,32 @@ def write_registration(
     elif warped is not None or preview is not None:
         image = warp_moving(moving, registration)
         if warped is not None:
-            write_image(warped, image)
+            write_raster(warped, image, fixed_meta)
         if preview is not None:
             write_image(preview, checkerboard(fixed, image))
     if transform is not None:
-        registration.transform.save(transform)
+        transform_of(registration, metas).save(transform)
     if report is not None:
-        write_json(report, stamp({**registration.report_dict(), **(extra or {})}))
+        write_json(report, report_payload(registration, metas, extra))
+
+
+def transform_of(registration: Registration, metas: tuple[ImageMeta, ImageMeta] | None) -> Transform:
+    """The registration's transform with the grids of the images it was found on (``metas``:
+    the fixed and the moving image's metadata)."""
+    t = registration.transform
+    return t if metas is None else dataclasses.replace(t, fixed_meta=metas[0], moving_meta=metas[1])
+
+
+def report_payload(
+    registration: Registration, metas: tuple[ImageMeta, ImageMeta] | None, extra: dict | None = None
+) -> dict[str, Any]:
+    """The ``report.json`` document: the registration's report, the shift it finds (in the images'
+    units when they have them; None when it failed), and ``extra``; stamped."""
+    metas = metas or (ImageMeta(), ImageMeta())
+    shift = None
+    if registration.status != "failed":
+        shift = centre_shift(registration.transform, *metas).to_dict()
+    return stamp({**registration.report_dict(), "shift": shift, **(extra or {})})
 
 
 def check_suffix(path: Path, image: np.ndarray, what: str = "the warped image") -> None:

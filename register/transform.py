@@ -13,13 +13,15 @@ import dataclasses
 import json
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from infra.errors import MetadataError
+from infra.meta import ImageMeta
 from infra.output import SCHEMA_VERSION, stamp, write_json
 
 from .errors import RegisterError
@@ -99,6 +101,10 @@ class Transform:
         Correspondences that supported it (from the registration; None when not known).
     status : str or None
         The registration's status (``ok``, ``low_confidence``, ``failed``; None when not known).
+    fixed_meta, moving_meta : ImageMeta
+        The grids of the two frames beyond pixels, when the images had them (pixel size,
+        georeference: ``transform.json``'s ``fixed_grid`` and ``moving_grid``); they follow
+        :meth:`inverse` and :meth:`rescaled`.
     """
 
     matrix: np.ndarray
@@ -109,6 +115,8 @@ class Transform:
     inverted: bool = False
     inliers: int | None = None
     status: str | None = None
+    fixed_meta: ImageMeta = field(default_factory=ImageMeta)
+    moving_meta: ImageMeta = field(default_factory=ImageMeta)
 
     def __post_init__(self) -> None:
         matrix = _check_matrix(self.matrix, "matrix").copy()
@@ -166,11 +174,17 @@ class Transform:
     def inverse(self) -> Transform:
         """The fixed -> moving transform: an inverted matrix for a global model (exact), the local
         model marked ``inverted`` otherwise; the sizes swap."""
-        fixed, moving = self.moving_size, self.fixed_size
+        swapped = dataclasses.replace(
+            self,
+            fixed_size=self.moving_size,
+            moving_size=self.fixed_size,
+            fixed_meta=self.moving_meta,
+            moving_meta=self.fixed_meta,
+        )
         if self.local is None:
             inv = np.linalg.inv(self.matrix)
-            return dataclasses.replace(self, matrix=inv / inv[2, 2], fixed_size=fixed, moving_size=moving)
-        return dataclasses.replace(self, inverted=not self.inverted, fixed_size=fixed, moving_size=moving)
+            return dataclasses.replace(swapped, matrix=inv / inv[2, 2])
+        return dataclasses.replace(swapped, inverted=not self.inverted)
 
     # ------------------------------------------------------------------ images
 
@@ -250,14 +264,18 @@ class Transform:
     def _resized(
         self, moving: np.ndarray, fixed: np.ndarray, moving_size: tuple[int, int], fixed_size: tuple[int, int]
     ) -> Transform:
+        framed = dataclasses.replace(
+            self,
+            moving_size=moving_size,
+            fixed_size=fixed_size,
+            moving_meta=self.moving_meta.resampled(np.linalg.inv(moving)),
+            fixed_meta=self.fixed_meta.resampled(np.linalg.inv(fixed)),
+        )
         if self.local is None:
-            matrix = fixed @ self.matrix @ np.linalg.inv(moving)
-            return dataclasses.replace(self, matrix=matrix, moving_size=moving_size, fixed_size=fixed_size)
+            return dataclasses.replace(framed, matrix=fixed @ self.matrix @ np.linalg.inv(moving))
         # the stored local model maps our fixed frame to our moving frame when inverted
         local = self.local.rescaled(fixed, moving) if self.inverted else self.local.rescaled(moving, fixed)
-        return dataclasses.replace(
-            self, matrix=local.matrix, local=local, moving_size=moving_size, fixed_size=fixed_size
-        )
+        return dataclasses.replace(framed, matrix=local.matrix, local=local)
 
     # ------------------------------------------------------------------ files
 
@@ -272,6 +290,7 @@ class Transform:
         fixed, moving = (
             (self.moving_size, self.fixed_size) if self.inverted else (self.fixed_size, self.moving_size)
         )
+        grids = (self.moving_meta, self.fixed_meta) if self.inverted else (self.fixed_meta, self.moving_meta)
         return stamp(
             {
                 "model": self.model,
@@ -282,6 +301,8 @@ class Transform:
                 "inliers": self.inliers,
                 "status": self.status,
                 "local": None if self.local is None else self.local.to_dict(),
+                "fixed_grid": grids[0].grid_dict(),
+                "moving_grid": grids[1].grid_dict(),
             }
         )
 
@@ -345,7 +366,8 @@ class Transform:
             )
             local = _local(payload.get("local"), matrix)
             inliers = None if payload.get("inliers") is None else int(payload["inliers"])
-        except RegisterError as exc:
+            grids = [ImageMeta.from_grid_dict(payload.get(k)) for k in ("fixed_grid", "moving_grid")]
+        except (RegisterError, MetadataError) as exc:
             raise RegisterError(f"{source}: {exc}") from None
         status = payload.get("status")
         if status is not None and not isinstance(status, str):
@@ -353,7 +375,8 @@ class Transform:
         inverted = direction == DIRECTIONS[1]
         if inverted:  # the file's frames are the other way round from the transform's
             fixed, moving = moving, fixed
-        return cls(matrix, model, fixed, moving, local, inverted, inliers, status)
+            grids.reverse()
+        return cls(matrix, model, fixed, moving, local, inverted, inliers, status, grids[0], grids[1])
 
 
 # ---------------------------------------------------------------------- checks

@@ -10,15 +10,18 @@ import numpy as np
 import typer
 
 import register as registration
-from cli.console import EXIT_WARNING, counter, detail, echo, fail
+from cli.console import EXIT_WARNING, counter, detail, echo, fail, warn
 from cli.options import RERUN_OPTIONS, TO_STDOUT, ForceOpt, OptionGroup, attribute_help, command
-from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, stamp, write_document, written
+from cli.outputs import IMAGE, JSON, RRD, check_outputs, observing, write_document, written
 from infra.io import read_image
+from infra.meta import ImageMeta
+from infra.raster import lost_metadata, read_raster
 from infra.rerun_observer import RerunSink
 from register.batch import read_manifest, run_batch
 from register.config import OPTIONS
-from register.io import check_suffix, read_points, write_registration
+from register.io import check_suffix, read_points, report_payload, transform_of, write_registration
 from register.observe import batch_blueprint, register_blueprint
+from register.shift import centre_shift
 
 __all__ = ["REGISTER_FLAGS", "REGISTER_OPTIONS", "register", "register_batch", "registration_summary"]
 
@@ -43,6 +46,13 @@ def read_mask(path: Path | None) -> np.ndarray | None:
         return None
     mask = read_image(path)
     return mask if mask.ndim == 2 else mask[:, :, 0]
+
+
+def warn_unread(metas: dict[Path, ImageMeta]) -> None:
+    """A warning per piece of metadata an input holds that could not be read."""
+    for path, meta in metas.items():
+        for note in meta.unread:
+            warn(f"{path}: {note}")
 
 
 def registration_summary(name: str, result: registration.Registration) -> list[str]:
@@ -92,6 +102,14 @@ def register(
     points_moving: Annotated[
         Path | None, typer.Option(help="CSV of the same points in the moving image.")
     ] = None,
+    level: Annotated[
+        int,
+        typer.Option(
+            min=0,
+            help="Pyramid level of both images (TIFF pyramids; 0: full resolution). The transform is "
+            "then the level's: ahfd transform apply rescales it to the full-resolution image.",
+        ),
+    ] = 0,
     force: ForceOpt = False,
     *,
     reg_config: registration.RegisterConfig,
@@ -104,9 +122,14 @@ def register(
     check_outputs(outputs, inputs, force)
     if (points_fixed is None) != (points_moving is None):
         raise fail("give both --points-fixed and --points-moving, or neither")
-    fixed_image, moving_image = read_image(fixed), read_image(moving)
+    fixed_raster, moving_raster = read_raster(fixed, level=level), read_raster(moving, level=level)
+    fixed_image, moving_image = fixed_raster.pixels, moving_raster.pixels
+    metas = (fixed_raster.meta, moving_raster.meta)
+    warn_unread({fixed: fixed_raster.meta, moving: moving_raster.meta})
     if out is not None:
         check_suffix(out, moving_image)  # before the work: no silent 16-to-8-bit or float loss
+        for lost in lost_metadata(out, fixed_raster.meta):
+            warn(f"{out}: loses the fixed image's {lost.removeprefix('the ')}")
     points = None
     if points_fixed is not None and points_moving is not None:
         points = (read_points(points_fixed), read_points(points_moving))
@@ -120,13 +143,16 @@ def register(
             points=points,
             observer=observer,
         )
-    write_registration(result, moving_image, fixed_image, warped=out, preview=preview)
+    write_registration(result, moving_image, fixed_image, warped=out, preview=preview, metas=metas)
     if transform is not None:  # then the report, last (as write_registration orders them)
-        write_document(transform, stamp(result.transform_dict()))
+        write_document(transform, transform_of(result, metas).to_dict())
+    payload = report_payload(result, metas)
     if report is not None:
-        write_document(report, stamp(result.report_dict()))
+        write_document(report, payload)
     images = [] if result.status == "failed" else [out, preview]  # a failed registration writes none
-    echo([*registration_summary(moving.name, result), *written([transform, report, *images, recording])])
+    shift = [] if result.status == "failed" else [f"  {centre_shift(result.transform, *metas).describe()}"]
+    summary = [*registration_summary(moving.name, result), *shift]
+    echo([*summary, *written([transform, report, *images, recording])])
     detail(["stage times: " + ", ".join(f"{k} {v:.3f} s" for k, v in result.timings_s.items())])
     if result.status != "ok":
         raise fail(f"registration {result.status}: {'; '.join(result.reasons)}", EXIT_WARNING)

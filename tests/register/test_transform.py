@@ -12,6 +12,7 @@ import pytest
 from register_cases import KNOWN, corner_error, make_moving
 
 import register
+from infra.meta import Georef, ImageMeta
 from infra.output import SCHEMA_VERSION
 from register.config import RegisterConfig
 from register.errors import RegisterError
@@ -58,12 +59,42 @@ def probe(n: int = 200, seed: int = 1) -> np.ndarray:
 # ------------------------------------------------------------------ files
 
 
+def test_the_grids_follow_inverse_rescale_and_the_file(tmp_path):
+    georef = Georef("EPSG:32633", (10.0, 0.0, 500000.0, 0.0, -10.0, 5000000.0))
+    fixed = ImageMeta(pixel_size=(10.0, 10.0), unit="m", georef=georef)
+    moving = ImageMeta(pixel_size=(0.5, 0.5), unit="µm")
+    t = Transform(np.eye(3), "translation", (100, 200), (80, 160), fixed_meta=fixed, moving_meta=moving)
+    path = tmp_path / "t.json"
+    t.save(path)
+    back = Transform.load(path)
+    assert back.fixed_meta.georef == georef and back.moving_meta.pixel_size == (0.5, 0.5)
+    assert back.inverse().fixed_meta.unit == "µm" and back.inverse().moving_meta.georef == georef
+    half = back.rescaled(0.5, 0.5)
+    assert half.fixed_meta.pixel_size == pytest.approx((20.0, 20.0))
+    assert half.moving_meta.pixel_size == pytest.approx((1.0, 1.0))
+    # the half-size fixed image's first pixel centre lies where the full one's (0.5, 0.5) does
+    np.testing.assert_allclose(
+        half.fixed_meta.georef.pixel_to_map(np.zeros((1, 2))), georef.pixel_to_map(np.full((1, 2), 0.5))
+    )
+
+
+def test_a_malformed_grid_names_the_file(tmp_path):
+    path = tmp_path / "t.json"
+    Transform(np.eye(3), "translation", (10, 10), (10, 10)).save(path)
+    payload = json.loads(path.read_text())
+    payload["fixed_grid"] = {"pixel_size": [1.0], "geotransform": None}
+    path.write_text(json.dumps(payload))
+    with pytest.raises(RegisterError, match=str(path)):
+        Transform.load(path)
+
+
 def test_the_registration_file_round_trips_and_keeps_todays_fields(tmp_path, registration):
     path = tmp_path / "transform.json"
     write_registration(registration, np.zeros((8, 8), np.uint8), np.zeros((8, 8), np.uint8), transform=path)
     payload = json.loads(path.read_text())
     today = {"model", "matrix", "direction", "fixed_size", "moving_size", "inliers", "status", "local"}
-    assert today | {"ahfd_version", "schema_version"} == set(payload)
+    assert today | {"ahfd_version", "schema_version", "fixed_grid", "moving_grid"} == set(payload)
+    assert payload["fixed_grid"] is None and payload["moving_grid"] is None  # plain arrays: no grid
     assert payload["schema_version"] == SCHEMA_VERSION and payload["direction"] == "moving_to_fixed"
     back = Transform.load(path)
     assert (back.model, back.fixed_size, back.inliers, back.status) == (

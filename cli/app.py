@@ -13,7 +13,7 @@ from __future__ import annotations
 import importlib
 import re
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Annotated, Any
@@ -40,7 +40,8 @@ class Entry:
     module : str
         Module defining the command (imported on dispatch).
     function : str
-        The command function in it (made by :func:`cli.options.command`).
+        The command function in it (made by :func:`cli.options.command`), or a table
+        ``{subcommand: function}`` for a command with subcommands (``ahfd transform apply``).
     help : str
         One line for ``ahfd --help``: the first line of the function's docstring.
     """
@@ -83,6 +84,11 @@ COMMANDS: dict[str, Entry] = {
         "register_batch",
         "Register every pair of MANIFEST into OUT (resumes: finished pairs are not redone without --force).",
     ),
+    "transform": Entry(
+        "cli.commands.transform",
+        "SUBCOMMANDS",
+        "Use a saved transform again: warp images (apply), map points (points), export it for ITK or OpenCV.",
+    ),
     "bench": Entry(
         "cli.commands.bench",
         "bench",
@@ -99,14 +105,28 @@ def load(name: str) -> click.Command:
     """The click command ``name`` of :data:`COMMANDS`, its module imported now (once)."""
     if name not in _loaded:
         entry = COMMANDS[name]
-        function = getattr(importlib.import_module(entry.module), entry.function)
-        info = CommandInfo(name=name, cls=Command, callback=function, epilog=EXIT_CODES_HELP)
-        _loaded[name] = get_command_from_info(info, pretty_exceptions_short=True, rich_markup_mode="rich")
+        target = getattr(importlib.import_module(entry.module), entry.function)
+        if isinstance(target, Mapping):
+            group = SubcommandGroup(name=name, help=entry.help, epilog=EXIT_CODES_HELP, no_args_is_help=True)
+            for sub, function in target.items():
+                group.add_command(_command(sub, function))
+            _loaded[name] = group
+        else:
+            _loaded[name] = _command(name, target)
     return _loaded[name]
+
+
+def _command(name: str, function: Callable[..., None]) -> click.Command:
+    info = CommandInfo(name=name, cls=Command, callback=function, epilog=EXIT_CODES_HELP)
+    return get_command_from_info(info, pretty_exceptions_short=True, rich_markup_mode="rich")
 
 
 class Command(PlainParams, TyperCommand):
     """An ``ahfd`` command: typer's, its flags converted without pydantic (:mod:`cli.coerce`)."""
+
+
+class SubcommandGroup(PlainParams, TyperGroup):
+    """A command with subcommands (``ahfd transform apply``); its errors go through the app's."""
 
 
 class CommandGroup(PlainParams, TyperGroup):

@@ -324,9 +324,25 @@ def test_a_command_imports_its_own_module_only() -> None:
 
 def test_the_table_of_commands_matches_the_commands() -> None:
     for name, entry in COMMANDS.items():
-        function = getattr(__import__(entry.module, fromlist=["_"]), entry.function)
-        assert inspect.getdoc(function).splitlines()[0] == entry.help, name
-        assert load(name).name == name
+        target = getattr(__import__(entry.module, fromlist=["_"]), entry.function)
+        command = load(name)
+        assert command.name == name
+        if isinstance(target, dict):  # a command with subcommands: each is a command of its own
+            assert command.help == entry.help and set(command.commands) == set(target), name
+            for sub, function in target.items():
+                first = inspect.getdoc(function).splitlines()[0]
+                assert command.commands[sub].help.splitlines()[0] == first, (name, sub)
+                assert "Exit codes:" in " ".join(invoke(name, sub, "--help").output.split()), (name, sub)
+        else:
+            assert inspect.getdoc(target).splitlines()[0] == entry.help, name
+
+
+def test_a_subcommand_usage_error_is_one_line_naming_the_group() -> None:
+    done = invoke("transform", "aply")
+    assert done.exit_code == 2 and done.output.count("\n") == 1, done.output
+    assert "ahfd: error:" in done.output and "apply" in done.output
+    done = invoke("transform")
+    assert done.exit_code == 2 and "apply" in done.output and "points" in done.output
 
 
 def test_python_dash_m_ahfd_runs_the_cli() -> None:

@@ -8,6 +8,7 @@ Import as ``from tests.infra.rasters import make_geotiff, make_ome_pyramid``.
 from __future__ import annotations
 
 from pathlib import Path
+from xml.etree import ElementTree
 
 import cv2
 import numpy as np
@@ -94,3 +95,13 @@ def make_ome_pyramid(
             small = cv2.resize(data, None, fx=0.5**k, fy=0.5**k, interpolation=cv2.INTER_AREA)
             tw.write(small, subfiletype=1, **options)
     return path
+
+
+def ome_pixel_size(path: Path) -> tuple[float, float]:
+    """``PhysicalSizeX/Y`` of an OME-TIFF's first image, read with tifffile itself (NaN when absent)."""
+    with tifffile.TiffFile(path) as tif:
+        xml = tif.ome_metadata
+    if xml is None:
+        return float("nan"), float("nan")
+    pixels = next(e for e in ElementTree.fromstring(xml).iter() if e.tag.endswith("Pixels"))
+    return float(pixels.get("PhysicalSizeX", "nan")), float(pixels.get("PhysicalSizeY", "nan"))

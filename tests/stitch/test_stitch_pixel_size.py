@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -14,6 +13,7 @@ from typer.testing import CliRunner
 from cli import app
 from infra.meta import ImageMeta
 from stitch import StitchConfig, Stitcher
+from tests.infra.rasters import ome_pixel_size
 
 UM = 0.5
 
@@ -23,14 +23,6 @@ def _write_ome(path: Path, bgr: np.ndarray, pixel: float = UM, unit: str = "µm"
     meta |= {"PhysicalSizeXUnit": unit, "PhysicalSizeYUnit": unit}
     tifffile.imwrite(path, np.ascontiguousarray(bgr[:, :, ::-1]), photometric="rgb", metadata=meta)
     return path
-
-
-def _ome_size(path: Path) -> tuple[float, float]:
-    with tifffile.TiffFile(path) as tif:
-        xml = tif.ome_metadata
-    assert xml is not None
-    pixels = next(e for e in ElementTree.fromstring(xml).iter() if e.tag.endswith("Pixels"))
-    return float(pixels.get("PhysicalSizeX", "nan")), float(pixels.get("PhysicalSizeY", "nan"))
 
 
 @pytest.fixture
@@ -86,7 +78,7 @@ def test_the_command_writes_it_to_an_ome_tiff_and_warns_when_a_png_drops_it(
     out = tmp_path / "mosaic.ome.tif"
     done = runner.invoke(app, ["stitch", *map(str, tiles), "--mode", "scans", "-o", str(out)])
     assert done.exit_code == 0, done.output
-    assert _ome_size(out) == pytest.approx((UM, UM), rel=0.005)
+    assert ome_pixel_size(out) == pytest.approx((UM, UM), rel=0.005)
     png = tmp_path / "mosaic.png"
     done = runner.invoke(app, ["stitch", *map(str, tiles), "--mode", "scans", "-o", str(png)])
     assert done.exit_code == 0 and png.is_file()

@@ -3,16 +3,20 @@
 Layout of ``out``: ``<pair name>/`` holds ``warped.png`` (``.tif`` for float images and
 for a fixed image with a pixel size or georeference, ``.ome.tif`` for an OME-TIFF one),
 ``transform.json`` and ``report.json``; ``summary.json`` and ``summary.md`` list every
-pair. A pair whose ``report.json`` exists with a status other than ``error``, and
-records the same options and input files as this run's, is finished and not redone,
-so an interrupted run resumes where it stopped.
+pair. A pair is finished, and not redone, when its ``report.json`` has a status other
+than ``error``, records the same options, input files, input contents (a cheap
+fingerprint: :func:`fingerprint`) and ``ahfd`` version as this run's, and its outputs
+exist and read back; so an interrupted run resumes where it stopped, and a replaced
+input or a deleted or truncated output is redone.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
+import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -21,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+import ahfd
 from ahfd.errors import AHFDError
 from ahfd.observe import NULL_OBSERVER, Observer
 from infra.cluster import close_client, map_completed, open_client
@@ -33,14 +38,19 @@ from .errors import RegisterError
 from .io import read_points, write_registration
 from .observe import log_batch_row, log_batch_summary
 from .pipeline import register
+from .transform import Transform
 
-__all__ = ["PairSpec", "read_manifest", "run_batch", "run_pair"]
+__all__ = ["PairSpec", "fingerprint", "read_manifest", "run_batch", "run_pair"]
 
 #: Columns of a manifest entry; the ``points_*`` pair is optional, ``kind`` defaults to "pairs".
 REQUIRED = ("name", "fixed", "moving")
 #: Names a pair folder may not take: the batch's own files.
 RESERVED = ("summary.json", "summary.md")
 OPTIONAL = ("kind", "points_fixed", "points_moving")
+#: The longest folder name most file systems take (bytes of UTF-8).
+NAME_MAX = 255
+#: Blocks of a file's content read by :func:`fingerprint`: their number and size.
+FINGERPRINT_BLOCKS, FINGERPRINT_BLOCK = 16, 1 << 16
 
 
 @dataclass(frozen=True)
@@ -68,14 +78,7 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
     path = Path(path).resolve()
     if not path.is_file():
         raise RegisterError(f"{path}: manifest not found; give a JSON list or CSV file of pairs")
-    try:
-        if path.suffix.lower() == ".csv":
-            with path.open(newline="") as fh:
-                raw: list[Any] = list(csv.DictReader(fh))
-        else:
-            raw = json.loads(path.read_text())
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise RegisterError(f"{path}: cannot be read as a manifest ({exc}); give JSON or CSV") from None
+    raw = _read_entries(path)
     if not isinstance(raw, list):
         raise RegisterError(f"{path}: expected a list of pairs, got {type(raw).__name__}")
     if not raw:
@@ -85,17 +88,7 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
         if not isinstance(entry, dict) or any(not entry.get(k) for k in REQUIRED):
             raise RegisterError(f"{path}: entry {i} needs the columns {', '.join(REQUIRED)}; got {entry!r}")
         raw_name = str(entry["name"])
-        parts = PurePosixPath(raw_name.replace("\\", "/")).parts
-        if not parts or parts[0] == "/" or ".." in parts or parts == (".",):
-            raise RegisterError(
-                f"{path}: entry {i}: the name {raw_name!r} must be a relative path without '..' "
-                "(it names the pair's output folder)"
-            )
-        name = "/".join(p for p in parts if p != ".")
-        if name in RESERVED:
-            raise RegisterError(
-                f"{path}: entry {i}: the name {raw_name!r} is reserved for the summary; rename it"
-            )
+        name = _folder_name(raw_name, f"{path}: entry {i}")
         if name in seen:
             raise RegisterError(
                 f"{path}: entry {i}: the name {raw_name!r} is used twice (as {name!r}); names must be unique"
@@ -120,6 +113,69 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
     return specs
 
 
+def _read_entries(path: Path) -> list[Any]:
+    """The entries of a manifest file: UTF-8 (a BOM accepted) JSON, or CSV with a header."""
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        raise RegisterError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[: exc.start].count(b"\n") + 1
+        raise RegisterError(f"{path}, line {line}: not UTF-8 text; save the manifest as UTF-8") from None
+    if path.suffix.lower() == ".csv":
+        return list(csv.DictReader(text.splitlines()))
+    try:
+        raw = json.loads(text)
+    except ValueError as exc:
+        raise RegisterError(f"{path}: not JSON ({exc}); give a JSON list or a CSV file of pairs") from None
+    if not isinstance(raw, list):
+        raise RegisterError(f"{path}: expected a list of pairs, got {type(raw).__name__}")
+    return raw
+
+
+def _folder_name(raw: str, where: str) -> str:
+    """A pair's name as the relative folder it names, or a RegisterError saying why it cannot be one."""
+    if "\x00" in raw or any(ord(c) < 32 for c in raw):
+        raise RegisterError(
+            f"{where}: the name {raw!r} holds a control character, which a folder name cannot; rename it"
+        )
+    parts = PurePosixPath(raw.replace("\\", "/")).parts
+    if not parts or parts[0] == "/" or ".." in parts or parts == (".",):
+        raise RegisterError(
+            f"{where}: the name {raw!r} must be a relative path without '..' "
+            "(it names the pair's output folder)"
+        )
+    parts = tuple(p for p in parts if p != ".")
+    if parts[0] in RESERVED:
+        raise RegisterError(f"{where}: the name {raw!r} is reserved for the summary; rename it")
+    long = [p for p in parts if len(p.encode("utf-8")) > NAME_MAX]
+    if long:
+        raise RegisterError(
+            f"{where}: the name {raw!r} has a part of {len(long[0].encode('utf-8'))} bytes; a folder name "
+            f"takes at most {NAME_MAX}: shorten it"
+        )
+    return "/".join(parts)
+
+
+def fingerprint(path: Path) -> str | None:
+    """A cheap fingerprint of a file's content: its size and :data:`FINGERPRINT_BLOCKS` blocks spread
+    over it (the whole file when small), hashed; None when it cannot be read."""
+    try:
+        size = path.stat().st_size
+        digest = hashlib.blake2b(str(size).encode(), digest_size=16)
+        with path.open("rb") as fh:
+            if size <= FINGERPRINT_BLOCKS * FINGERPRINT_BLOCK:
+                digest.update(fh.read())
+            else:
+                step = (size - FINGERPRINT_BLOCK) // (FINGERPRINT_BLOCKS - 1)
+                for k in range(FINGERPRINT_BLOCKS):
+                    fh.seek(k * step)
+                    digest.update(fh.read(FINGERPRINT_BLOCK))
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
 def _warped_name(moving: np.ndarray, fixed: ImageMeta) -> str:
     """PNG, or TIFF for float images and for a fixed grid with a pixel size or georeference
     (OME-TIFF when the fixed image is one), so that the warped image keeps it."""
@@ -140,14 +196,16 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
         if spec.points_fixed is not None and spec.points_moving is not None:
             points = (read_points(spec.points_fixed), read_points(spec.points_moving))
         result = register(fixed, moving, config, points=points)
+        warped = _warped_name(moving, fixed_raster.meta)
+        outputs = {"warped": None if result.status == "failed" else warped, "transform": "transform.json"}
         write_registration(
             result,
             moving,
             fixed,
-            warped=folder / _warped_name(moving, fixed_raster.meta),
+            warped=folder / warped,
             transform=folder / "transform.json",
             report=folder / "report.json",
-            extra={"name": spec.name, "kind": spec.kind, **_recorded(spec, config)},
+            extra={"name": spec.name, "kind": spec.kind, **_recorded(spec, config), "outputs": outputs},
             metas=(fixed_raster.meta, moving_raster.meta),
         )
         row.update(
@@ -182,15 +240,18 @@ def _recorded(spec: PairSpec, config: RegisterConfig) -> dict[str, Any]:
         "points_moving": spec.points_moving,
     }
     files = {k: None if v is None else str(v) for k, v in paths.items()}
-    return {**files, "options": json.loads(json.dumps(dataclasses.asdict(config)))}
+    prints = {k: None if v is None else fingerprint(v) for k, v in paths.items()}
+    options = json.loads(json.dumps(dataclasses.asdict(config)))
+    return {**files, "fingerprints": prints, "options": options}
 
 
 def finished(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any] | None:
     """The summary row of a pair already done in ``out`` with ``config`` (None: to do).
 
-    A pair counts as done only when its report records the same input files and the
-    same options: a re-run with other options or another manifest entry under the same
-    name redoes it.
+    A pair counts as done only when its report records the same input files, input
+    contents, options and ``ahfd`` version, and its outputs exist and read back: a re-run
+    with other options, a replaced input, another manifest entry under the same name or a
+    deleted or truncated output redoes it.
     """
     report = out / spec.name / "report.json"
     try:
@@ -200,7 +261,11 @@ def finished(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
     # Anything but a report this module wrote (a status, a dict of timings) is redone.
     if not isinstance(payload, dict) or payload.get("status") not in ("ok", "low_confidence", "failed"):
         return None
+    if payload.get("ahfd_version") != ahfd.__version__:
+        return None
     if any(payload.get(k) != v for k, v in _recorded(spec, config).items()):
+        return None
+    if not _outputs_read_back(out / spec.name, payload.get("outputs")):
         return None
     tre, timings, local = (payload.get(k) for k in ("tre", "timings_s", "local"))
     tre = tre if isinstance(tre, dict) else {}
@@ -220,6 +285,19 @@ def finished(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
     if tre.get("median_px") is not None:
         row.update(median_tre_px=tre["median_px"], median_rtre=tre.get("median_rtre"))
     return row
+
+
+def _outputs_read_back(folder: Path, outputs: Any) -> bool:
+    """Whether the outputs a report lists are there and decode (a truncated image does not)."""
+    if not isinstance(outputs, dict) or not isinstance(outputs.get("transform"), str):
+        return False
+    try:
+        Transform.load(folder / os.path.basename(outputs["transform"]))
+        if isinstance(outputs.get("warped"), str):
+            read_raster(folder / os.path.basename(outputs["warped"]))
+    except (AHFDError, OSError, ValueError):
+        return False
+    return True
 
 
 def _on_dask(

@@ -148,3 +148,81 @@ def test_names_are_normalised_and_reserved_names_refused(tmp_path):
     path.write_text("[]")
     with pytest.raises(register.RegisterError, match="no pairs"):
         read_manifest(path)
+
+
+def test_resume_redoes_a_replaced_input_and_a_missing_or_truncated_output(manifest, tmp_path, camera):
+    out = tmp_path / "out"
+    specs = read_manifest(manifest)[:1]
+    run_batch(specs, out, workers=1)
+    warped = out / "good/1/warped.png"
+    (row,) = run_batch(specs, out, workers=1)
+    assert row.get("resumed")
+    warped.unlink()
+    (row,) = run_batch(specs, out, workers=1)
+    assert not row.get("resumed") and warped.is_file()
+    warped.write_bytes(warped.read_bytes()[:200])  # truncated
+    (row,) = run_batch(specs, out, workers=1)
+    assert not row.get("resumed") and cv2.imread(str(warped)) is not None
+    (out / "good/1/transform.json").write_text("{")
+    (row,) = run_batch(specs, out, workers=1)
+    assert not row.get("resumed")
+    # the same path, other content: redone
+    cv2.imwrite(str(tmp_path / "m.png"), make_moving(camera, KNOWN)[:, ::-1])
+    (row,) = run_batch(specs, out, workers=1)
+    assert not row.get("resumed")
+
+
+def test_resume_redoes_a_pair_done_by_another_version(manifest, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    specs = read_manifest(manifest)[:1]
+    run_batch(specs, out, workers=1)
+    monkeypatch.setattr(ahfd, "__version__", "999.0")
+    (row,) = run_batch(specs, out, workers=1)
+    assert not row.get("resumed")
+
+
+def test_fingerprint_follows_content_not_the_path(tmp_path):
+    from register.batch import FINGERPRINT_BLOCK, FINGERPRINT_BLOCKS, fingerprint
+
+    big = np.random.default_rng(1).integers(0, 256, FINGERPRINT_BLOCKS * FINGERPRINT_BLOCK * 3, np.uint8)
+    (tmp_path / "a").write_bytes(big.tobytes())
+    (tmp_path / "b").write_bytes(big.tobytes())
+    assert fingerprint(tmp_path / "a") == fingerprint(tmp_path / "b")
+    big[0] ^= 1
+    (tmp_path / "b").write_bytes(big.tobytes())
+    assert fingerprint(tmp_path / "a") != fingerprint(tmp_path / "b")
+    (tmp_path / "c").write_bytes(big.tobytes()[:-1])  # one byte shorter: the size differs
+    assert fingerprint(tmp_path / "c") != fingerprint(tmp_path / "b")
+    assert fingerprint(tmp_path / "none") is None
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("a\x00b", "control character"),
+        ("tab\there", "control character"),
+        ("summary.json/x", "reserved"),
+        ("x" * 256, "at most 255"),
+        ("ok/" + "é" * 128, "at most 255"),  # 256 bytes of UTF-8
+    ],
+)
+def test_names_that_cannot_be_folders_are_refused_before_any_work(tmp_path, name, message):
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps([{"name": name, "fixed": "f", "moving": "m"}]), encoding="utf-8")
+    with pytest.raises(register.RegisterError, match=message) as caught:
+        read_manifest(path)
+    assert str(path) in str(caught.value)
+
+
+def test_manifests_in_utf8_with_a_bom_and_others_refused(tmp_path, camera):
+    cv2.imwrite(str(tmp_path / "f.png"), camera)
+    (tmp_path / "pairs.csv").write_text("name,fixed,moving\nâ,f.png,f.png\n", encoding="utf-8-sig")
+    (spec,) = read_manifest(tmp_path / "pairs.csv")  # Excel's "CSV UTF-8"
+    assert spec.name == "â"
+    (tmp_path / "pairs.json").write_text(
+        '[{"name": "a", "fixed": "f.png", "moving": "f.png"}]', encoding="utf-8-sig"
+    )
+    assert read_manifest(tmp_path / "pairs.json")[0].name == "a"
+    (tmp_path / "latin.csv").write_bytes("name,fixed,moving\n\xe9,f.png,f.png\n".encode("latin-1"))
+    with pytest.raises(register.RegisterError, match=r"latin.csv, line 2: not UTF-8"):
+        read_manifest(tmp_path / "latin.csv")

@@ -74,9 +74,16 @@ def _check_types(config: Any) -> None:
         else:
             ok = True
         if not ok:
-            raise InvalidParameterError(
-                f"{f.name}={value!r} is invalid: expected {kind}, got {type(value).__name__}"
-            )
+            raise InvalidParameterError(f"{f.name}={value!r} is invalid: {_expected(kind, value)}")
+
+
+def _expected(kind: str, value: Any) -> str:
+    """What a field of type ``kind`` takes, said against ``value``."""
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if kind.startswith("float") and number:  # the type is right: the value is NaN or infinite
+        automatic = " (or leave it out for the automatic choice)" if "None" in kind else ""
+        return f"give a finite number{automatic}"
+    return f"expected {kind}, got {type(value).__name__}"
 
 
 def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:

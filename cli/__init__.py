@@ -24,10 +24,13 @@ from __future__ import annotations
 import atexit
 import contextlib
 import os
+import signal
 import sys
+from types import FrameType
 from typing import NoReturn
 
 from cli.app import app
+from cli.console import Terminated
 from cli.prestart import start
 
 __all__ = ["app", "main"]
@@ -36,11 +39,16 @@ __all__ = ["app", "main"]
 def main() -> NoReturn:
     """Entry point of the ``ahfd`` console script (and of ``python -m ahfd``)."""
     start(sys.argv[1:])  # the rerun logging process first, beside the command's imports
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         app(prog_name="ahfd")
     except SystemExit as done:
         _exit(done.code)
     _exit(0)
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise Terminated
 
 
 def _exit(code: object) -> NoReturn:

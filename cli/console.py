@@ -29,8 +29,10 @@ __all__ = [
     "EXIT_CODES",
     "EXIT_INTERRUPTED",
     "EXIT_OK",
+    "EXIT_TERMINATED",
     "EXIT_USAGE",
     "EXIT_WARNING",
+    "Terminated",
     "counter",
     "detail",
     "echo",
@@ -46,6 +48,7 @@ EXIT_OK = 0
 EXIT_WARNING = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
 #: What each exit code means (``ahfd --help``, each command's help and docs/cli.md).
 EXIT_CODES = {
     EXIT_OK: "success",
@@ -53,10 +56,16 @@ EXIT_CODES = {
     "panorama, a low_confidence or failed registration, unreadable pairs, no results)",
     EXIT_USAGE: "bad input, option or output path, or a usage error",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
+    EXIT_TERMINATED: "terminated (SIGTERM)",
 }
 EXIT_CODES_HELP = (
     "Exit codes: " + "; ".join(f"{code} {meaning}" for code, meaning in EXIT_CODES.items()) + "."
 )
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is (:func:`cli.main` installs the handler): it unwinds
+    like Ctrl-C, so temporary files are removed, and ends with :data:`EXIT_TERMINATED`."""
 
 
 @dataclass

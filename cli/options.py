@@ -34,7 +34,7 @@ from ahfd.config import (
     PreprocessConfig,
 )
 from ahfd.errors import AHFDError
-from cli.console import EXIT_INTERRUPTED, detail, fail, name_flags, session
+from cli.console import EXIT_INTERRUPTED, EXIT_TERMINATED, Terminated, detail, fail, name_flags, session
 from infra.rerun_observer import parse_rerun_spec
 from pair.homography import ESTIMATORS, HomographyConfig
 
@@ -249,6 +249,8 @@ def command(*groups: OptionGroup) -> Callable[[Callable[..., None]], Callable[..
                     fn(**kwargs)
                 except AHFDError as exc:
                     raise fail(name_flags(str(exc), flags)) from None
+                except Terminated:
+                    raise fail("terminated", EXIT_TERMINATED) from None
                 except KeyboardInterrupt:
                     raise fail("interrupted", EXIT_INTERRUPTED) from None
 

@@ -100,6 +100,8 @@ def _check_one(path: Path, kind: str, earlier: Sequence[Path], inputs: Sequence[
         raise OutputError(f"{path}: already exists; pass --force to overwrite it or choose another path")
     if kind == IMAGE and not cv2.haveImageWriter(str(path)):
         raise OutputError(f"{path}: OpenCV cannot write {path.suffix or 'files without a suffix'}; use .png")
+    if kind == JSON and path.suffix and cv2.haveImageWriter(str(path)):
+        raise OutputError(f"{path}: this output is a JSON document, not an image; give a .json name")
     if kind == NPY and path.suffix != ".npy":
         raise OutputError(f"{path}: descriptors are saved as NumPy arrays; use a .npy file name")
 

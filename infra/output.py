@@ -6,6 +6,8 @@ the command line and by batch jobs that write from worker processes.
 
 from __future__ import annotations
 
+import contextlib
+import glob
 import io
 import json
 import math
@@ -30,7 +32,9 @@ __all__ = [
     "OutputError",
     "json_text",
     "jsonable",
+    "remove_stale_temporaries",
     "stamp",
+    "temporary_prefix",
     "versions",
     "write_atomic",
     "write_image",
@@ -57,10 +61,46 @@ def stamp(payload: Mapping[str, Any], schema: int = SCHEMA_VERSION) -> dict[str,
     return {**versions(schema), **payload}
 
 
+def temporary_prefix(path: Path) -> str:
+    """The name start of :func:`write_atomic`'s temporary files for ``path`` in this process:
+    ``.NAME.PID.`` (the process id tells a later run whether the writer is gone)."""
+    return f".{path.name}.{os.getpid()}."
+
+
+def remove_stale_temporaries(path: Path) -> list[Path]:
+    """Remove the temporary files of earlier writes of ``path`` whose process is gone (a SIGKILL).
+
+    Returns
+    -------
+    list of Path
+        What was removed.
+    """
+    removed = []
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        pid = tmp.name[len(path.name) + 2 :].split(".", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+                removed.append(tmp)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to a temporary file beside ``path``, then rename it into place.
 
-    Readers never see a partial file, and a failure leaves no temporary file behind.
+    Readers never see a partial file, and a failure or an interruption (Ctrl-C, SIGTERM)
+    leaves no temporary file behind; those of earlier runs killed outright are removed
+    (:func:`remove_stale_temporaries`).
 
     Raises
     ------
@@ -70,7 +110,8 @@ def write_atomic(path: Path, data: bytes) -> None:
     tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        remove_stale_temporaries(path)
+        fd, tmp = tempfile.mkstemp(prefix=temporary_prefix(path), suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -79,10 +120,12 @@ def write_atomic(path: Path, data: bytes) -> None:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException as exc:  # an interruption too: no temporary file is left
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
-        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+        raise
 
 
 def jsonable(value: Any) -> Any:

@@ -201,6 +201,25 @@ def _groups(n: int, fits: Sequence[PairFit], dropped: set[int], threshold: float
     return list(groups.values())
 
 
+def _no_overlap(names: Sequence[str], fits: Sequence[PairFit], confidence_threshold: float) -> str:
+    """Why no two images can be stitched: copies of one view, or the best pair's confidence."""
+    copies = [f for f in fits if f.duplicate and f.confidence >= confidence_threshold]
+    if copies:  # every confident pair was a copy: that is all that overlaps
+        same = "; ".join(f"{names[f.j]} is the same view as {names[f.i]}" for f in copies)
+        return f"nothing to stitch: {same}; give overlapping views of different parts, not copies"
+    best = max(fits, key=lambda f: f.confidence, default=None)
+    detail = (
+        f"; the best pair, {names[best.i]} and {names[best.j]}, has confidence {best.confidence:.2f} "
+        f"< {confidence_threshold:g}"
+        if best is not None
+        else ""
+    )
+    return (
+        f"no two of the images {', '.join(names)} overlap enough to stitch{detail}; check they overlap "
+        "(by 20% or more), try --mode scans for flat documents, or omit --range-width to match all pairs"
+    )
+
+
 def largest_component(
     n: int, fits: Sequence[PairFit], names: Sequence[str], confidence_threshold: float
 ) -> tuple[list[int], list[Dropped]]:
@@ -219,17 +238,7 @@ def largest_component(
             dropped[f.j] = f"duplicate of {names[f.i]} (the same view); remove one of them"
     keep = max(_groups(n, fits, set(dropped), confidence_threshold), key=len)
     if len(keep) < 2:
-        best = max(fits, key=lambda f: f.confidence, default=None)
-        detail = (
-            f"; the best pair, {names[best.i]} and {names[best.j]}, has confidence {best.confidence:.2f} "
-            f"< {confidence_threshold:g}"
-            if best is not None
-            else ""
-        )
-        raise StitchError(
-            f"no two of the images {', '.join(names)} overlap enough to stitch{detail}; check they overlap "
-            "(by 20% or more), try --mode scans for flat documents, or omit --range-width to match all pairs"
-        )
+        raise StitchError(_no_overlap(names, fits, confidence_threshold))
     kept = ", ".join(names[k] for k in keep)
     for k in range(n):
         if k not in keep and k not in dropped:

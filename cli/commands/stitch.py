@@ -65,7 +65,7 @@ def stitch_inputs(items: Sequence[Path]) -> list[Path]:
     Raises
     ------
     StitchError
-        A folder holds no image.
+        A folder holds no image, or an image is given twice.
     """
     paths: list[Path] = []
     for item in items:
@@ -76,6 +76,12 @@ def stitch_inputs(items: Sequence[Path]) -> list[Path]:
             paths += found
         else:
             paths.append(item)
+    seen: dict[Path, Path] = {}
+    for path in paths:
+        first = seen.setdefault(path.resolve(), path)
+        if first is not path:
+            also = "" if first == path else f" (as {first})"
+            raise stitching.StitchError(f"{path}: given twice{also}; give each image once")
     return paths
 
 

@@ -69,6 +69,23 @@ def test_usage_errors_are_one_line_naming_the_flag_as_typed(args: tuple, says: s
     assert says in line and "--help" in line
 
 
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (("detect", IMAGE1, "-o", "{tmp}/d.png"), "d.png: this output is a JSON document, not an image"),
+        (("match", IMAGE1, IMAGE1, "-o", "{tmp}/m.jpg"), "m.jpg: this output is a JSON document"),
+        (("detect", IMAGE1, "--sigma", "nan"), "--sigma nan is invalid: give a finite number"),
+        (("detect", IMAGE1, "--hessian-threshold", "inf"), "--hessian-threshold inf is invalid: give a"),
+        (("stitch", IMAGE1, IMAGE1, "-o", "{tmp}/p.png"), "image1.png: given twice; give each image once"),
+    ],
+)
+def test_bad_values_say_what_is_wrong_and_touch_nothing(tmp_path: Path, args: tuple, says: str) -> None:
+    result = invoke(*(str(a).replace("{tmp}", str(tmp_path)) for a in args))
+    assert result.exit_code == console.EXIT_USAGE
+    assert says in one_error_line(result)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_short_flag_is_named_as_typed() -> None:
     result = invoke("detect", IMAGE1, "-o")
     assert result.exit_code == console.EXIT_USAGE

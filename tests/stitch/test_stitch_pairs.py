@@ -36,6 +36,11 @@ def test_largest_component_known_answer() -> None:
         largest_component(6, fits, names, 3.0)
 
 
+def test_copies_of_one_view_are_named_as_such() -> None:
+    with pytest.raises(StitchError, match=r"nothing to stitch: b is the same view as a; .*not copies"):
+        largest_component(2, [fit(0, 1, 5.0, duplicate=True)], ["a", "b"], 1.0)
+
+
 @pytest.mark.parametrize("estimator", list(ESTIMATORS))
 def test_every_estimator_joins_the_crops(crops: list[np.ndarray], estimator: str) -> None:
     _, report = Stitcher(StitchConfig(estimator=estimator)).stitch(crops[:2])

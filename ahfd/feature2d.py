@@ -26,14 +26,24 @@ from .types import SIZE_PER_SCALE, Features
 __all__ = ["AHFD", "SURF"]
 
 
-def _keypoint_arrays(keypoints: Sequence[cv2.KeyPoint]) -> tuple[np.ndarray, np.ndarray]:
-    """(xy (N, 2) float32, scale (N,) float32) of OpenCV keypoints."""
+def _keypoint_arrays(keypoints: Sequence[cv2.KeyPoint], image: object) -> tuple[np.ndarray, np.ndarray]:
+    """(xy (N, 2) float32, scale (N,) float32) of the OpenCV keypoints that lie on ``image``.
+
+    As OpenCV's ``compute`` does, keypoints that cannot be described are dropped: here those
+    at a NaN or infinite position or outside the image (the returned keypoints say which).
+    """
     if len(keypoints) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
     xy = np.asarray(cv2.KeyPoint.convert(list(keypoints)), np.float32).reshape(-1, 2)
     size = np.array([k.size for k in keypoints], np.float32)
     if not np.all(size > 0):
         raise InvalidParameterError("keypoints need a positive size (the detector's scale); got size <= 0")
+    if isinstance(image, np.ndarray) and image.ndim >= 2:  # else the image's own check speaks
+        h, w = image.shape[:2]
+        with np.errstate(invalid="ignore"):
+            on = np.isfinite(xy).all(1) & (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1)
+            on &= (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
+        xy, size = xy[on], size[on]
     return xy, size / SIZE_PER_SCALE
 
 
@@ -56,7 +66,11 @@ class _Feature2DBase:
     def compute(
         self, image: np.ndarray, keypoints: Sequence[cv2.KeyPoint]
     ) -> tuple[tuple[cv2.KeyPoint, ...], np.ndarray]:
-        """Descriptors for given keypoints; orientation is recomputed (unless upright)."""
+        """Descriptors for given keypoints; orientation is recomputed (unless upright).
+
+        Keypoints at a NaN position or outside the image are dropped, as OpenCV drops those it
+        cannot describe: the keypoints returned are the ones described.
+        """
         f = self._features_at(image, keypoints)
         return tuple(f.keypoints()), f.descriptors
 
@@ -121,7 +135,7 @@ class AHFD(_Feature2DBase):
     _features = extract
 
     def _features_at(self, image: np.ndarray, keypoints: Sequence[cv2.KeyPoint]) -> Features:
-        xy, scale = _keypoint_arrays(keypoints)
+        xy, scale = _keypoint_arrays(keypoints, image)
         return extract_at(image, xy, scale, self.config)
 
     def descriptorSize(self) -> int:  # noqa: N802
@@ -199,7 +213,7 @@ class SURF(_Feature2DBase):
 
     def _features_at(self, image: np.ndarray, keypoints: Sequence[cv2.KeyPoint]) -> Features:
         gray = to_gray_float(image)
-        xy, scale = _keypoint_arrays(keypoints)
+        xy, scale = _keypoint_arrays(keypoints, image)
         return self._describe(gray, xy, scale, np.ones(xy.shape[0], np.float32))
 
     def descriptorSize(self) -> int:  # noqa: N802

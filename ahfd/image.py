@@ -13,13 +13,69 @@ import numpy as np
 from .errors import InvalidImageError, InvalidMaskError
 from .parallel import scratch
 
-__all__ = ["MIN_IMAGE_SIDE", "to_gray_float", "validate_mask"]
+__all__ = ["MIN_IMAGE_SIDE", "check_image", "to_gray_float", "validate_mask"]
 
 #: Smallest accepted image side in pixels: the smallest Hessian filter (9 px)
 #: plus the border it needs, and room for one descriptor window.
 MIN_IMAGE_SIDE = 16
 
 _SCALES = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
+
+
+def check_image(image: object, name: str = "image") -> np.ndarray:
+    """The image as every entry point takes it, or one error saying what is wrong and what to do.
+
+    Parameters
+    ----------
+    image : object
+        Should be an ``(H, W)``, ``(H, W, 1)``, ``(H, W, 3)`` (BGR) or ``(H, W, 4)`` (BGRA) array of
+        uint8, uint16, float32 or float64, finite, at least :data:`MIN_IMAGE_SIDE` px a side.
+    name : str
+        How the image is called in the message (a file name, ``"image1"``).
+
+    Returns
+    -------
+    ndarray
+        ``image``, with a single channel axis dropped.
+
+    Raises
+    ------
+    InvalidImageError
+    """
+    if not isinstance(image, np.ndarray):
+        raise InvalidImageError(
+            f"{name}: expected a numpy array, got {type(image).__name__}; "
+            "load files with cv2.imread or infra.io.read_image first"
+        )
+    if image.size == 0:
+        raise InvalidImageError(f"{name}: the image is empty (shape {image.shape})")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (3, 4)):
+        raise InvalidImageError(
+            f"{name}: shape {image.shape} is not an image; expected (H, W) grey, "
+            "(H, W, 3) BGR or (H, W, 4) BGRA"
+        )
+    h, w = image.shape[:2]
+    if min(h, w) < MIN_IMAGE_SIDE:
+        raise InvalidImageError(
+            f"{name}: {w}x{h} px is smaller than the smallest filter; "
+            f"images need at least {MIN_IMAGE_SIDE} px per side (upsample it first)"
+        )
+    if image.dtype not in _SCALES and image.dtype not in (np.float32, np.float64):
+        raise InvalidImageError(
+            f"{name}: dtype {image.dtype} is not supported; use uint8, uint16, float32 or float64 "
+            "(e.g. image.astype(np.float32))"
+        )
+    if image.dtype.kind == "f":
+        finite = np.isfinite(image)
+        if not finite.all():
+            bad = int(np.count_nonzero(~finite))
+            raise InvalidImageError(
+                f"{name}: {bad} NaN or infinite values; replace them (e.g. np.nan_to_num) "
+                "or mask them out before detection"
+            )
+    return image
 
 
 def to_gray_float(image: object, name: str = "image") -> np.ndarray:
@@ -45,39 +101,13 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
         For non-arrays, wrong dimensionality or channel count, unsupported
         dtypes, non-finite values and images smaller than ``MIN_IMAGE_SIDE``.
     """
-    if not isinstance(image, np.ndarray):
-        raise InvalidImageError(
-            f"{name}: expected a numpy array, got {type(image).__name__}; "
-            "load files with cv2.imread or infra.io.read_image first"
-        )
-    if image.size == 0:
-        raise InvalidImageError(f"{name}: the image is empty (shape {image.shape})")
-    if image.ndim == 3 and image.shape[2] == 1:
-        image = image[:, :, 0]
-    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (3, 4)):
-        raise InvalidImageError(
-            f"{name}: shape {image.shape} is not an image; expected (H, W) grey, "
-            "(H, W, 3) BGR or (H, W, 4) BGRA"
-        )
-    h, w = image.shape[:2]
-    if min(h, w) < MIN_IMAGE_SIDE:
-        raise InvalidImageError(
-            f"{name}: {w}x{h} px is smaller than the smallest filter; "
-            f"images need at least {MIN_IMAGE_SIDE} px per side (upsample it first)"
-        )
+    image = check_image(image, name)
     dtype = image.dtype
     if dtype in _SCALES:
         # One pass (cast and scale) into a reused buffer when a colour conversion follows.
         out = scratch("image.float", image.shape) if image.ndim == 3 else None
         gray = np.multiply(image, np.float32(1.0 / _SCALES[dtype]), out=out, dtype=np.float32)
-    elif dtype in (np.float32, np.float64):
-        finite = np.isfinite(image)
-        if not finite.all():
-            bad = int(np.count_nonzero(~finite))
-            raise InvalidImageError(
-                f"{name}: {bad} NaN or infinite values; replace them (e.g. np.nan_to_num) "
-                "or mask them out before detection"
-            )
+    else:  # float32 or float64, finite (check_image)
         lo, hi = float(image.min()), float(image.max())
         if lo < 0.0 or hi > 1.0:
             # Stretch in the input's precision: float64 values may exceed float32's range.
@@ -85,11 +115,6 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
             gray = ((wide - lo) / (hi - lo) if hi > lo else np.zeros_like(wide)).astype(np.float32)
         else:
             gray = image.astype(np.float32)
-    else:
-        raise InvalidImageError(
-            f"{name}: dtype {dtype} is not supported; use uint8, uint16, float32 or float64 "
-            "(e.g. image.astype(np.float32))"
-        )
     if gray.ndim == 3:
         code = cv2.COLOR_BGR2GRAY if gray.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
         gray = cv2.cvtColor(gray, code)

@@ -87,6 +87,7 @@ def extract(
     mask: np.ndarray | None = None,
     *,
     observer: Observer = NULL_OBSERVER,
+    name: str = "image",
 ) -> Features:
     """Detect and describe AHFD features (paper section 3).
 
@@ -99,6 +100,8 @@ def extract(
         Non-zero where keypoints may be detected.
     observer : Observer, optional
         Shown each stage's result (:mod:`ahfd.observe`); the default shows nothing.
+    name : str, optional
+        What error messages call the image (its file name, as the user gave it).
 
     Returns
     -------
@@ -113,8 +116,8 @@ def extract(
     (0, (0, 64))
     """
     config = config or AHFDConfig()
-    gray = to_gray_float(image)
-    valid_mask = validate_mask(mask, gray.shape)
+    gray = to_gray_float(image, name)
+    valid_mask = validate_mask(mask, gray.shape, f"the mask of {name}")
     with single_threaded_blas():
         pre = preprocess(gray, config.preprocess)
         log_preprocessed(observer, gray, pre)

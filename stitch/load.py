@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ahfd.errors import InvalidImageError
+from ahfd.image import check_image
 from infra.io import read_image
 from infra.meta import ImageMeta
 from infra.raster import read_raster
@@ -138,11 +139,10 @@ def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta]:
             raster = read_raster(source)
             img, meta = raster.pixels, raster.meta
         else:
-            img, meta = np.asarray(source), ImageMeta()
+            img, meta = source, ImageMeta()
+        img = check_image(img, name)  # the detector's checks, before any work: the same messages
     except InvalidImageError as exc:
         raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
-    if img.ndim not in (2, 3) or img.shape[0] < 16 or img.shape[1] < 16:
-        raise StitchError(f"{name}: shape {img.shape} is not an image of at least 16 x 16 px; leave it out")
     return to_bgr(img), meta
 
 

@@ -61,7 +61,7 @@ def detect(
         step(f"reading {image.name}")
         pixels = read_image(image)
         step(f"detecting in {image.name}")
-        features = ahfd.extract(pixels, config, observer=observer.scoped("detect/image"))
+        features = ahfd.extract(pixels, config, observer=observer.scoped("detect/image"), name=str(image))
         step("writing outputs")
         if descriptors:
             write_npy(descriptors, features.descriptors)

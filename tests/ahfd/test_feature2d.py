@@ -191,3 +191,20 @@ def test_upright_keypoints_have_zero_angle(det, camera):
 def test_surf_keypoints_are_strongest_first(camera):
     responses = [k.response for k in SURF().detect(camera)]
     assert len(responses) > 10 and responses == sorted(responses, reverse=True)
+
+
+def test_compute_drops_keypoints_it_cannot_describe_as_opencv_does() -> None:
+    image = (np.random.default_rng(3).random((96, 128)) * 255).astype(np.uint8)
+    good = [cv2.KeyPoint(40.0, 50.0, 12.0), cv2.KeyPoint(100.5, 20.25, 15.0)]
+    bad = [
+        cv2.KeyPoint(float("nan"), 30.0, 12.0),
+        cv2.KeyPoint(20.0, float("inf"), 12.0),
+        cv2.KeyPoint(-3.0, 30.0, 12.0),
+        cv2.KeyPoint(60.0, 96.5, 12.0),
+    ]
+    for detector in (ahfd.AHFD(), ahfd.SURF()):
+        kept, desc = detector.compute(image, [bad[0], good[0], *bad[1:], good[1]])
+        assert [(k.pt[0], k.pt[1]) for k in kept] == [(40.0, 50.0), (100.5, 20.25)]
+        assert desc.shape[0] == 2 and np.abs(desc).sum(1).min() > 0
+        _, alone = detector.compute(image, good)
+        np.testing.assert_allclose(desc, alone, atol=1e-6)

@@ -86,6 +86,15 @@ def test_bad_values_say_what_is_wrong_and_touch_nothing(tmp_path: Path, args: tu
     assert list(tmp_path.iterdir()) == []
 
 
+def test_an_image_too_small_is_named_by_its_file(tmp_path: Path) -> None:
+    tiny = tmp_path / "tiny.png"
+    cv2.imwrite(str(tiny), np.zeros((8, 8), np.uint8))
+    for args in (("match", tiny, IMAGE1), ("detect", tiny)):
+        result = invoke(*map(str, args))
+        assert result.exit_code == console.EXIT_USAGE
+        assert f"{tiny}: 8x8 px is smaller" in one_error_line(result)
+
+
 def test_a_short_flag_is_named_as_typed() -> None:
     result = invoke("detect", IMAGE1, "-o")
     assert result.exit_code == console.EXIT_USAGE

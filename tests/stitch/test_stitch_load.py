@@ -74,3 +74,19 @@ def test_unreadable_and_empty_files(tmp_path: Path, crops: list[np.ndarray]) -> 
 def test_mask_of_wrong_size(crops: list[np.ndarray]) -> None:
     with pytest.raises(StitchError, match="mask"):
         Stitcher().stitch(crops[:2], masks=[np.ones((10, 10), np.uint8), None])
+
+
+@pytest.mark.parametrize(
+    ("bad", "says"),
+    [
+        (np.full((64, 64), np.nan, np.float32), "4096 NaN or infinite values"),
+        (np.zeros((64, 64), bool), "dtype bool is not supported"),
+        (np.zeros((8, 8, 3), np.uint8), "8x8 px is smaller"),
+        (np.zeros((64, 64, 2), np.uint8), "is not an image"),
+    ],
+)
+def test_arrays_get_the_detectors_checks_before_any_work(
+    crops: list[np.ndarray], bad: np.ndarray, says: str
+) -> None:
+    with pytest.raises(StitchError, match=rf"image2: .*{says}.*leave image2 out"):
+        Stitcher().stitch([crops[0], bad])

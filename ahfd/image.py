@@ -13,13 +13,44 @@ import numpy as np
 from .errors import InvalidImageError, InvalidMaskError
 from .parallel import scratch
 
-__all__ = ["MIN_IMAGE_SIDE", "check_image", "to_gray_float", "validate_mask"]
+__all__ = [
+    "BIT_DEPTHS",
+    "FLOAT_QUANTILES",
+    "MIN_IMAGE_SIDE",
+    "bit_depth",
+    "check_image",
+    "to_gray_float",
+    "validate_mask",
+]
 
 #: Smallest accepted image side in pixels: the smallest Hessian filter (9 px)
 #: plus the border it needs, and room for one descriptor window.
 MIN_IMAGE_SIDE = 16
 
 _SCALES = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
+#: Bit depths the values of a 16-bit image may have (8 saved as 16, 10- and 12-bit cameras,
+#: 14-bit sensors): the range of an integer image is that of the smallest depth holding its values.
+BIT_DEPTHS = (8, 10, 12, 14, 16)
+#: A float image outside [0, 1] is stretched between these quantiles of its values (robust: one
+#: wild pixel does not darken the rest) and clipped.
+FLOAT_QUANTILES = (0.001, 0.999)
+
+
+def bit_depth(image: np.ndarray) -> int:
+    """The bit depth of an integer image's values: 8 for uint8; for uint16 the smallest of
+    :data:`BIT_DEPTHS` that holds its largest value (a 16-bit file holding 0..255 is 8-bit)."""
+    if image.dtype == np.uint8:
+        return 8
+    top = int(image.max()) if image.size else 0
+    return next(d for d in BIT_DEPTHS if top < 1 << d)
+
+
+def _float_range(image: np.ndarray) -> tuple[float, float]:
+    """The range a float image outside [0, 1] is stretched from: robust quantiles, else its extremes."""
+    lo, hi = (float(v) for v in np.quantile(image, FLOAT_QUANTILES))
+    if hi > lo:
+        return lo, hi
+    return float(image.min()), float(image.max())
 
 
 def check_image(image: object, name: str = "image") -> np.ndarray:
@@ -85,8 +116,10 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
     ----------
     image : ndarray
         ``(H, W)``, ``(H, W, 1)``, ``(H, W, 3)`` (BGR) or ``(H, W, 4)`` (BGRA);
-        dtype uint8, uint16, float32 or float64. Float images in [0, 1] are
-        taken as they are; other finite float ranges are stretched to [0, 1].
+        dtype uint8, uint16, float32 or float64. Integer images are scaled by their bit
+        depth (:func:`bit_depth`: a 16-bit image holding 12-bit values by 4095); float images
+        in [0, 1] are taken as they are, others stretched to [0, 1] between robust quantiles
+        of their values (:data:`FLOAT_QUANTILES`) and clipped.
     name : str
         How the image is called in error messages (a file name, ``"image1"``).
 
@@ -106,13 +139,15 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
     if dtype in _SCALES:
         # One pass (cast and scale) into a reused buffer when a colour conversion follows.
         out = scratch("image.float", image.shape) if image.ndim == 3 else None
-        gray = np.multiply(image, np.float32(1.0 / _SCALES[dtype]), out=out, dtype=np.float32)
+        scale = _SCALES[dtype] if dtype == np.uint8 else float((1 << bit_depth(image)) - 1)
+        gray = np.multiply(image, np.float32(1.0 / scale), out=out, dtype=np.float32)
     else:  # float32 or float64, finite (check_image)
-        lo, hi = float(image.min()), float(image.max())
-        if lo < 0.0 or hi > 1.0:
+        if float(image.min()) < 0.0 or float(image.max()) > 1.0:
+            lo, hi = _float_range(image)
             # Stretch in the input's precision: float64 values may exceed float32's range.
             wide = image.astype(np.float64)  # float32 ranges near its maximum overflow in float32
-            gray = ((wide - lo) / (hi - lo) if hi > lo else np.zeros_like(wide)).astype(np.float32)
+            stretched = (wide - lo) / (hi - lo) if hi > lo else np.zeros_like(wide)
+            gray = np.clip(stretched, 0.0, 1.0).astype(np.float32)
         else:
             gray = image.astype(np.float32)
     if gray.ndim == 3:

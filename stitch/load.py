@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ahfd.errors import InvalidImageError
-from ahfd.image import check_image
+from ahfd.image import bit_depth, check_image
 from infra.io import read_image
 from infra.meta import ImageMeta
 from infra.raster import read_raster
@@ -104,8 +104,8 @@ class Loaded:
 
 def to_bgr8(image: np.ndarray) -> np.ndarray:
     """8-bit BGR view of a grey, BGR or BGRA image of depth 8, 16 or float in [0, 1]."""
-    if image.dtype == np.uint16:
-        image = (image >> 8).astype(np.uint8)
+    if image.dtype == np.uint16:  # by the values' bit depth: a 16-bit file of 0..255 stays visible
+        image = (image >> (bit_depth(image) - 8)).astype(np.uint8)
     return to_bgr(image)
 
 

@@ -5,8 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
+import ahfd
 from ahfd import AHFDError, InvalidImageError, InvalidMaskError
-from ahfd.image import MIN_IMAGE_SIDE, to_gray_float, validate_mask
+from ahfd.image import MIN_IMAGE_SIDE, bit_depth, to_gray_float, validate_mask
 
 
 def _ramp_u8():
@@ -22,6 +23,32 @@ def test_uint16_is_scaled_by_65535():
     image = np.tile(np.array([0, 257, 32768, 65535], np.uint16), (16, 4))
     gray = to_gray_float(image)
     np.testing.assert_allclose(gray[0, :4], [0.0, 257 / 65535, 32768 / 65535, 1.0], atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("top", "depth"), [(0, 8), (255, 8), (256, 10), (1023, 10), (4095, 12), (9000, 14), (65535, 16)]
+)
+def test_the_bit_depth_of_uint16_values_comes_from_the_data(top, depth):
+    image = np.zeros((16, 16), np.uint16)
+    image[3, 4] = top
+    assert bit_depth(image) == depth
+    if top:
+        assert to_gray_float(image)[3, 4] == pytest.approx(top / (2**depth - 1))
+
+
+@pytest.mark.parametrize("shift", [0, 2, 4])
+def test_8_10_and_12_bit_values_in_uint16_find_what_8_bit_finds(camera, shift):
+    plain = len(ahfd.extract(camera))
+    wide = camera.astype(np.uint16) << shift  # 0..255, 10-bit, 12-bit
+    assert len(ahfd.extract(wide)) >= 0.9 * plain > 100
+
+
+def test_one_wild_pixel_does_not_darken_a_float_image(camera):
+    image = camera.astype(np.float32) / 255.0
+    image[5, 7] = 1e6
+    gray = to_gray_float(image)
+    assert gray[5, 7] == 1.0 and np.median(gray) == pytest.approx(np.median(camera) / 255.0, abs=0.02)
+    assert len(ahfd.extract(image)) >= 0.9 * len(ahfd.extract(camera))
 
 
 def test_float_in_unit_range_is_kept_as_is(noise_texture):

@@ -15,7 +15,10 @@ from stitch.load import load, read_mask, scale_for, scales_for, to_bgr
 def test_to_bgr_keeps_8_and_16_bits_and_converts_the_rest() -> None:
     grey16 = np.full((4, 5), 0x1234, np.uint16)
     assert to_bgr(grey16).shape == (4, 5, 3) and to_bgr(grey16).dtype == np.uint16
-    assert to_bgr8(grey16).tolist() == np.full((4, 5, 3), 0x12, np.uint8).tolist()
+    # by the values' bit depth: 0x1234 needs 14 bits, so its top 8 of 14
+    assert to_bgr8(grey16).tolist() == np.full((4, 5, 3), 0x1234 >> 6, np.uint8).tolist()
+    full16 = np.full((4, 5), 0xF234, np.uint16)
+    assert to_bgr8(full16).tolist() == np.full((4, 5, 3), 0xF2, np.uint8).tolist()
     bgra = np.zeros((2, 2, 4), np.uint8)
     bgra[..., 2] = 200
     assert to_bgr(bgra)[0, 0].tolist() == [0, 0, 200]

@@ -52,11 +52,20 @@ def open_client(workers: int, scheduler: str | None, tasks: int) -> tuple[Any | 
 
 
 def close_client(client: Any | None, cluster: Any | None) -> None:
-    """Close what :func:`open_client` opened."""
-    if client is not None:
-        client.close()
-    if cluster is not None:
-        cluster.close()
+    """Close what :func:`open_client` opened, quietly: the tracebacks Dask logs while its workers
+    go down after an interruption (a cancelled nanny) are not the user's to read."""
+    if client is None and cluster is None:
+        return
+    log = logging.getLogger("distributed")
+    level = log.level
+    log.setLevel(logging.CRITICAL + 1)
+    try:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    finally:
+        log.setLevel(level)
 
 
 def map_completed(

@@ -194,3 +194,16 @@ def test_float32_above_is_the_strict_threshold():
         above = np.float32(_float32_above(t))
         below = np.nextafter(above, np.float32(-np.inf))
         assert float(above) > t and float(below) <= t
+
+
+@pytest.mark.parametrize("sigma", [3.0, 6.0, 12.0], ids=["octave0", "octave1", "octave2"])
+@pytest.mark.parametrize("dtype", [np.float32, np.uint8])
+def test_blob_centre_is_sub_pixel_on_every_octave(gaussian_blob, sigma, dtype):
+    # A half-pixel error in mapping octave o back (or no sub-pixel fit) would put it 0.3-2 px off.
+    cx, cy = 128.0 + 0.3, 128.0 - 0.2
+    image = gaussian_blob(256, cx, cy, sigma, amplitude=0.7, background=0.1)
+    if dtype == np.uint8:
+        image = np.rint(image * 255).astype(np.uint8)
+    blobs = pyramid_hessian(image, 4, threshold=1e-4)
+    best = np.argmax(blobs.response)
+    assert np.hypot(*(blobs.xy[best] - [cx, cy])) < 0.1

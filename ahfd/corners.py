@@ -2,10 +2,7 @@
 
 Corners get the scale of the pyramid level they were found on, so that they
 can be described like blobs. Their strength is the Harris response at the
-corner (FAST's own score does not rank well across images). Their position is
-the sub-pixel maximum of the Harris response on their level: from the FAST
-pixel uphill to the local maximum, then the vertex of a 2-D quadratic through
-its 3 x 3 neighbourhood.
+corner (FAST's own score does not rank well across images).
 """
 
 from __future__ import annotations
@@ -17,7 +14,7 @@ import numpy as np
 
 from .parallel import scratch
 
-__all__ = ["Corners", "detect_corners", "subpixel_peaks"]
+__all__ = ["Corners", "detect_corners"]
 
 _KERNEL3 = np.ones((3, 3), np.uint8)
 
@@ -57,98 +54,29 @@ def _harris(level: np.ndarray) -> np.ndarray:
     return out
 
 
-def _climb(
-    response: np.ndarray, row: np.ndarray, col: np.ndarray, steps: int = 2
-) -> tuple[np.ndarray, np.ndarray]:
-    """Move each point to the largest of its 3 x 3 neighbourhood, ``steps`` times.
-
-    FAST's pixel is not always the Harris maximum: a fit there would clip at
-    half a pixel (on level 3 of a 1.5x pyramid, 1.7 full-resolution pixels).
-
-    Parameters
-    ----------
-    response : (h, w) float32
-    row, col : (N,) int64
-
-    Returns
-    -------
-    row, col : (N,) int64
-        A local maximum stays where it is.
-    """
-    h, w = response.shape
-    # The point itself first, so that it wins ties (a plateau does not make it drift).
-    dy = np.array([0, -1, -1, -1, 0, 0, 1, 1, 1])
-    dx = np.array([0, -1, 0, 1, -1, 1, -1, 0, 1])
-    every = np.arange(row.size)
-    for _ in range(steps):
-        r = np.clip(row[:, None] + dy, 0, h - 1)
-        c = np.clip(col[:, None] + dx, 0, w - 1)
-        best = np.argmax(response[r, c], axis=1)
-        row, col = r[every, best], c[every, best]
-    return row, col
-
-
-def _parabola(response: np.ndarray, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _subpixel(response: np.ndarray, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Peak of a parabola through the response and its neighbours, per axis.
 
+    Corners from coarse pyramid levels would otherwise carry that level's
+    pixel quantisation (1.7 px at a factor of 3.4) into full resolution.
+
     Returns
     -------
-    dx, dy : (N,) float64
+    dx, dy : (N,) float32
         Offsets in [-0.5, 0.5] level pixels (0 where the fit is not a peak).
     """
     h, w = response.shape
     r = np.clip(row, 1, h - 2)
     c = np.clip(col, 1, w - 2)
-    centre = response[r, c].astype(np.float64)
+    centre = response[r, c]
 
     def offset(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         curvature = lo - 2 * centre + hi
         with np.errstate(divide="ignore", invalid="ignore"):
             d = np.where(curvature < 0, 0.5 * (lo - hi) / curvature, 0.0)
-        return np.asarray(np.clip(d, -0.5, 0.5))
+        return np.clip(d, -0.5, 0.5).astype(np.float32)
 
     return offset(response[r, c - 1], response[r, c + 1]), offset(response[r - 1, c], response[r + 1, c])
-
-
-def subpixel_peaks(response: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
-    """Sub-pixel maxima of a response near integer points, in that image's pixels.
-
-    Each point climbs to its local maximum (:func:`_climb`), where the vertex of
-    the quadratic through the 3 x 3 neighbourhood, cross term included, gives the
-    position (the response of a corner is elongated along its bisector, which
-    per-axis parabolas misplace). Where that fit is not a maximum or its vertex
-    lies more than a pixel away, per-axis parabolas give it.
-
-    Parameters
-    ----------
-    response : (h, w) float32
-    row, col : (N,) int64
-        Start points, inside the image.
-
-    Returns
-    -------
-    (N, 2) float32
-        (x, y) in pixels of ``response`` (pixel centres at integers).
-    """
-    row, col = _climb(response, row, col)
-    h, w = response.shape
-    r = np.clip(row, 1, h - 2)
-    c = np.clip(col, 1, w - 2)
-
-    def at(dy: int, dx: int) -> np.ndarray:
-        return response[r + dy, c + dx].astype(np.float64)
-
-    z = at(0, 0)
-    gx, gy = 0.5 * (at(0, 1) - at(0, -1)), 0.5 * (at(1, 0) - at(-1, 0))
-    hxx, hyy = at(0, 1) + at(0, -1) - 2 * z, at(1, 0) + at(-1, 0) - 2 * z
-    hxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
-    det = hxx * hyy - hxy * hxy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ox = (hxy * gy - hyy * gx) / det
-        oy = (hxy * gx - hxx * gy) / det
-    fit = (hxx < 0) & (det > 0) & (np.abs(ox) <= 1) & (np.abs(oy) <= 1)
-    dx, dy = _parabola(response, row, col)
-    return np.stack([np.where(fit, c + ox, col + dx), np.where(fit, r + oy, row + dy)], -1).astype(np.float32)
 
 
 def detect_corners(
@@ -211,10 +139,9 @@ def detect_corners(
             row, col = np.nonzero(peak)
             resp = harris[row, col]
         keep = resp > 0  # FAST fires on edges too; Harris rejects them
-        at = subpixel_peaks(harris, row[keep], col[keep])
-        # Level pixel j covers full-resolution [j r, (j + 1) r) (INTER_AREA), centred at (j + 0.5) r - 0.5.
+        dx, dy = _subpixel(harris, row[keep], col[keep])
         rx, ry = w / size[0], h / size[1]
-        xy = np.stack([(at[:, 0] + 0.5) * rx - 0.5, (at[:, 1] + 0.5) * ry - 0.5], -1)
+        xy = np.stack([(col[keep] + dx + 0.5) * rx - 0.5, (row[keep] + dy + 0.5) * ry - 0.5], -1)
         xy_parts.append(xy.astype(np.float32))
         scale_parts.append(np.full(xy.shape[0], base_scale * f, np.float32))
         resp_parts.append(resp[keep].astype(np.float32))

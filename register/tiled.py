@@ -10,7 +10,9 @@ interpolation weights). Memory is one tile and its source window at a time.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -28,7 +30,15 @@ from .warp import grid_step, remap_maps
 if TYPE_CHECKING:
     from infra.pyramid import Pyramid
 
-__all__ = ["TileWarp", "Window", "translation", "warp_tiled", "window_transform", "write_warped"]
+__all__ = [
+    "TileWarp",
+    "Window",
+    "translation",
+    "warp_tiled",
+    "warp_window",
+    "window_transform",
+    "write_warped",
+]
 
 #: A window of an image: (y0, y1, x0, x1), pixels, ends excluded (``infra.pyramid``'s order).
 Window = tuple[int, int, int, int]
@@ -113,32 +123,9 @@ class TileWarp:
         return out
 
     def _block(self, rows: tuple[int, int], cols: tuple[int, int]) -> np.ndarray:
-        h, w = rows[1] - rows[0], cols[1] - cols[0]
-        empty = np.zeros((h, w, *((self.moving.channels,) if self.moving.channels > 1 else ())), self.dtype)
         if self.grid is None:
-            origin = self.out_to_fixed @ translation(cols[0], rows[0])
-            box = _source_box(self.transform, origin, (h, w), self.transform.moving_size)
-            if box is None:
-                return empty
-            src = self.moving.read(0, box)
-            t = window_transform(self.transform, (box[2], box[0]), src.shape[:2])
-            return t.warp(src, (h, w), origin).reshape(empty.shape)
-        map_x, map_y = remap_maps(self.grid, self.step, rows, cols)
-        mh, mw = self.transform.moving_size
-        inside = (map_x > -1) & (map_x < mw) & (map_y > -1) & (map_y < mh)
-        if not inside.any():
-            return empty
-        box = (
-            max(0, int(np.floor(map_y[inside].min())) - 1),
-            min(mh, int(np.ceil(map_y[inside].max())) + _PAD),
-            max(0, int(np.floor(map_x[inside].min())) - 1),
-            min(mw, int(np.ceil(map_x[inside].max())) + _PAD),
-        )
-        src = self.moving.read(0, box)
-        if src.dtype == np.float64:
-            src = src.astype(np.float32)
-        out = _remap(src, map_x - np.float32(box[2]), map_y - np.float32(box[0]))
-        return out.reshape(empty.shape).astype(self.dtype, copy=False)
+            return warp_window(self.moving, self.transform, (*rows, *cols), self.out_to_fixed)
+        return _remap_grid(self.moving, self.grid, self.step, (rows, cols), self.transform.moving_size)
 
 
 def warp_tiled(
@@ -194,6 +181,64 @@ def warp_tiled(
     step = grid_step((h, w))
     grid = transform.source_grid((h, w), step, None if out_to_fixed is None else to_fixed)
     return TileWarp(moving, transform, (h, w), to_fixed, tile, grid, step)
+
+
+def warp_window(
+    moving: Pyramid,
+    transform: Transform,
+    window: Window,
+    out_to_fixed: np.ndarray | None = None,
+    lock: AbstractContextManager[Any] | None = None,
+    step: int | None = None,
+) -> np.ndarray:
+    """One window of the warped image, computed on its own: a patch, or a tile of a global warp.
+
+    Reads the moving image's level-0 window that the output window's source points reach and
+    resamples it as :meth:`Transform.warp` does (the tile origin and the window offset folded
+    in). Through a global model this is :meth:`Transform.warp` of the whole image within one grey
+    level; through a local model the inverse grid is the window's own, every
+    :func:`register.warp.grid_step` pixels of the window (within about 0.01 px of the whole one's).
+
+    Parameters
+    ----------
+    moving : Pyramid
+    transform : Transform
+        Moving level 0 -> fixed level 0.
+    window : (y0, y1, x0, x1)
+        Output pixels; the output pixel ``p`` shows the fixed point ``out_to_fixed @ p``.
+    out_to_fixed : (3, 3), optional
+        Default the identity.
+    lock : context manager, optional
+        Held while reading (for a reader that is not thread-safe).
+    step : int, optional
+        Spacing of a local model's inverse grid over the window (default
+        :func:`register.warp.grid_step`'s, as :meth:`Transform.warp`).
+
+    Returns
+    -------
+    (h, w) or (h, w, C) ndarray
+        The moving image's dtype; zero where it does not reach.
+    """
+    y0, y1, x0, x1 = (int(v) for v in window)
+    h, w = y1 - y0, x1 - x0
+    channels = moving.channels
+    empty = np.zeros((h, w, *((channels,) if channels > 1 else ())), np.dtype(moving.dtype))
+    origin = (np.eye(3) if out_to_fixed is None else np.asarray(out_to_fixed, np.float64)) @ translation(
+        x0, y0
+    )
+    if transform.local is not None:
+        step = step or grid_step((h, w))
+        grid = transform.source_grid((h, w), step, origin)
+        return _remap_grid(moving, grid, step, ((0, h), (0, w)), transform.moving_size, lock).reshape(
+            empty.shape
+        )
+    box = _source_box(transform, origin, (h, w), transform.moving_size)
+    if box is None:
+        return empty
+    with lock or contextlib.nullcontext():
+        src = moving.read(0, box)
+    t = window_transform(transform, (box[2], box[0]), src.shape[:2])
+    return t.warp(src, (h, w), origin).reshape(empty.shape)
 
 
 def write_warped(
@@ -270,6 +315,38 @@ def _source_box(
     if x1 <= x0 or y1 <= y0:
         return None
     return int(y0), int(y1), int(x0), int(x1)
+
+
+def _remap_grid(
+    moving: Pyramid,
+    grid: np.ndarray,
+    step: int,
+    block: tuple[tuple[int, int], tuple[int, int]],
+    moving_size: tuple[int, int],
+    lock: AbstractContextManager[Any] | None = None,
+) -> np.ndarray:
+    """The output pixels ``block`` = (rows, cols) resampled from the moving image's level 0 where
+    ``grid`` (moving (x, y) every ``step`` output pixels, from the grid's origin) says, as
+    :func:`register.transform.remap_tiles` does: only the window the maps reach is read."""
+    rows, cols = block
+    shape = (rows[1] - rows[0], cols[1] - cols[0], *((moving.channels,) if moving.channels > 1 else ()))
+    map_x, map_y = remap_maps(grid, step, rows, cols)
+    mh, mw = moving_size
+    inside = (map_x > -1) & (map_x < mw) & (map_y > -1) & (map_y < mh)
+    if not inside.any():
+        return np.zeros(shape, np.dtype(moving.dtype))
+    box = (
+        max(0, int(np.floor(map_y[inside].min())) - 1),
+        min(mh, int(np.ceil(map_y[inside].max())) + _PAD),
+        max(0, int(np.floor(map_x[inside].min())) - 1),
+        min(mw, int(np.ceil(map_x[inside].max())) + _PAD),
+    )
+    with lock or contextlib.nullcontext():
+        src = moving.read(0, box)
+    if src.dtype == np.float64:
+        src = src.astype(np.float32)
+    out = _remap(src, map_x - np.float32(box[2]), map_y - np.float32(box[0]))
+    return out.reshape(shape).astype(moving.dtype, copy=False)
 
 
 def _remap(src: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:

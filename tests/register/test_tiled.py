@@ -12,7 +12,7 @@ from pyramid_stub import array_pyramid
 from skimage import data
 
 from register import RegisterError, Transform
-from register.tiled import warp_tiled, window_transform
+from register.tiled import warp_tiled, warp_window, window_transform
 from register.tps import ThinPlateSpline
 
 #: A homography moving -> fixed: a few degrees of rotation, a scale, a perspective tilt.
@@ -138,3 +138,21 @@ def test_bad_inputs_are_refused() -> None:
         warp_tiled(moving, Transform(H, "homography", (100, 120), (90, 120)))
     with pytest.raises(RegisterError, match="tile"):
         warp_tiled(moving, Transform(H, "homography", (100, 120), (100, 120)), tile=0)
+
+
+@pytest.mark.parametrize("kind", ["global", "spline"])
+def test_a_window_on_its_own_equals_the_whole_warp(kind: str) -> None:
+    shape = (301, 457)
+    moving = _image(shape, 3)
+    t = Transform(H, "homography", shape, shape) if kind == "global" else _spline(shape)
+    whole = t.warp(moving)
+    pyramid = array_pyramid(moving, min_side=64)
+    for window in [(0, 97, 0, 130), (200, 301, 390, 457), (37, 180, 111, 300)]:
+        y0, y1, x0, x1 = window
+        got, want = warp_window(pyramid, t, window), whole[y0:y1, x0:x1]
+        if kind == "global":
+            assert _levels_apart(got, want) <= 1.0
+        else:  # the window's own inverse grid: within about 0.01 px of the whole one's
+            apart = np.abs(got.astype(np.int32) - want)
+            assert apart.max() <= 3 and np.mean(apart > 1) < 1e-3
+    assert pyramid.largest_read[0] < 0.5 * shape[0] * shape[1]

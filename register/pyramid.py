@@ -256,10 +256,13 @@ def register_pyramid(
         with timer("patches"):
             windows = choose_patches(fixed_coarse, coarse.transform, fixed, levels[0], options)
         lock = threading.Lock()  # a pyramid reader need not be thread-safe
-        for _ in range(options.rounds):
+        # how far apart neighbouring patches' shifts may be, level-0 px: the coarse stage's
+        # tolerance in its matching pixels at first (the field it left is of that size), then 1 px
+        pixel = float(np.sqrt(abs(np.linalg.det(fixed.level_to_full(levels[0])[:2, :2])))) / coarse.scale
+        for k in range(options.rounds):
             with timer("refine"):
                 transform, src, dst, done = refine_round(
-                    fixed, moving, transform, windows, config, options, lock, tell
+                    fixed, moving, transform, windows, config, options, (lock, pixel if k == 0 else 1.0), tell
                 )
             rounds.append(done)
             if done.used == 0:
@@ -451,12 +454,18 @@ def refine_round(
     windows: list[Window],
     config: RegisterConfig,
     options: PyramidOptions,
-    lock: Any,
+    context: tuple[Any, float],
     tell: Progress,
 ) -> tuple[Transform, np.ndarray, np.ndarray, PatchRound]:
     """Measure every patch under ``transform`` and refit: the new transform, its correspondences
     (moving, fixed; level 0) and the round's figures. Keeps ``transform`` when too few patches
-    survive."""
+    survive.
+
+    ``context`` is (the lock held while reading, the size in level-0 pixels of a pixel of
+    ``local_options.tolerance``: a shift is inconsistent when it is further than that tolerance
+    from the median of its neighbours').
+    """
+    lock, pixel = context
     timer = Timer()
     measure = functools.partial(measure_patch, fixed=fixed, moving=moving, transform=transform, lock=lock)
     done = [0]
@@ -478,7 +487,7 @@ def refine_round(
     inconsistent = np.zeros(len(keep), bool)
     if keep.sum() > opts.neighbours:
         idx = np.flatnonzero(keep)
-        agree = consistent(centre[idx], vector[idx], opts.neighbours, max(1.0, opts.tolerance))
+        agree = consistent(centre[idx], vector[idx], opts.neighbours, opts.tolerance * pixel)
         inconsistent[idx[~agree]] = True
         keep &= ~inconsistent
     rejected = {"weak": int(weak.sum()), "far": int(far.sum()), "inconsistent": int(inconsistent.sum())}

@@ -69,15 +69,20 @@ def test_the_global_model_alone_when_asked(pair) -> None:
     fixed = pair[0]
     config = RegisterConfig(model="homography")  # a model asked for: no local model
     flat = moving_image(fixed.images[0], 0.0)
+    told: list[tuple[str, int, int]] = []
     got = register_pyramid(
         fixed,
         array_pyramid(flat),
         config,
         PyramidOptions(budget_pixels=BUDGET, rounds=1),
         points=known_points(SIZE, 0.0),
+        progress=lambda *call: told.append(call),
     )
     assert got.transform.local is None and got.transform.model == "homography"
     assert got.tre.median < 0.15 and got.tre.median <= got.coarse_tre.median
+    assert [c[0] for c in told if c[2] == 0] == ["coarse", "patches", "refine"]
+    patches = got.rounds[0].patches
+    assert sorted(c[1] for c in told if c[2]) == list(range(1, patches + 1))
 
 
 def _spline_at_level(level_size: tuple[int, int]) -> Transform:

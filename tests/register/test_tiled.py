@@ -120,7 +120,7 @@ def test_tile_function_pickles_and_runs_on_a_local_cluster() -> None:
     assert pickle.loads(pickle.dumps(tiles))(windows[0]).shape == (64, 64)
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
         ) as cluster,
         distributed.Client(cluster) as client,
     ):

@@ -30,7 +30,9 @@ __all__ = [
     "ImageInput",
     "Loaded",
     "Scales",
+    "alpha_mask",
     "full_image",
+    "keep_alpha",
     "load",
     "read_input",
     "read_mask",
@@ -80,11 +82,13 @@ class Loaded:
     work : tuple of (h, w, 3) uint8
         BGR at the work scale.
     work_masks : tuple of ((h, w) uint8 or None)
-        Feature masks at the work scale (255 where features may be found).
-    seam : tuple of (h, w, 3) uint8
-        BGR at the seam scale.
+        Feature masks at the work scale (255 where features may be found): the user's, and
+        only where a transparent image is at least half opaque.
+    seam : tuple of (h, w, 3 or 4) uint8
+        BGR at the seam scale; BGRA (alpha 0 or 255) for an image with transparent pixels.
     full : tuple of (ndarray or None)
-        BGR at full resolution and the input's depth; None for an image read again, one
+        BGR (BGRA when it has transparent pixels) at full resolution and the input's depth;
+        None for an image read again, one
         at a time, when composed (inputs above ``keep_megapix`` in all).
     metas : tuple of ImageMeta
         What each file says beside its pixels (pixel size, ...); empty metadata for arrays.
@@ -121,8 +125,56 @@ def to_bgr(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
+def keep_alpha(image: np.ndarray) -> np.ndarray:
+    """:func:`to_bgr`, but a BGRA image with transparent pixels stays BGRA (its alpha is its mask)."""
+    if image.ndim == 3 and image.shape[2] == 4:
+        alpha = image[:, :, 3]
+        opaque = 1.0 if image.dtype.kind == "f" else np.iinfo(image.dtype).max
+        if np.any(alpha < opaque):
+            bgr = to_bgr(image)
+            return np.dstack([bgr, alpha]) if bgr.dtype == alpha.dtype else _bgra(bgr, alpha)
+    return to_bgr(image)
+
+
+def _bgra(bgr: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """BGR of one depth and an alpha of another (float in [0, 1]) as one BGRA image of the BGR's depth."""
+    top = np.iinfo(bgr.dtype).max
+    scaled = np.clip(np.rint(np.asarray(alpha, np.float64) * top), 0, top).astype(bgr.dtype)
+    return np.dstack([bgr, scaled])
+
+
+def alpha_mask(image: np.ndarray) -> np.ndarray | None:
+    """255 where a BGRA image is at least half opaque, 0 elsewhere; None for an image without alpha."""
+    if image.ndim != 3 or image.shape[2] != 4:
+        return None
+    half = (int(np.iinfo(image.dtype).max) + 1) // 2
+    return np.where(image[:, :, 3] >= half, np.uint8(255), np.uint8(0))
+
+
+def _work_mask(full: np.ndarray, user: np.ndarray | None, scale: float) -> np.ndarray | None:
+    """The feature mask at the work scale: the user's, and only where the image is not transparent."""
+    alpha = alpha_mask(full)
+    if alpha is None:
+        return user
+    alpha = resize(alpha, scale, cv2.INTER_NEAREST)
+    return alpha if user is None else cv2.bitwise_and(alpha, user)
+
+
+def _seam_image(full: np.ndarray, work: np.ndarray, scales: Scales) -> np.ndarray:
+    """The seam-scale image (8-bit BGR, or BGRA keeping a transparent image's alpha)."""
+    if scales.seam <= scales.work:
+        seam = resize(work, scales.seam / scales.work)
+    else:
+        seam = to_bgr8(resize(full, scales.seam))
+    alpha = alpha_mask(full)
+    if alpha is None:
+        return seam
+    alpha = cv2.resize(alpha, (seam.shape[1], seam.shape[0]), interpolation=cv2.INTER_NEAREST)
+    return np.dstack([seam, alpha])
+
+
 def read_input(source: ImageInput, name: str) -> np.ndarray:
-    """One input as BGR at its own depth (8 or 16 bit).
+    """One input as BGR at its own depth (8 or 16 bit); BGRA when it has transparent pixels.
 
     Raises
     ------
@@ -143,7 +195,7 @@ def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta]:
         img = check_image(img, name)  # the detector's checks, before any work: the same messages
     except InvalidImageError as exc:
         raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
-    return to_bgr(img), meta
+    return keep_alpha(img), meta
 
 
 def read_mask(source: ImageInput, name: str, size: tuple[int, int]) -> np.ndarray:
@@ -249,15 +301,12 @@ def load(
     def prepare(k: int) -> tuple[Any, ...]:
         full, meta = (first, first_meta) if k == 0 else _read_input(images[k], names[k])
         work = to_bgr8(resize(full, scales.work))
-        seam = (
-            resize(work, scales.seam / scales.work)
-            if scales.seam <= scales.work
-            else to_bgr8(resize(full, scales.seam))
-        )
+        seam = _seam_image(full, work, scales)
         source = mask_list[k]
         mask = None
         if source is not None:
             mask = resize(read_mask(source, names[k], full.shape[:2]), scales.work, cv2.INTER_NEAREST)
+        mask = _work_mask(full, mask, scales.work)
         kept = full if keep_files or not isinstance(images[k], (str, Path)) else None
         return work, seam, mask, kept, (int(full.shape[0]), int(full.shape[1])), full.dtype, meta
 

@@ -75,7 +75,8 @@ class Stitcher:
         Parameters
         ----------
         images : sequence of ndarray or path
-            At least two overlapping images: grey, BGR or BGRA, 8 or 16 bit. Files of a set
+            At least two overlapping images: grey, BGR or BGRA, 8 or 16 bit; a BGRA image's
+            transparent pixels (alpha below half) are left out of features, seams and blending. Files of a set
             above ``config.keep_megapix`` are read again when composed.
         masks : sequence of (ndarray or path or None), optional
             Per image, non-zero where features may be found (the maximum of the colour
@@ -89,8 +90,9 @@ class Stitcher:
 
         Returns
         -------
-        panorama : (H, W, 3) uint8 or uint16
-            BGR, black outside the images; 16 bit when any input is.
+        panorama : (H, W, 3) or (H, W, 4) uint8 or uint16
+            BGR, black outside the images; 16 bit when any input is. BGRA when an input had
+            transparent pixels (its alpha masks it): alpha 0 outside the images.
         report : StitchReport
 
         Raises
@@ -139,6 +141,7 @@ class Stitcher:
             panorama, mask = compose(
                 loaded, keep, cameras, gains, seams, surface, c.blender, c.blend_strength
             )
+        panorama = with_alpha(panorama, mask, [loaded.seam[k] for k in keep])
         origin = (0, 0)
         if c.crop:
             with timer("crop"):
@@ -159,6 +162,14 @@ class Stitcher:
         if observer.enabled:
             log_stitch(observer, report, panorama, cameras, sizes, (scales.work, scales.compose), origin, c)
         return panorama, report
+
+
+def with_alpha(panorama: np.ndarray, mask: np.ndarray, seams: Sequence[np.ndarray]) -> np.ndarray:
+    """The panorama with its mask as alpha when an input had transparent pixels (BGRA seams)."""
+    if not any(s.ndim == 3 and s.shape[2] == 4 for s in seams):
+        return panorama
+    top = np.iinfo(panorama.dtype).max
+    return np.dstack([panorama, (mask > 0).astype(panorama.dtype) * top])
 
 
 def make_report(

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from .errors import StitchError
+from .load import alpha_mask
 
 __all__ = [
     "SURFACES",
@@ -261,7 +262,7 @@ def project(
     rot: np.ndarray,
     coarse: cv2.PyRotationWarper | None = None,
 ) -> tuple[tuple[int, int], np.ndarray, np.ndarray]:
-    """Warp an image and its full mask with one projection.
+    """Warp an image and its mask (all of it, or a BGRA image's opaque part) with one projection.
 
     ``PyRotationWarper.warp`` builds the projection maps on every call; here they are
     built once for the image and its mask, and for images of at least
@@ -280,7 +281,11 @@ def project(
         255 where the warped image has source pixels.
     """
     h, w = image.shape[:2]
-    full = np.full((h, w), 255, np.uint8)
+    full = alpha_mask(image)  # a BGRA image's alpha is its mask; its colour is what is warped
+    if full is None:
+        full = np.full((h, w), 255, np.uint8)
+    else:
+        image = np.ascontiguousarray(image[:, :, :3])
     if coarse is not None and h * w >= COARSE_MAPS_MIN_PIXELS:
         maps = coarse_maps(warper, coarse, (w, h), kmat, rot)
         inverse = maps.affine()

@@ -164,6 +164,28 @@ def pto_files(project: Path, paths: Sequence[Path], report: stitching.StitchRepo
     return files
 
 
+#: Suffixes whose format holds an alpha channel (the others get the panorama without it).
+ALPHA_SUFFIXES = (".png", ".tif", ".tiff", ".webp", ".exr")
+
+
+def _fit_format(out: Path, panorama: np.ndarray) -> np.ndarray:
+    """The panorama as ``out``'s format holds it, with a warning for what it cannot (16 bits, alpha)."""
+    suffix = out.suffix.lower()
+    if panorama.shape[2] == 4 and not out.name.lower().endswith(ALPHA_SUFFIXES):
+        warn(f"{out}: {suffix} has no alpha channel; the panorama's transparency is dropped (use .png)")
+        panorama = np.ascontiguousarray(panorama[:, :, :3])
+    if panorama.dtype != np.uint8 and suffix not in SIXTEEN_BIT_SUFFIXES:
+        warn(
+            f"{out}: {out.suffix} holds 8 bits per channel; the 16-bit panorama is written as 8-bit "
+            f"(use {' or '.join(SIXTEEN_BIT_SUFFIXES[:2])} to keep 16 bits)"
+        )
+        eight = stitching.to_bgr8(panorama)
+        if panorama.shape[2] == 4:
+            eight = np.dstack([eight, (panorama[:, :, 3] >> 8).astype(np.uint8)])
+        panorama = eight
+    return panorama
+
+
 def _output_meta(out: Path, report: stitching.StitchReport) -> ImageMeta:
     """The panorama's metadata (its pixel size), with a warning for what cannot be kept."""
     pixels = report.pixel_size
@@ -230,12 +252,7 @@ def stitch(
             paths, masks, observer=observer, progress=lambda stage: step(stage.replace("_", " "))
         )
         result = dataclasses.replace(result, output=str(out))
-        if panorama.dtype != np.uint8 and out.suffix.lower() not in SIXTEEN_BIT_SUFFIXES:
-            warn(
-                f"{out}: {out.suffix} holds 8 bits per channel; the 16-bit panorama is written as 8-bit "
-                f"(use {' or '.join(SIXTEEN_BIT_SUFFIXES[:2])} to keep 16 bits)"
-            )
-            panorama = stitching.to_bgr8(panorama)
+        panorama = _fit_format(out, panorama)
         write_raster(out, panorama, _output_meta(out, result))
         if pto:
             write_atomic(pto, pto_text(result, pto_files(pto, paths, result)).encode())

@@ -136,3 +136,20 @@ def test_pto_is_refused_before_any_work_for_scans_and_other_names(tmp_path: Path
     result = invoke("stitch", FOLDER, "-o", out, "--pto", tmp_path / "p.txt")
     assert result.exit_code == 2 and ".pto" in result.output
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_transparent_inputs_give_a_panorama_with_alpha_or_a_warning(tmp_path: Path, crops: list) -> None:
+    paths = []
+    for k, crop in enumerate(crops):
+        bgra = cv2.cvtColor(crop, cv2.COLOR_BGR2BGRA)
+        if k == 2:
+            bgra[:, -30:] = (255, 255, 255, 0)
+        paths.append(tmp_path / f"c{k}.png")
+        cv2.imwrite(str(paths[-1]), bgra)
+    result = invoke("stitch", *paths, "--mode", "scans", "-o", tmp_path / "p.png")
+    assert result.exit_code == 0, result.output
+    pano = cv2.imread(str(tmp_path / "p.png"), cv2.IMREAD_UNCHANGED)
+    assert pano.shape[2] == 4 and (pano[:, :, 3] == 0).any() and (pano[:, :, 3] == 255).any()
+    result = invoke("stitch", *paths, "--mode", "scans", "-o", tmp_path / "p.jpg")
+    assert result.exit_code == 0 and "no alpha channel" in result.output
+    assert cv2.imread(str(tmp_path / "p.jpg"), cv2.IMREAD_UNCHANGED).shape[2] == 3

@@ -85,3 +85,18 @@ def test_stitch_is_the_stitchers_shorthand(crops: list[np.ndarray], scans) -> No
     )
     assert np.array_equal(pano, scans[0]) and report.images_used == scans[1].images_used
     assert report.reprojection_error_px == pytest.approx(scans[1].reprojection_error_px, abs=1e-3)
+
+
+def test_transparent_pixels_are_left_out_and_the_panorama_carries_alpha(crops: list[np.ndarray]) -> None:
+    """The last crop's right 30 columns (where no other image reaches) are transparent and white."""
+    last = cv2.cvtColor(crops[2], cv2.COLOR_BGR2BGRA)
+    last[:, -30:] = (255, 255, 255, 0)
+    white = lambda image: int(np.all(image[..., :3] >= 250, axis=-1).sum())  # noqa: E731
+    assert white(np.stack(crops)) < 200  # the source has almost no pure white
+    panorama, report = Stitcher(StitchConfig(mode="scans")).stitch([crops[0], crops[1], last])
+    shown = panorama[panorama[:, :, 3] > 0] if panorama.shape[2] == 4 else panorama.reshape(-1, 3)
+    assert report.status == "ok" and white(shown) < 300  # 9,000 when the alpha was dropped
+    assert panorama.shape[2] == 4
+    assert (panorama[:, :, 3] == 0).any() and set(np.unique(panorama[:, :, 3])) <= {0, 255}
+    opaque, _ = Stitcher(StitchConfig(mode="scans")).stitch(crops)
+    assert opaque.shape[2] == 3  # no alpha without transparent inputs

@@ -29,6 +29,7 @@ __all__ = [
     "Raster",
     "lost_metadata",
     "read_raster",
+    "with_georef",
     "write_raster",
 ]
 
@@ -88,7 +89,7 @@ def read_raster(path: str | Path, *, level: int = 0, series: int = 0) -> Raster:
     image = read_tiff(path, level=level, series=series)
     meta = image.meta
     if image.geokeys:
-        meta = _with_georef(path, meta, image.to_level0)
+        meta = with_georef(path, meta, image.to_level0)
     if image.orientation != 1:
         h, w = image.pixels.shape[:2]
         meta = meta.resampled(orientation_matrix(image.orientation, h, w))
@@ -106,8 +107,11 @@ def _format(head: bytes, path: Path) -> str:
     return path.suffix.lower().lstrip(".")
 
 
-def _with_georef(path: Path, meta: ImageMeta, to_level0: np.ndarray) -> ImageMeta:
-    """``meta`` with the GeoTIFF's georeference (at the level read), or a phrase in ``unread``."""
+def with_georef(path: Path, meta: ImageMeta, to_level0: np.ndarray) -> ImageMeta:
+    """``meta`` with the GeoTIFF's georeference (at the level read), or a phrase in ``unread``.
+
+    Its pixel size and unit become the georeference's when the CRS's unit is known.
+    """
     if importlib.util.find_spec("rasterio") is None:
         return dataclasses.replace(meta, unread=(*meta.unread, _GEO_UNREAD))
     from .geotiff import read_georef

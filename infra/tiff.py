@@ -37,6 +37,8 @@ __all__ = [
     "TiffImage",
     "encode_tiff",
     "read_tiff",
+    "tiff_level0_meta",
+    "to_opencv",
 ]
 
 #: GeoTIFF tags: ModelPixelScale, ModelTiepoint, ModelTransformation, GeoKeyDirectory.
@@ -151,6 +153,32 @@ def _read(tf: tifffile.TiffFile, path: Path, level: int, series: int) -> TiffIma
     return TiffImage(pixels, meta, orientation if 1 <= orientation <= 8 else 1, geokeys, to_level0)
 
 
+def tiff_level0_meta(tf: tifffile.TiffFile, path: Path, series: int = 0) -> tuple[ImageMeta, bool, int]:
+    """Level 0's metadata of a series without decoding pixels: ``(meta, geokeys, orientation)``.
+
+    ``meta`` is what :func:`read_tiff` gives at level 0 (no ``unread`` planes note); ``geokeys``
+    whether the GeoTIFF tags are there (for :mod:`infra.geotiff`); ``orientation`` the tag (1..8).
+
+    Raises
+    ------
+    InvalidImageError
+        Naming the file: no image, or a series it has not.
+    """
+    _choose(tf, path, 0, series)
+    base = tf.series[series]
+    size, unit = _pixel_size(tf, base.keyframe, series)
+    geokeys = _geokeys(base.keyframe)
+    meta = ImageMeta(
+        pixel_size=size,
+        unit=unit,
+        format="ome-tiff" if tf.is_ome else "geotiff" if geokeys else "tiff",
+        levels=len(base.levels),
+        series=series,
+    )
+    orientation = int(base.keyframe.tags.valueof(274, 1) or 1)
+    return meta, geokeys, orientation if 1 <= orientation <= 8 else 1
+
+
 def _axis(series: Any, name: str) -> int:
     return str(series.axes).index(name)
 
@@ -203,6 +231,12 @@ def _opencv_layout(raw: np.ndarray, axes: str, page: Any, notes: list[str]) -> n
     elif photometric in _RGB and data.ndim == 3 and data.shape[2] in (3, 4):
         data = np.concatenate([data[..., 2::-1], data[..., 3:]], axis=2)
     return np.ascontiguousarray(data)
+
+
+def to_opencv(raw: np.ndarray, axes: str, page: Any) -> np.ndarray:
+    """Decoded samples of ``page`` with axes ``axes`` (Y, X and S) in OpenCV's layout: BGR(A),
+    palette applied, min-is-white inverted, 1-bit as 0/255 (as :func:`read_tiff` gives them)."""
+    return _opencv_layout(raw, axes, page, [])
 
 
 def _squeeze(raw: np.ndarray, axes: str, notes: list[str]) -> tuple[np.ndarray, str]:

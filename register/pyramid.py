@@ -320,7 +320,8 @@ def to_level0(transform: Transform, fixed: Pyramid, moving: Pyramid, levels: tup
     a local model follows (:meth:`register.warp.LocalWarp.rescaled`).
     """
     to_fixed, to_moving = fixed.level_to_full(levels[0]), moving.level_to_full(levels[1])
-    sizes = (tuple(fixed.levels[0]), tuple(moving.levels[0]))
+    (fh, fw), (mh, mw) = fixed.levels[0], moving.levels[0]
+    sizes = ((int(fh), int(fw)), (int(mh), int(mw)))
     if transform.local is None:
         matrix = to_fixed @ transform.matrix @ np.linalg.inv(to_moving)
         local = None

@@ -21,13 +21,14 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
 
 from ahfd.errors import InvalidParameterError
 from ahfd.parallel import pmap
+from infra.pyramid import Pyramid
 from infra.timing import Timer
 
 from .config import RegisterConfig
@@ -39,9 +40,6 @@ from .pipeline import register
 from .tiled import Window, warp_window
 from .transform import Transform
 from .types import TRE, Registration
-
-if TYPE_CHECKING:
-    from infra.pyramid import Pyramid
 
 __all__ = [
     "PatchRound",

@@ -15,20 +15,19 @@ from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
 
 from infra.meta import ImageMeta
+from infra.pyramid import Pyramid
+from infra.tiled_writer import write_tiled
 
 from .errors import RegisterError
 from .geometry import transform_points
 from .transform import IMAGE_DTYPES, Transform
 from .warp import grid_step, remap_maps
-
-if TYPE_CHECKING:
-    from infra.pyramid import Pyramid
 
 __all__ = [
     "TileWarp",
@@ -256,8 +255,6 @@ def write_warped(
     A thin front of :func:`warp_tiled` and ``infra.tiled_writer.write_tiled``; ``meta`` is the
     fixed image's (the output lies on its grid).
     """
-    from infra.tiled_writer import write_tiled
-
     tiles = warp_tiled(moving, transform, tile=tile)
     write_tiled(
         Path(path),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import typer
@@ -22,6 +22,8 @@ from register.config import OPTIONS
 from register.io import check_suffix, read_points, report_payload, transform_of, write_registration
 from register.observe import batch_blueprint, register_blueprint
 from register.shift import centre_shift
+
+from .register_tiled import TILED_ABOVE, needs_tiles, register_tiled
 
 __all__ = ["REGISTER_FLAGS", "REGISTER_OPTIONS", "register", "register_batch", "registration_summary"]
 
@@ -110,6 +112,14 @@ def register(
             "then the level's: ahfd transform apply rescales it to the full-resolution image.",
         ),
     ] = 0,
+    tiled: Annotated[
+        Literal["auto", "on", "off"],
+        typer.Option(
+            help="Register tile by tile, never holding an image whole: coarse to fine on pyramid levels, "
+            f"the output written as a tiled pyramidal TIFF. auto: when an image exceeds "
+            f"{TILED_ABOVE / 1e6:.0f} MP.",
+        ),
+    ] = "auto",
     force: ForceOpt = False,
     *,
     reg_config: registration.RegisterConfig,
@@ -122,6 +132,18 @@ def register(
     check_outputs(outputs, inputs, force)
     if (points_fixed is None) != (points_moving is None):
         raise fail("give both --points-fixed and --points-moving, or neither")
+    if needs_tiles(fixed, moving, tiled):
+        given: dict[str, object] = {"--preview": preview, "--fixed-mask": fixed_mask}
+        given |= {"--moving-mask": moving_mask, "--rerun": rerun, "--level": level}
+        unsupported = [flag for flag, value in given.items() if value]
+        if unsupported:
+            raise fail(
+                f"{', '.join(unsupported)}: not available tile by tile (the images are over "
+                f"{TILED_ABOVE / 1e6:.0f} MP); leave them out, or give --tiled off to read the images whole"
+            )
+        pair = None if points_fixed is None or points_moving is None else (points_fixed, points_moving)
+        register_tiled(fixed, moving, reg_config, out=out, transform=transform, report=report, points=pair)
+        return
     fixed_raster, moving_raster = read_raster(fixed, level=level), read_raster(moving, level=level)
     fixed_image, moving_image = fixed_raster.pixels, moving_raster.pixels
     metas = (fixed_raster.meta, moving_raster.meta)

@@ -1,0 +1,122 @@
+"""``ahfd register`` on images bigger than memory: coarse to fine on pyramids, warped tile by tile.
+
+:func:`register_tiled` is what ``ahfd register`` runs when an image exceeds
+:data:`TILED_ABOVE` pixels (``--tiled auto``) or when asked (``--tiled on``): the transform
+is found on a pyramid level within the budget and refined from full-resolution patches
+(:func:`register.pyramid.register_pyramid`), and the warped image is written tile by tile as
+a tiled, pyramidal file (:func:`register.tiled.write_warped`): neither image is ever held whole.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import register as registration
+from cli.console import EXIT_WARNING, counter, detail, echo, fail, warn
+from cli.outputs import stamp, write_document, written
+from infra.pyramid import Pyramid, open_pyramid
+from infra.raster import lost_metadata
+from register.io import check_suffix, read_points
+from register.pyramid import PyramidRegistration, register_pyramid
+from register.shift import centre_shift
+from register.tiled import write_warped
+
+__all__ = ["TILED_ABOVE", "needs_tiles", "register_tiled"]
+
+#: Images above this many pixels (either of the two) are registered tile by tile by default.
+TILED_ABOVE = 100e6
+
+
+def needs_tiles(fixed: Path, moving: Path, tiled: str) -> bool:
+    """Whether ``--tiled`` (``auto``, ``on``, ``off``) sends the pair to :func:`register_tiled`.
+
+    ``auto`` looks at the files' sizes without decoding them (TIFF); a small PNG or JPEG is
+    decoded, which it would be anyway.
+    """
+    if tiled != "auto":
+        return tiled == "on"
+    for path in (fixed, moving):
+        with open_pyramid(path) as pyramid:
+            h, w = pyramid.levels[0]
+            if h * w > TILED_ABOVE:
+                return True
+    return False
+
+
+def register_tiled(
+    fixed: Path,
+    moving: Path,
+    config: registration.RegisterConfig,
+    *,
+    out: Path | None,
+    transform: Path | None,
+    report: Path | None,
+    points: tuple[Path, Path] | None,
+) -> None:
+    """Register MOVING onto FIXED tile by tile and write the outputs; exit 1 unless ``ok``."""
+    with open_pyramid(fixed) as fp, open_pyramid(moving) as mp:
+        for path, pyramid in ((fixed, fp), (moving, mp)):
+            for note in pyramid.meta.unread:
+                warn(f"{path}: {note}")
+        if out is not None:
+            check_suffix(out, np.zeros((1, 1, mp.channels) if mp.channels > 1 else (1, 1), mp.dtype))
+            for lost in lost_metadata(out, fp.meta):
+                warn(f"{out}: loses the fixed image's {lost.removeprefix('the ')}")
+        known = None if points is None else (read_points(points[0]), read_points(points[1]))
+        with counter("patches") as progress:
+            result = register_pyramid(
+                fp, mp, config, points=known, progress=lambda stage, done, total: progress(done, total)
+            )
+        if out is not None and result.status != "failed":
+            with counter("tiles") as progress:
+                write_warped(out, mp, result.transform, fp.meta, progress=progress)
+        if transform is not None:
+            write_document(transform, result.transform.to_dict())
+        if report is not None:
+            write_document(report, _report(result, fp, mp))
+        images = [] if result.status == "failed" else [out]
+        echo([*_summary(moving.name, result, fp, mp), *written([transform, report, *images])])
+    detail(["stage times: " + ", ".join(f"{k} {v:.3f} s" for k, v in result.timings_s.items())])
+    if result.status != "ok":
+        raise fail(f"registration {result.status}: {'; '.join(result.reasons)}", EXIT_WARNING)
+
+
+def _report(result: PyramidRegistration, fixed: Pyramid, moving: Pyramid) -> dict:
+    """``report.json`` of a tiled registration: the outcome, the shift and how it was refined."""
+    t = result.transform
+    shift = None if result.status == "failed" else centre_shift(t, fixed.meta, moving.meta).to_dict()
+    return stamp(
+        {
+            "status": result.status,
+            "reasons": list(result.reasons),
+            "model": t.model,
+            "local": t.local is not None,
+            "tiled": True,
+            "fixed_size": list(t.fixed_size),
+            "moving_size": list(t.moving_size),
+            "tre": None if result.tre is None else result.tre.to_dict(),
+            "shift": shift,
+            "coarse_to_fine": result.to_dict(),
+        }
+    )
+
+
+def _summary(name: str, result: PyramidRegistration, fixed: Pyramid, moving: Pyramid) -> list[str]:
+    t = result.transform
+    (fh, fw), (mh, mw) = fixed.levels[result.levels[0]], moving.levels[result.levels[1]]
+    lines = [
+        f"{name}: {result.status} ({t.model}{' + spline' if t.local is not None else ''}), tile by tile: "
+        f"coarse on {fw}x{fh} and {mw}x{mh} px (levels {result.levels[0]} and {result.levels[1]}), "
+        + ", ".join(f"round {k + 1}: {r.used}/{r.patches} patches" for k, r in enumerate(result.rounds)),
+        *(f"  doubt: {r}" for r in result.reasons),
+    ]
+    for label, tre in (("TRE", result.tre), ("coarse level alone", result.coarse_tre)):
+        if tre is not None:
+            lines.append(
+                f"  {label} over {tre.errors.size} points: median {tre.median:.2f} px, max {tre.max:.2f} px"
+            )
+    if result.status != "failed":
+        lines.append(f"  {centre_shift(t, fixed.meta, moving.meta).describe()}")
+    return lines

@@ -21,10 +21,17 @@
 It prints each file's time and the process's peak memory. Conventions are OpenCV's: ``(x, y)``,
 ``(0, 0)`` the centre of the top-left pixel.
 
+``register --data DIR`` then runs ``ahfd register`` on the pair in its own process (tile by
+tile: ``--tiled auto`` takes that path above 100 MP), with the known points, and prints its
+time, the peak resident memory of the whole process tree (``ru_maxrss`` of the waited
+children: the largest process, as ``/usr/bin/time`` reports it), the median and largest error
+at level 0 and the levels of the output as tifffile reads them.
+
 Usage::
 
     python benchmarks/large_images.py make --out DIR [--side 40000] [--rgb] [--workers 2]
         [--seed 14] [--no-tiles] [--tile-side 8000] [--grid 5x6] [--overlap 0.15]
+    python benchmarks/large_images.py register --data DIR [--out DIR/registered]
 """
 
 from __future__ import annotations
@@ -342,6 +349,40 @@ def make_tiles(
         writer.writerows([[n, x, y, tile_side, tile_side] for n, x, y in records])
 
 
+def register_pair(data: Path, out: Path) -> dict[str, object]:
+    """``ahfd register`` on the made pair in a child process: time, peak memory, errors, output levels."""
+    import subprocess
+
+    import tifffile
+
+    out.mkdir(parents=True, exist_ok=True)
+    args = [sys.executable, "-m", "ahfd", "register", data / "fixed.ome.tif", data / "moving.ome.tif"]
+    args += ["-o", out / "warped.ome.tif", "--transform", out / "transform.json"]
+    args += ["--report", out / "report.json"]
+    args += ["--points-fixed", data / "fixed_points.csv", "--points-moving", data / "moving_points.csv", "-f"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter()
+    done = subprocess.run([str(a) for a in args], capture_output=True, text=True, cwd=ROOT)
+    seconds = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    if done.returncode not in (0, 1):
+        raise SystemExit(f"ahfd register failed ({done.returncode}): {done.stderr}")
+    report = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    with tifffile.TiffFile(out / "warped.ome.tif") as tif:
+        levels = [list(level.shape[:2]) for level in tif.series[0].levels]
+    tre = report["tre"]
+    return {
+        "status": report["status"],
+        "points": tre["points"],
+        "median_error_px": round(tre["median_px"], 3),
+        "max_error_px": round(tre["max_px"], 3),
+        "coarse_alone_median_px": round(report["coarse_to_fine"]["coarse_tre"]["median_px"], 3),
+        "seconds": round(seconds, 1),
+        "peak_mb": round(max(peak, before) / 1024),
+        "output_levels": levels,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -356,7 +397,13 @@ def main(argv: list[str] | None = None) -> int:
     make.add_argument("--tile-side", type=int, default=8000)
     make.add_argument("--grid", default="5x6", help="ROWSxCOLS of the tiles")
     make.add_argument("--overlap", type=float, default=0.15)
+    reg = sub.add_parser("register", help="ahfd register on the made pair: time, memory, errors")
+    reg.add_argument("--data", type=Path, required=True)
+    reg.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
+    if args.command == "register":
+        print(json.dumps(register_pair(args.data, args.out or args.data / "registered")))
+        return 0
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     with ThreadPoolExecutor(args.workers) as pool:

@@ -20,6 +20,7 @@ __all__ = [
     "bit_depth",
     "check_image",
     "to_gray_float",
+    "unit_float",
     "validate_mask",
 ]
 
@@ -109,6 +110,18 @@ def check_image(image: object, name: str = "image") -> np.ndarray:
     return image
 
 
+def unit_float(image: np.ndarray) -> np.ndarray:
+    """A finite float image as float32 in [0, 1]: as it is when it lies in [0, 1], else stretched
+    between robust quantiles of its values (:data:`FLOAT_QUANTILES`) and clipped; any layout."""
+    if float(image.min()) >= 0.0 and float(image.max()) <= 1.0:
+        return image.astype(np.float32)
+    lo, hi = _float_range(image)
+    # Stretch in the input's precision: float64 values may exceed float32's range.
+    wide = image.astype(np.float64)  # float32 ranges near its maximum overflow in float32
+    stretched = (wide - lo) / (hi - lo) if hi > lo else np.zeros_like(wide)
+    return np.clip(stretched, 0.0, 1.0).astype(np.float32)
+
+
 def to_gray_float(image: object, name: str = "image") -> np.ndarray:
     """Convert any supported image to float32 grey in [0, 1].
 
@@ -142,14 +155,7 @@ def to_gray_float(image: object, name: str = "image") -> np.ndarray:
         scale = _SCALES[dtype] if dtype == np.uint8 else float((1 << bit_depth(image)) - 1)
         gray = np.multiply(image, np.float32(1.0 / scale), out=out, dtype=np.float32)
     else:  # float32 or float64, finite (check_image)
-        if float(image.min()) < 0.0 or float(image.max()) > 1.0:
-            lo, hi = _float_range(image)
-            # Stretch in the input's precision: float64 values may exceed float32's range.
-            wide = image.astype(np.float64)  # float32 ranges near its maximum overflow in float32
-            stretched = (wide - lo) / (hi - lo) if hi > lo else np.zeros_like(wide)
-            gray = np.clip(stretched, 0.0, 1.0).astype(np.float32)
-        else:
-            gray = image.astype(np.float32)
+        gray = unit_float(image)
     if gray.ndim == 3:
         code = cv2.COLOR_BGR2GRAY if gray.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
         gray = cv2.cvtColor(gray, code)

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ahfd.errors import InvalidImageError
-from ahfd.image import bit_depth, check_image
+from ahfd.image import bit_depth, check_image, unit_float
 from infra.io import read_image
 from infra.meta import ImageMeta
 from infra.raster import read_raster
@@ -92,6 +92,8 @@ class Loaded:
         at a time, when composed (inputs above ``keep_megapix`` in all).
     metas : tuple of ImageMeta
         What each file says beside its pixels (pixel size, ...); empty metadata for arrays.
+    notes : tuple of str
+        What was changed on the way in, for the report's warnings (float images made 16-bit).
     """
 
     names: tuple[str, ...]
@@ -104,6 +106,7 @@ class Loaded:
     seam: tuple[np.ndarray, ...]
     full: tuple[np.ndarray | None, ...]
     metas: tuple[ImageMeta, ...] = ()
+    notes: tuple[str, ...] = ()
 
 
 def to_bgr8(image: np.ndarray) -> np.ndarray:
@@ -114,10 +117,10 @@ def to_bgr8(image: np.ndarray) -> np.ndarray:
 
 
 def to_bgr(image: np.ndarray) -> np.ndarray:
-    """BGR view of a grey, BGR or BGRA image: 8 and 16 bit kept, other depths (float in [0, 1])
-    as 8 bit."""
+    """BGR view of a grey, BGR or BGRA image: 8 and 16 bit kept, float as 16 bit (its values scaled
+    to [0, 1] as the detector does: :func:`ahfd.image.unit_float`)."""
     if image.dtype not in (np.uint8, np.uint16):
-        image = np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
+        image = np.rint(unit_float(np.asarray(image)) * 65535.0).astype(np.uint16)
     if image.ndim == 2:
         return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     if image.shape[2] == 4:
@@ -184,7 +187,7 @@ def read_input(source: ImageInput, name: str) -> np.ndarray:
     return _read_input(source, name)[0]
 
 
-def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta]:
+def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta, str | None]:
     """:func:`read_input` and the file's metadata (empty for an array)."""
     try:
         if isinstance(source, (str, Path)):
@@ -195,7 +198,16 @@ def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta]:
         img = check_image(img, name)  # the detector's checks, before any work: the same messages
     except InvalidImageError as exc:
         raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
-    return keep_alpha(img), meta
+    return keep_alpha(img), meta, _note(img, name)
+
+
+def _note(image: np.ndarray, name: str) -> str | None:
+    if image.dtype.kind != "f":
+        return None
+    return (
+        f"{name} is {image.dtype}: stitched as 16-bit, its values [{float(image.min()):.4g}, "
+        f"{float(image.max()):.4g}] scaled to 0..65535 (the detector's range); a float panorama is not made"
+    )
 
 
 def read_mask(source: ImageInput, name: str, size: tuple[int, int]) -> np.ndarray:
@@ -294,12 +306,12 @@ def load(
     """
     images = list(images)
     names, mask_list = _checked(images, masks, names)
-    first, first_meta = _read_input(images[0], names[0])
+    first, first_meta, first_note = _read_input(images[0], names[0])
     scales = scales_for(first.shape, *megapix)
     keep_files = len(images) * first.shape[0] * first.shape[1] <= keep_megapix * 1e6
 
     def prepare(k: int) -> tuple[Any, ...]:
-        full, meta = (first, first_meta) if k == 0 else _read_input(images[k], names[k])
+        full, meta, note = (first, first_meta, first_note) if k == 0 else _read_input(images[k], names[k])
         work = to_bgr8(resize(full, scales.work))
         seam = _seam_image(full, work, scales)
         source = mask_list[k]
@@ -308,10 +320,10 @@ def load(
             mask = resize(read_mask(source, names[k], full.shape[:2]), scales.work, cv2.INTER_NEAREST)
         mask = _work_mask(full, mask, scales.work)
         kept = full if keep_files or not isinstance(images[k], (str, Path)) else None
-        return work, seam, mask, kept, (int(full.shape[0]), int(full.shape[1])), full.dtype, meta
+        return work, seam, mask, kept, (int(full.shape[0]), int(full.shape[1])), full.dtype, meta, note
 
     prepared = zip(*map2(prepare, range(len(images))), strict=True)
-    work, seam, work_masks, full, sizes, dtypes, metas = prepared
+    work, seam, work_masks, full, sizes, dtypes, metas, notes = prepared
     return Loaded(
         names=names,
         sources=tuple(images),
@@ -323,6 +335,7 @@ def load(
         seam=seam,
         full=full,
         metas=metas,
+        notes=tuple(n for n in notes if n),
     )
 
 

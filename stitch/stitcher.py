@@ -13,6 +13,7 @@ Conventions: (x, y) float32 pixels; pairwise motion ``x_j ~ H x_i``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -159,6 +160,7 @@ class Stitcher:
         report = make_report(
             c, panorama, kept, dropped, names, fits, error, coverage, timer.total(), geometry, loaded.metas
         )
+        report = dataclasses.replace(report, warnings=loaded.notes)
         if observer.enabled:
             log_stitch(observer, report, panorama, cameras, sizes, (scales.work, scales.compose), origin, c)
         return panorama, report

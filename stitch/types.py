@@ -237,6 +237,8 @@ class StitchReport:
         images, for a Hugin project (:mod:`stitch.pto`); not in :meth:`to_dict`.
     pixel_size : PixelSize
         The physical size of the panorama's pixels, from the inputs' (:mod:`stitch.pixel_size`).
+    warnings : tuple of str
+        What the stitch changed of the inputs that the user should know (float images made 16-bit).
     """
 
     status: str
@@ -254,6 +256,7 @@ class StitchReport:
     canvas: Canvas | None = None
     control_points: tuple[ControlPoints, ...] = field(default=(), repr=False, compare=False)
     pixel_size: PixelSize = field(default_factory=PixelSize)
+    warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The report as JSON-ready builtins (without the control points)."""

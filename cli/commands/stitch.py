@@ -252,6 +252,8 @@ def stitch(
             paths, masks, observer=observer, progress=lambda stage: step(stage.replace("_", " "))
         )
         result = dataclasses.replace(result, output=str(out))
+        for note in result.warnings:
+            warn(note)
         panorama = _fit_format(out, panorama)
         write_raster(out, panorama, _output_meta(out, result))
         if pto:

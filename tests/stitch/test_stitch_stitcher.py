@@ -100,3 +100,17 @@ def test_transparent_pixels_are_left_out_and_the_panorama_carries_alpha(crops: l
     assert (panorama[:, :, 3] == 0).any() and set(np.unique(panorama[:, :, 3])) <= {0, 255}
     opaque, _ = Stitcher(StitchConfig(mode="scans")).stitch(crops)
     assert opaque.shape[2] == 3  # no alpha without transparent inputs
+
+
+def test_float_inputs_are_scaled_as_the_detector_does_and_the_report_says_so(crops: list[np.ndarray]) -> None:
+    """Values in [0, 1000] were clipped to white (only [0, 1] was expected); now 16 bits, with a warning."""
+    floats = [c.astype(np.float32) * (1000.0 / 255.0) for c in crops]
+    panorama, report = Stitcher(StitchConfig(mode="scans")).stitch(floats)
+    assert report.status == "ok" and panorama.dtype == np.uint16
+    inside = panorama[panorama.max(axis=2) > 0]
+    assert np.median(inside) < 50000  # not saturated
+    plain, _ = Stitcher(StitchConfig(mode="scans")).stitch(crops)
+    assert panorama.shape == plain.shape
+    both = (panorama.max(axis=2) > 0) & (plain.max(axis=2) > 0)
+    assert np.corrcoef(panorama[both].ravel(), plain[both].ravel())[0, 1] > 0.98
+    assert len(report.warnings) == 3 and "float32" in report.warnings[0] and "16-bit" in report.warnings[0]

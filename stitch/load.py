@@ -111,9 +111,10 @@ class Loaded:
 
 def to_bgr8(image: np.ndarray) -> np.ndarray:
     """8-bit BGR view of a grey, BGR or BGRA image of depth 8, 16 or float in [0, 1]."""
+    image = to_bgr(image)
     if image.dtype == np.uint16:  # by the values' bit depth: a 16-bit file of 0..255 stays visible
         image = (image >> (bit_depth(image) - 8)).astype(np.uint8)
-    return to_bgr(image)
+    return image
 
 
 def to_bgr(image: np.ndarray) -> np.ndarray:

@@ -22,7 +22,9 @@ def test_to_bgr_keeps_8_and_16_bits_and_converts_the_rest() -> None:
     bgra = np.zeros((2, 2, 4), np.uint8)
     bgra[..., 2] = 200
     assert to_bgr(bgra)[0, 0].tolist() == [0, 0, 200]
-    assert to_bgr(np.array([[0.0, 0.5, 1.0]]))[0, :, 0].tolist() == [0, 128, 255]
+    unit = np.array([[0.0, 0.5, 1.0]] * 16)  # float in [0, 1]: 16 bits (the detector's range)
+    assert to_bgr(unit)[0, :, 0].tolist() == [0, 32768, 65535]
+    assert to_bgr8(unit)[0, :, 0].tolist() == [0, 128, 255]
 
 
 def test_read_mask_takes_the_maximum_channel_and_checks_the_size() -> None:

@@ -233,6 +233,11 @@ def read_mask(source: ImageInput, name: str, size: tuple[int, int]) -> np.ndarra
         )
     if mask.dtype != np.uint8:
         mask = (mask > 0).view(np.uint8)
+    if not mask.any():
+        raise StitchError(
+            f"{name}: its mask covers nothing (all zero); give a mask that is non-zero where features "
+            "may be found, or leave it out"
+        )
     return cv2.threshold(mask, 0, 255, cv2.THRESH_BINARY)[1]
 
 

@@ -95,3 +95,8 @@ def test_arrays_get_the_detectors_checks_before_any_work(
 ) -> None:
     with pytest.raises(StitchError, match=rf"image2: .*{says}.*leave image2 out"):
         Stitcher().stitch([crops[0], bad])
+
+
+def test_an_all_zero_mask_is_named_not_blamed_on_the_overlap(crops: list[np.ndarray]) -> None:
+    with pytest.raises(StitchError, match=r"image2: its mask covers nothing"):
+        Stitcher().stitch(crops, masks=[None, np.zeros(crops[1].shape[:2], np.uint8), None])

@@ -1,7 +1,9 @@
 """Panorama and scan stitching on AHFD features (issue 4).
 
-``Stitcher(config).stitch(images) -> (panorama, StitchReport)``. The modules are the
-stages, in order: :mod:`~stitch.load`, :mod:`~stitch.pairs`, :mod:`~stitch.cameras`,
+``Stitcher(config).stitch(images) -> (panorama, StitchReport)``;
+``Stitcher(config).stitch_to(path, images) -> StitchReport`` writes it, tile by tile when it is
+bigger than memory (:mod:`~stitch.tiled`). The modules are the stages, in order:
+:mod:`~stitch.load`, :mod:`~stitch.pairs`, :mod:`~stitch.cameras`,
 :mod:`~stitch.warp`, :mod:`~stitch.exposure`, :mod:`~stitch.seam`, :mod:`~stitch.blend`
 (with :mod:`~stitch.compose`), :mod:`~stitch.crop`; :mod:`~stitch.stitcher` runs them and
 ``docs/stitch.md`` gives the user's view.
@@ -13,7 +15,8 @@ from .errors import StitchError
 from .exposure import COMPENSATORS
 from .load import to_bgr8
 from .seam import FINDERS
-from .stitcher import Stitcher, stitch
+from .stitcher import Stitcher, check_tiled, stitch
+from .tiled import TILED_MODES
 from .types import Dropped, PairInfo, StitchReport
 from .warp import SURFACES
 
@@ -24,6 +27,7 @@ __all__ = [
     "MODES",
     "OPTIONS",
     "SURFACES",
+    "TILED_MODES",
     "WARPERS",
     "Dropped",
     "Mode",
@@ -32,6 +36,7 @@ __all__ = [
     "StitchError",
     "StitchReport",
     "Stitcher",
+    "check_tiled",
     "stitch",
     "to_bgr8",
 ]

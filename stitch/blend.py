@@ -20,12 +20,27 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["BLENDERS", "Blender", "Claims", "blender_for", "feedable", "from_blender"]
+__all__ = [
+    "BLENDERS",
+    "Blender",
+    "Claims",
+    "bands_for",
+    "blender_for",
+    "feedable",
+    "from_blender",
+    "make_blender",
+    "transition_width",
+]
+
+
+def bands_for(width: float) -> int:
+    """Bands of the multi-band blender for a transition ``width`` px wide (at least 1)."""
+    return max(1, int(math.log2(width)) - 1)
 
 
 def _multiband(width: float) -> cv2.detail.Blender:
     blender = cv2.detail.MultiBandBlender()
-    blender.setNumBands(max(1, int(math.log2(width)) - 1))
+    blender.setNumBands(bands_for(width))
     return blender
 
 
@@ -62,11 +77,20 @@ BLENDERS: dict[str, Blender] = {
 }
 
 
+def transition_width(roi: tuple[int, int, int, int], strength: float) -> float:
+    """The blender's transition width, px: ``strength`` percent of the canvas ``roi``'s (x, y, w, h) size."""
+    return math.sqrt(roi[2] * roi[3]) * strength / 100.0
+
+
+def make_blender(kind: str, width: float) -> cv2.detail.Blender:
+    """The blender ``BLENDERS[kind]`` for a transition ``width`` px wide, or the plain one under a pixel."""
+    return _plain(width) if width < 1 else BLENDERS[kind].make(width)
+
+
 def blender_for(roi: tuple[int, int, int, int], kind: str, strength: float) -> cv2.detail.Blender:
     """The blender ``BLENDERS[kind]`` for a transition of ``strength`` percent of the canvas
     ``roi`` (x, y, w, h), or the plain one when that is under a pixel, prepared for ``roi``."""
-    width = math.sqrt(roi[2] * roi[3]) * strength / 100.0
-    blender = _plain(width) if width < 1 else BLENDERS[kind].make(width)
+    blender = make_blender(kind, transition_width(roi, strength))
     blender.prepare(roi)
     return blender
 

@@ -3,8 +3,8 @@
 Every choice is a key of the table next to its code, which the validation here, the CLI
 (:data:`OPTIONS`) and the docs read: :data:`stitch.cameras.MODES`,
 :data:`stitch.warp.SURFACES`, :data:`stitch.pairs.ESTIMATORS`,
-:data:`stitch.exposure.COMPENSATORS`, :data:`stitch.seam.FINDERS` and
-:data:`stitch.blend.BLENDERS`.
+:data:`stitch.exposure.COMPENSATORS`, :data:`stitch.seam.FINDERS`,
+:data:`stitch.blend.BLENDERS` and :data:`stitch.tiled.TILED_MODES`.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from .cameras import MODES, Mode
 from .exposure import COMPENSATORS
 from .pairs import ESTIMATORS
 from .seam import FINDERS
+from .tiled import TILED_MODES
 from .warp import SURFACES
 
 __all__ = ["ESTIMATORS", "MODES", "OPTIONS", "SEAM_FINDERS", "WARPERS", "Mode", "StitchConfig"]
@@ -100,6 +101,12 @@ class StitchConfig:
         Largest output side in pixels (OpenCV images are limited to 32767).
     max_canvas_megapix : float
         Largest output area in megapixels, a guard against exhausting memory.
+    tiled : {%(tiled)s}
+        Compose the panorama tile by tile into a tiled, pyramidal TIFF (bounded memory, any
+        size): "auto" when the canvas is over max_canvas_side or max_canvas_megapix, "on"
+        always, "off" never; see :data:`stitch.tiled.TILED_MODES`.
+    tile_size : int
+        Side, in pixels, of the blocks composed at once when tiled (a multiple of 16).
     features : AHFDConfig
         AHFD detector configuration; at most 1000 keypoints per work image: pairwise
         matching costs grow with the square of the count, and 1000 (against 2000)
@@ -125,6 +132,8 @@ class StitchConfig:
     crop: bool = False
     max_canvas_side: int = 32767
     max_canvas_megapix: float = 400.0
+    tiled: str = "auto"
+    tile_size: int = 2048
     features: AHFDConfig = field(default_factory=lambda: AHFDConfig.from_options(max_keypoints=1000))
     matching: MatchConfig = field(default_factory=MatchConfig)
 
@@ -136,6 +145,13 @@ class StitchConfig:
         _check_choice("exposure", self.exposure, COMPENSATORS)
         _check_choice("seam_finder", self.seam_finder, FINDERS)
         _check_choice("blender", self.blender, BLENDERS)
+        _check_choice("tiled", self.tiled, TILED_MODES)
+        _check(
+            isinstance(self.tile_size, int) and self.tile_size >= 16 and self.tile_size % 16 == 0,
+            "tile_size",
+            self.tile_size,
+            "use a multiple of 16 px (2048 is typical)",
+        )
         _check(self.work_megapix > 0, "work_megapix", self.work_megapix, "use > 0 (0.6 is typical)")
         _check(self.seam_megapix > 0, "seam_megapix", self.seam_megapix, "use > 0 (0.1 is typical)")
         _check(
@@ -184,6 +200,7 @@ StitchConfig.__doc__ = (StitchConfig.__doc__ or "") % {
     "compensators": _choices(COMPENSATORS),
     "finders": _choices(FINDERS),
     "blenders": _choices(BLENDERS),
+    "tiled": _choices(TILED_MODES),
 }
 
 #: The fields the CLI offers as flags (``--work-megapix`` for ``work_megapix``), in their help's
@@ -199,4 +216,5 @@ OPTIONS: dict[str, Any] = {
     "seam_finder": Literal[tuple(FINDERS)],
     "blender": Literal[tuple(BLENDERS)],
     "blend_strength": float,
+    "tiled": Literal[tuple(TILED_MODES)],
 }

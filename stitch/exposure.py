@@ -83,18 +83,30 @@ def fit_gains(low: Warped, kind: str) -> list[np.ndarray]:
     return gain_maps(compensator, entry.per_channel) or [np.ones((1, 1), np.float32)] * len(low.images)
 
 
-def _stretch(gains: np.ndarray, width: int, top: int, rows: int, height: int) -> np.ndarray:
-    """Rows ``top:top + rows`` of ``gains`` stretched bilinearly over an image of ``width``
-    by ``height`` px, with the geometry of ``cv2.resize``."""
+def _stretch(
+    gains: np.ndarray, width: int, top: int, rows: int, height: int, left: int = 0, cols: int | None = None
+) -> np.ndarray:
+    """Rows ``top:top + rows`` (and columns ``left:left + cols``, all by default) of ``gains``
+    stretched bilinearly over an image of ``width`` by ``height`` px, with the geometry of
+    ``cv2.resize``."""
     sy, sx = gains.shape[0] / height, gains.shape[1] / width
-    stretch = np.array([[sx, 0, 0.5 * sx - 0.5], [0, sy, (top + 0.5) * sy - 0.5]], np.float64)
+    stretch = np.array([[sx, 0, (left + 0.5) * sx - 0.5], [0, sy, (top + 0.5) * sy - 0.5]], np.float64)
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    gain = cv2.warpAffine(gains, stretch, (width, rows), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+    size = (width if cols is None else cols, rows)
+    gain = cv2.warpAffine(gains, stretch, size, flags=flags, borderMode=cv2.BORDER_REPLICATE)
     return gain if gain.ndim == 3 else cv2.merge([gain, gain, gain])
 
 
-def apply_gains(image: np.ndarray, gains: np.ndarray) -> np.ndarray:
+def apply_gains(
+    image: np.ndarray,
+    gains: np.ndarray,
+    offset: tuple[int, int] = (0, 0),
+    size: tuple[int, int] | None = None,
+) -> np.ndarray:
     """``image`` (warped, BGR) times its gain map, ready for the blender.
+
+    ``image`` may be a window of the warped image: its top-left ``offset`` (x, y) in a warped
+    image of ``size`` (width, height), over which the gains are stretched (default: all of it).
 
     The gain map, (by, bx) or (by, bx, 3) float32, is stretched bilinearly over the image
     with the geometry of ``cv2.resize`` (as ``cv2.detail.BlocksCompensator.apply`` does; the
@@ -108,13 +120,16 @@ def apply_gains(image: np.ndarray, gains: np.ndarray) -> np.ndarray:
         the blender's 16-bit signed range, so 15 of the 16 bits are kept).
     """
     h, w = image.shape[:2]
+    full_w, full_h = (w, h) if size is None else size
+    left, first = offset
+    cols = None if (full_w, full_h) == (w, h) else w
     eight = image.dtype == np.uint8
     out = np.empty(image.shape, np.uint8 if eight else np.int16)
     for top in range(0, h, GAIN_STRIP):
         rows = min(GAIN_STRIP, h - top)
         cv2.multiply(
             image[top : top + rows],
-            _stretch(gains, w, top, rows, h),
+            _stretch(gains, full_w, first + top, rows, full_h, left, cols),
             dst=out[top : top + rows],
             scale=1.0 if eight else 0.5,
             dtype=cv2.CV_8U if eight else cv2.CV_16S,

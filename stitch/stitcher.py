@@ -5,7 +5,9 @@ their entropy coverage, pairwise fits and the match graph (:mod:`stitch.pairs`) 
 estimation, bundle adjustment and wave correction (:mod:`stitch.cameras`) -> warp at the
 seam scale (:mod:`stitch.warp`) -> exposure compensation (:mod:`stitch.exposure`) -> seams
 (:mod:`stitch.seam`) -> compositing at the compose scale (:mod:`stitch.compose`, with
-:mod:`stitch.blend`'s blenders) -> optional crop (:mod:`stitch.crop`). Camera estimation,
+:mod:`stitch.blend`'s blenders) -> optional crop (:mod:`stitch.crop`); or, for canvases
+bigger than memory, compositing tile by tile into a tiled TIFF (:mod:`stitch.tiled`,
+:meth:`Stitcher.stitch_to`). Camera estimation,
 adjustment, warping, compensation, seams and blending are OpenCV's ``cv2.detail`` classes,
 fed with AHFD features and matches, the same call sequence as OpenCV's ``Stitcher``.
 Conventions: (x, y) float32 pixels; pairwise motion ``x_j ~ H x_i``.
@@ -13,13 +15,18 @@ Conventions: (x, y) float32 pixels; pairwise motion ``x_j ~ H x_i``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from ahfd.observe import NULL_OBSERVER, Observer
 from infra.meta import ImageMeta
+from infra.raster import write_raster
 from infra.timing import Timer
 
 from .cameras import (
@@ -35,19 +42,41 @@ from .cameras import (
 from .compose import compose
 from .config import StitchConfig
 from .crop import crop
+from .errors import StitchError
 from .exposure import fit_gains
-from .load import ImageInput, load
+from .load import ImageInput, Loaded, load
 from .observe import log_pairs, log_stitch
 from .pairs import Fitting, coverages, find_features, largest_component, match_pairs
 from .pixel_size import panorama_pixel_size
 from .seam import find_seams
+from .tiled import TILED_SUFFIXES, compose_tiled
 from .types import Camera, Canvas, ControlPoints, Dropped, PairFit, PairInfo, PixelSize, StitchReport
-from .warp import check_canvas, warp_images, warp_scale
+from .warp import canvas_bounds, check_canvas, over_limits, warp_images, warp_scale
 
 __all__ = ["CONTROL_POINTS", "Stitcher", "stitch"]
 
 #: Inlier matches kept per pair in the report, for a Hugin project's control points.
 CONTROL_POINTS = 40
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Everything a stitch knows before compositing (:meth:`Stitcher._plan`)."""
+
+    loaded: Loaded
+    keep: list[int]
+    kept: list[str]
+    dropped: list[Dropped]
+    features: list[Any]
+    fits: list[PairFit]
+    coverage: list[float]
+    cameras: list[cv2.detail.CameraParams]
+    error: float
+    sizes: list[tuple[int, int]]
+    canvas: tuple[int, int, int, int]
+    gains: list[np.ndarray]
+    seams: list[np.ndarray]
+    tiled: bool
 
 
 class Stitcher:
@@ -70,7 +99,7 @@ class Stitcher:
         observer: Observer = NULL_OBSERVER,
         progress: Callable[[str], None] | None = None,
     ) -> tuple[np.ndarray, StitchReport]:
-        """Stitch ``images`` (paths or arrays, in order) into one panorama.
+        """Stitch ``images`` (paths or arrays, in order) into one panorama, in memory.
 
         Parameters
         ----------
@@ -98,9 +127,97 @@ class Stitcher:
         Raises
         ------
         StitchError
-            Naming the images, for inputs that cannot be stitched.
+            Naming the images, for inputs that cannot be stitched; for a panorama composed tile by
+            tile (``config.tiled``), which :meth:`stitch_to` writes to a file.
         """
+        timer = Timer(progress)
+        plan = self._plan(images, masks, names, observer, timer)
+        if plan.tiled:
+            raise StitchError(_tiled_message(plan, self.config, "use Stitcher.stitch_to(path, images)"))
+        return self._in_memory(plan, observer, timer)
+
+    def stitch_to(
+        self,
+        path: str | Path,
+        images: Sequence[ImageInput],
+        masks: Sequence[ImageInput | None] | None = None,
+        *,
+        names: Sequence[str] | None = None,
+        observer: Observer = NULL_OBSERVER,
+        progress: Callable[[str], None] | None = None,
+        tiles: Callable[[int, int], None] | None = None,
+        write: Callable[[Path, np.ndarray, StitchReport], None] | None = None,
+    ) -> StitchReport:
+        """Stitch ``images`` and write the panorama to ``path``: in memory as :meth:`stitch`, or
+        tile by tile (``config.tiled``: ``"on"``, or ``"auto"`` and a canvas over the limits) as a
+        tiled, pyramidal TIFF (OME-TIFF for ``.ome.tif``, with the panorama's pixel size).
+
+        Parameters
+        ----------
+        path : str or Path
+            The output; ``.tif``, ``.tiff`` or ``.ome.tif`` when tiled.
+        images, masks, names, observer, progress
+            As :meth:`stitch` (the observer is not shown a tiled panorama).
+        tiles : callable, optional
+            ``tiles(done, total)`` as tiles are written (all levels counted), when tiled.
+        write : callable, optional
+            ``write(path, panorama, report)`` writes an in-memory panorama; default
+            :func:`infra.raster.write_raster` with the report's pixel size.
+
+        Returns
+        -------
+        StitchReport
+            With ``output`` = ``path``.
+
+        Raises
+        ------
+        StitchError
+            As :meth:`stitch`; tiled: a crop, a compose scale other than 1, an output that is not a TIFF.
+        OutputError
+            When the output cannot be written (up front when the disk cannot hold it).
+        """
+        path = Path(path)
         c, timer = self.config, Timer(progress)
+        if c.tiled == "on":
+            check_tiled(path, c)
+        plan = self._plan(images, masks, names, observer, timer)
+        if not plan.tiled:
+            panorama, report = self._in_memory(plan, observer, timer)
+            report = dataclasses.replace(report, output=str(path))
+            if write is None:
+                write_raster(path, panorama, report.pixel_size.meta)
+            else:
+                write(path, panorama, report)
+            return report
+        if c.tiled != "on":
+            check_tiled(path, c, _tiled_message(plan, c, "so it is composed tile by tile"))
+        report = self._report(plan, plan_size(plan), (0, 0), timer)
+        with timer("blend"):
+            size = compose_tiled(
+                path,
+                plan.loaded,
+                plan.keep,
+                plan.cameras,
+                plan.gains,
+                plan.seams,
+                c.surface,
+                (c.blender, c.blend_strength),
+                report.pixel_size.meta,
+                c.tile_size,
+                tiles,
+            )
+        return dataclasses.replace(self._report(plan, size, (0, 0), timer), output=str(path))
+
+    def _plan(
+        self,
+        images: Sequence[ImageInput],
+        masks: Sequence[ImageInput | None] | None,
+        names: Sequence[str] | None,
+        observer: Observer,
+        timer: Timer,
+    ) -> _Plan:
+        """The stages before compositing: load, features, matches, cameras, canvas, gains, seams."""
+        c = self.config
         mode, surface, threshold = c.camera, c.surface, c.confidence_threshold
         with timer("load"):
             megapix = (c.work_megapix, c.seam_megapix, c.compose_megapix)
@@ -131,37 +248,93 @@ class Stitcher:
             composed = [(round(h * scales.compose), round(w * scales.compose)) for h, w in sizes]
             limits = (c.max_canvas_side, c.max_canvas_megapix)
             aspect = scales.compose / scales.work
-            x0, y0, _, _ = check_canvas(cameras, composed, kept, aspect, surface, limits)
+            canvas = canvas_bounds(cameras, composed, aspect, surface)
+            tiled = c.tiled == "on" or (c.tiled == "auto" and over_limits(canvas[2], canvas[3], limits))
+            if not tiled:
+                check_canvas(cameras, composed, kept, aspect, surface, limits)
             low = warp_images([loaded.seam[k] for k in keep], cameras, scales.seam / scales.work, surface)
         with timer("compensate"):
             gains = fit_gains(low, c.exposure)
         with timer("seams"):
             seams = find_seams(low, c.seam_finder)
+        return _Plan(
+            loaded, list(keep), kept, list(dropped), list(features), list(fits), list(coverage),
+            list(cameras), error, sizes, canvas, gains, seams, tiled,
+        )  # fmt: skip
+
+    def _in_memory(self, plan: _Plan, observer: Observer, timer: Timer) -> tuple[np.ndarray, StitchReport]:
+        """Compose, crop and report a planned stitch in memory."""
+        c, loaded, keep = self.config, plan.loaded, plan.keep
         with timer("blend"):
             panorama, mask = compose(
-                loaded, keep, cameras, gains, seams, surface, c.blender, c.blend_strength
+                loaded, keep, plan.cameras, plan.gains, plan.seams, c.surface, c.blender, c.blend_strength
             )
         panorama = with_alpha(panorama, mask, [loaded.seam[k] for k in keep])
         origin = (0, 0)
         if c.crop:
             with timer("crop"):
                 panorama, origin = crop(panorama, mask)
+        report = self._report(plan, (int(panorama.shape[0]), int(panorama.shape[1])), origin, timer)
+        if observer.enabled:
+            scales = (loaded.scales.work, loaded.scales.compose)
+            log_stitch(observer, report, panorama, plan.cameras, plan.sizes, scales, origin, c)
+        return panorama, report
+
+    def _report(
+        self, plan: _Plan, size: tuple[int, int], origin: tuple[int, int], timer: Timer
+    ) -> StitchReport:
+        """The report of a planned stitch whose panorama is ``size`` (h, w), cropped at ``origin``."""
+        c, loaded, scales = self.config, plan.loaded, plan.loaded.scales
+        aspect = scales.compose / scales.work
+        x0, y0 = plan.canvas[:2]
         geometry = (
-            describe_cameras(cameras, keep, names, sizes, (scales.work, scales.compose), mode),
+            describe_cameras(
+                plan.cameras, plan.keep, loaded.names, plan.sizes, (scales.work, scales.compose), c.camera
+            ),
             Canvas(
-                round(warp_scale(cameras) * aspect, 6),
+                round(warp_scale(plan.cameras) * aspect, 6),
                 scales.compose,
                 (x0 + origin[0], y0 + origin[1]),
-                (int(panorama.shape[0]), int(panorama.shape[1])),
+                size,
             ),
-            control_points(features, keep, fits, scales.work, threshold, CONTROL_POINTS),
+            control_points(
+                plan.features, plan.keep, plan.fits, scales.work, c.confidence_threshold, CONTROL_POINTS
+            ),
         )
-        report = make_report(
-            c, panorama, kept, dropped, names, fits, error, coverage, timer.total(), geometry, loaded.metas
+        return make_report(
+            c, size, plan.kept, plan.dropped, loaded.names, plan.fits, plan.error, plan.coverage,
+            timer.total(), geometry, loaded.metas,
+        )  # fmt: skip
+
+
+def plan_size(plan: _Plan) -> tuple[int, int]:
+    """(height, width) of a planned panorama: its canvas's (the tiled panorama may be a pixel smaller)."""
+    return plan.canvas[3], plan.canvas[2]
+
+
+def check_tiled(path: Path, config: StitchConfig, why: str = "") -> None:
+    """Refuse, before compositing tile by tile, what the tiled path cannot do: another output
+    than a TIFF, a crop."""
+    lead = f"{why}: " if why else ""
+    if not path.name.lower().endswith(TILED_SUFFIXES):
+        raise StitchError(
+            f"{lead}{path}: a panorama composed tile by tile is written as a tiled TIFF; give -o NAME.tif "
+            "(or .ome.tif)"
         )
-        if observer.enabled:
-            log_stitch(observer, report, panorama, cameras, sizes, (scales.work, scales.compose), origin, c)
-        return panorama, report
+    if config.crop:
+        raise StitchError(
+            f"{lead}--crop needs the whole panorama's mask and is not done tile by tile; omit --crop"
+        )
+
+
+def _tiled_message(plan: _Plan, config: StitchConfig, fix: str) -> str:
+    width, height = plan.canvas[2], plan.canvas[3]
+    if config.tiled == "on":
+        return f"tiled='on' writes the panorama ({width} x {height} px) to a file: {fix}"
+    return (
+        f"the panorama of {', '.join(plan.kept)} is {width} x {height} px, over the in-memory limits "
+        f"({config.max_canvas_side} px a side, {config.max_canvas_megapix:g} megapixels), {fix}"
+    )
 
 
 def with_alpha(panorama: np.ndarray, mask: np.ndarray, seams: Sequence[np.ndarray]) -> np.ndarray:
@@ -174,7 +347,7 @@ def with_alpha(panorama: np.ndarray, mask: np.ndarray, seams: Sequence[np.ndarra
 
 def make_report(
     config: StitchConfig,
-    panorama: np.ndarray,
+    size: tuple[int, int],
     kept: Sequence[str],
     dropped: Sequence[Dropped],
     names: Sequence[str],
@@ -185,8 +358,9 @@ def make_report(
     geometry: tuple[tuple[Camera, ...], Canvas, tuple[ControlPoints, ...]],
     metas: Sequence[ImageMeta] = (),
 ) -> StitchReport:
-    """The report of a stitch: figures rounded to 4 decimals; ``geometry`` is the cameras, the
-    canvas and the control points, ``metas`` the inputs' metadata (for the pixel size)."""
+    """The report of a stitch whose panorama is ``size`` (height, width): figures rounded to 4
+    decimals; ``geometry`` is the cameras, the canvas and the control points, ``metas`` the
+    inputs' metadata (for the pixel size)."""
     cams, canvas, points = geometry
     pixel_size = panorama_pixel_size(metas, cams, canvas, config.surface) if metas else PixelSize()
     return StitchReport(
@@ -200,7 +374,7 @@ def make_report(
         ),
         reprojection_error_px=round(error, 4),
         entropy_coverage={n: round(v, 4) for n, v in zip(names, coverage, strict=True)},
-        size=(int(panorama.shape[0]), int(panorama.shape[1])),
+        size=size,
         timings_s=timings,
         cameras=cams,
         canvas=canvas,

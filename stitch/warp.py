@@ -23,8 +23,10 @@ __all__ = [
     "CoarseMaps",
     "Surface",
     "Warped",
+    "canvas_bounds",
     "check_canvas",
     "coarse_maps",
+    "over_limits",
     "project",
     "scaled_k",
     "warp_images",
@@ -115,6 +117,31 @@ def warp_scale(cameras: Sequence[cv2.detail.CameraParams]) -> float:
     return float(np.median([c.focal for c in cameras]))
 
 
+def canvas_bounds(
+    cameras: Sequence[cv2.detail.CameraParams],
+    sizes: Sequence[tuple[int, int]],
+    aspect: float,
+    surface: str,
+) -> tuple[int, int, int, int]:
+    """The composed canvas ``(x, y, width, height)`` on the surface: the union of the images'
+    ``warpRoi`` (arguments as :func:`check_canvas`)."""
+    warper = cv2.PyRotationWarper(surface, warp_scale(cameras) * aspect)
+    rois = [
+        warper.warpRoi((w, h), scaled_k(c, aspect), c.R) for c, (h, w) in zip(cameras, sizes, strict=True)
+    ]
+    x0 = min(r[0] for r in rois)
+    y0 = min(r[1] for r in rois)
+    x1 = max(r[0] + r[2] for r in rois)
+    y1 = max(r[1] + r[3] for r in rois)
+    return x0, y0, x1 - x0, y1 - y0
+
+
+def over_limits(width: int, height: int, limits: tuple[int, float]) -> bool:
+    """Whether a canvas of ``width`` x ``height`` px exceeds ``limits`` (largest side in px, area in MP)."""
+    side, megapix = limits
+    return max(width, height) > side or width * height > megapix * 1e6
+
+
 def check_canvas(
     cameras: Sequence[cv2.detail.CameraParams],
     sizes: Sequence[tuple[int, int]],
@@ -150,17 +177,9 @@ def check_canvas(
     StitchError
         When a side or the area exceeds its limit.
     """
-    warper = cv2.PyRotationWarper(surface, warp_scale(cameras) * aspect)
-    rois = [
-        warper.warpRoi((w, h), scaled_k(c, aspect), c.R) for c, (h, w) in zip(cameras, sizes, strict=True)
-    ]
-    x0 = min(r[0] for r in rois)
-    y0 = min(r[1] for r in rois)
-    x1 = max(r[0] + r[2] for r in rois)
-    y1 = max(r[1] + r[3] for r in rois)
-    width, height = x1 - x0, y1 - y0
-    side, megapix = limits
-    if max(width, height) > side or width * height > megapix * 1e6:
+    x0, y0, width, height = canvas_bounds(cameras, sizes, aspect, surface)
+    if over_limits(width, height, limits):
+        side, megapix = limits
         raise StitchError(
             f"the panorama of {', '.join(names)} would be {width} x {height} px (limits: "
             f"{side} px a side, {megapix:g} megapixels); the {surface} projection blows up: try "

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import os
 from collections.abc import Sequence
@@ -236,8 +235,10 @@ def stitch(
     """Stitch overlapping photos (--mode panorama) or scans (--mode scans) into one image.
 
     16-bit inputs give a 16-bit panorama (PNG, TIFF, PPM, JPEG 2000; other formats are
-    written 8-bit, with a warning). Exit 1 when some images could not be placed (the
-    panorama of the others is still written and the report says why each was dropped).
+    written 8-bit, with a warning). Canvases over the limits are composed tile by tile
+    (--tiled auto) into a tiled, pyramidal TIFF: give -o NAME.tif or NAME.ome.tif. Exit 1
+    when some images could not be placed (the panorama of the others is still written and
+    the report says why each was dropped).
     """
     paths = stitch_inputs(images)
     masks = stitch_masks(mask or [], paths)
@@ -247,13 +248,21 @@ def stitch(
     check_outputs([(out, IMAGE), (report, JSON), (recording, RRD), (pto, FILE)], inputs, force)
     names = [p.name for p in paths]
     layout = functools.partial(stitch_blueprint, names)
+    if stitch_config.tiled == "on":
+        stitching.check_tiled(out, stitch_config)
+
+    def write(path: Path, panorama: np.ndarray, result: stitching.StitchReport) -> None:
+        write_raster(path, _fit_format(path, panorama), _output_meta(path, result))
+
     with observing(rerun, images=names, blueprint=layout) as observer, steps(STITCH_STAGES) as step:
-        panorama, result = stitching.Stitcher(stitch_config).stitch(
-            paths, masks, observer=observer, progress=lambda stage: step(stage.replace("_", " "))
+        result = stitching.Stitcher(stitch_config).stitch_to(
+            out,
+            paths,
+            masks,
+            observer=observer,
+            progress=lambda stage: step(stage.replace("_", " ")),
+            write=write,
         )
-        result = dataclasses.replace(result, output=str(out))
-        panorama = _fit_format(out, panorama)
-        write_raster(out, panorama, _output_meta(out, result))
         if pto:
             write_atomic(pto, pto_text(result, pto_files(pto, paths, result)).encode())
         if report:

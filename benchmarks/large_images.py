@@ -27,11 +27,20 @@ time, the peak resident memory of the whole process tree (``ru_maxrss`` of the w
 children: the largest process, as ``/usr/bin/time`` reports it), the median and largest error
 at level 0 and the levels of the output as tifffile reads them.
 
+``stitch --data DIR`` runs ``ahfd stitch --mode scans`` on the tiles (``DIR/tiles/*.tif``, a
+canvas beyond the in-memory limits, so composed tile by tile: ``--tiled auto``) in its own
+process, writing ``OUT/panorama.tif`` (a tiled, pyramidal BigTIFF), and prints its time, peak
+resident memory (as for ``register``), the output's levels as tifffile reads them, and where the
+tiles were placed: the median and largest distance of each tile's four placed corners (through
+the report's cameras and canvas) from the truth of ``tiles.csv``, after the best common shift.
+``--keep`` keeps the panorama (about 1.5 GB), else it is deleted.
+
 Usage::
 
     python benchmarks/large_images.py make --out DIR [--side 40000] [--rgb] [--workers 2]
         [--seed 14] [--no-tiles] [--tile-side 8000] [--grid 5x6] [--overlap 0.15]
     python benchmarks/large_images.py register --data DIR [--out DIR/registered]
+    python benchmarks/large_images.py stitch --data DIR [--out DIR/stitched] [--keep]
 """
 
 from __future__ import annotations
@@ -383,6 +392,71 @@ def register_pair(data: Path, out: Path) -> dict[str, object]:
     }
 
 
+def placement_errors(report: dict[str, object], truth: Path) -> dict[str, float]:
+    """Distances (px) of the tiles' placed corners from their true ones, after the best common shift."""
+    canvas = report["canvas"]
+    assert isinstance(canvas, dict)
+    warper = cv2.PyRotationWarper(str(report["warper"]), float(canvas["scale"]))
+    with open(truth, newline="") as f:
+        rows = {r["file"]: r for r in csv.DictReader(f)}
+    placed, true = [], []
+    cameras = report["cameras"]
+    assert isinstance(cameras, list)
+    for cam in cameras:
+        row = rows[cam["image"]]
+        f, (cx, cy), aspect = cam["focal_px"], cam["principal_point"], cam["aspect"]
+        kmat = np.array([[f, 0, cx], [0, f * aspect, cy], [0, 0, 1]], np.float32)
+        rot = np.array(cam["rotation"], np.float32)
+        w, h = int(row["width"]), int(row["height"])
+        for px, py in ((0, 0), (w - 1, 0), (0, h - 1), (w - 1, h - 1)):
+            u, v = warper.warpPoint((float(px), float(py)), kmat, rot)
+            placed.append((u - canvas["corner"][0], v - canvas["corner"][1]))
+            true.append((int(row["x"]) + px, int(row["y"]) + py))
+    delta = np.array(placed) - np.array(true)
+    error = np.hypot(*(delta - np.median(delta, axis=0)).T)
+    return {"median_px": round(float(np.median(error)), 3), "max_px": round(float(error.max()), 3)}
+
+
+def stitch_tiles(data: Path, out: Path, keep: bool) -> dict[str, object]:
+    """``ahfd stitch --mode scans`` on the made tiles in a child process: time, peak memory,
+    output levels, placement errors."""
+    import subprocess
+
+    import tifffile
+
+    out.mkdir(parents=True, exist_ok=True)
+    tiles = sorted((data / "tiles").glob("*.tif"))
+    panorama, report_path = out / "panorama.tif", out / "report.json"
+    args = [sys.executable, "-m", "ahfd", "stitch", *tiles, "--mode", "scans", "-o", panorama]
+    args += ["--report", report_path, "-f"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter()
+    done = subprocess.run([str(a) for a in args], capture_output=True, text=True, cwd=ROOT)
+    seconds = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    if done.returncode not in (0, 1):
+        raise SystemExit(f"ahfd stitch failed ({done.returncode}): {done.stderr}")
+    report = json.loads(report_path.read_text(encoding="utf-8"))
+    with tifffile.TiffFile(panorama) as tif:
+        levels = [list(level.shape) for level in tif.series[0].levels]
+        tile = list(tif.pages[0].tile or ())
+    result = {
+        "status": report["status"],
+        "images": f"{len(report['images_used'])}/{len(tiles)}",
+        "size": report["size"],
+        "seconds": round(seconds, 1),
+        "blend_s": report["timings_s"].get("blend"),
+        "peak_mb": round(max(peak, before) / 1024),
+        "output_levels": levels,
+        "tiff_tile": tile,
+        "output_gb": round(panorama.stat().st_size / 1e9, 2),
+        "placement": placement_errors(report, data / "tiles" / "tiles.csv"),
+    }
+    if not keep:
+        panorama.unlink()
+    return result
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -400,7 +474,14 @@ def main(argv: list[str] | None = None) -> int:
     reg = sub.add_parser("register", help="ahfd register on the made pair: time, memory, errors")
     reg.add_argument("--data", type=Path, required=True)
     reg.add_argument("--out", type=Path, default=None)
+    sti = sub.add_parser("stitch", help="ahfd stitch on the made tiles: time, memory, levels, placement")
+    sti.add_argument("--data", type=Path, required=True)
+    sti.add_argument("--out", type=Path, default=None)
+    sti.add_argument("--keep", action="store_true", help="keep the panorama (else deleted)")
     args = parser.parse_args(argv)
+    if args.command == "stitch":
+        print(json.dumps(stitch_tiles(args.data, args.out or args.data / "stitched", args.keep)))
+        return 0
     if args.command == "register":
         print(json.dumps(register_pair(args.data, args.out or args.data / "registered")))
         return 0

@@ -133,7 +133,11 @@ class Stitcher:
         timer = Timer(progress)
         plan = self._plan(images, masks, names, observer, timer)
         if plan.tiled:
-            raise StitchError(_tiled_message(plan, self.config, "use Stitcher.stitch_to(path, images)"))
+            raise StitchError(
+                _tiled_message(
+                    plan, self.config, "use Stitcher.stitch_to(path, images) to compose it tile by tile"
+                )
+            )
         return self._in_memory(plan, observer, timer)
 
     def stitch_to(
@@ -332,7 +336,7 @@ def _tiled_message(plan: _Plan, config: StitchConfig, fix: str) -> str:
     if config.tiled == "on":
         return f"tiled='on' writes the panorama ({width} x {height} px) to a file: {fix}"
     return (
-        f"the panorama of {', '.join(plan.kept)} is {width} x {height} px, over the in-memory limits "
+        f"the panorama of {', '.join(plan.kept)} would be {width} x {height} px, over the in-memory limits "
         f"({config.max_canvas_side} px a side, {config.max_canvas_megapix:g} megapixels), {fix}"
     )
 

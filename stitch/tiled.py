@@ -202,6 +202,9 @@ class Sources:
         self._open: dict[int, Pyramid] = {}
         self._decoded: list[int] = []
         self._lock = threading.Lock()
+        # infra.pyramid's TIFF reads share the file handle's position without a lock (tifffile's
+        # FileHandle.lock is a no-op unless set): one read per file at a time.
+        self._reading = [threading.Lock() for _ in loaded.sources]
 
     def alpha(self, k: int) -> bool:
         seam = self.loaded.seam[k]
@@ -223,15 +226,19 @@ class Sources:
                 self._open[k] = pyramid
                 if pyramid.path is not None and pyramid.path.suffix.lower() not in (".tif", ".tiff"):
                     self._decoded.append(k)
-                    if len(self._decoded) > self.DECODED:
-                        self._open.pop(self._decoded.pop(0)).close()
+                    if len(self._decoded) > self.DECODED:  # dropped, not closed: a thread may be reading it
+                        self._open.pop(self._decoded.pop(0))
             return pyramid
 
     def read(self, k: int, window: tuple[int, int, int, int]) -> np.ndarray:
         """Image ``k``'s pixels in ``window`` (y0, y1, x0, x1)."""
         y0, y1, x0, x1 = window
         full = self.loaded.full[k]
-        pixels = full[y0:y1, x0:x1] if full is not None else self._pyramid(k).read(0, window)
+        if full is not None:
+            pixels = full[y0:y1, x0:x1]
+        else:
+            with self._reading[k]:
+                pixels = self._pyramid(k).read(0, window)
         if self.alpha(k):
             if pixels.ndim == 2 or pixels.shape[2] != 4:
                 raise StitchError(f"{self.loaded.names[k]}: its transparency changed since it was loaded")

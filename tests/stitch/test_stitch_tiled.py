@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ import cli
 import stitch.tiled
 import stitch.warp
 from stitch import StitchConfig, Stitcher, StitchError
+from stitch.load import ImageInput
 
 #: Small blocks, so that the crops' panorama (about 560 x 313 px) is many blocks.
 BLOCK = 64
@@ -28,7 +30,7 @@ def tiled_panorama(path: Path) -> np.ndarray:
 
 
 def differences(
-    crops: list[np.ndarray], tmp_path: Path, config: StitchConfig, block: int = BLOCK
+    crops: Sequence[ImageInput], tmp_path: Path, config: StitchConfig, block: int = BLOCK
 ) -> tuple[np.ndarray, np.ndarray]:
     """The in-memory panorama and the absolute difference of the tiled one from it."""
     ref, _ = Stitcher(config).stitch(crops)
@@ -72,6 +74,22 @@ def test_block_borders_do_not_show(crops: list[np.ndarray], tmp_path: Path) -> N
     Stitcher(config.replace(tile_size=96)).stitch_to(b, crops)
     diff = np.abs(tiled_panorama(a).astype(np.int32) - tiled_panorama(b).astype(np.int32))
     assert diff.max() <= 2
+
+
+@pytest.mark.parametrize("suffix", [".tif", ".png"])
+def test_files_read_again_by_windows(crops: list[np.ndarray], tmp_path: Path, suffix: str) -> None:
+    """Files not kept at load time are read window by window (TIFF) or decoded again (PNG)."""
+    import cv2
+
+    paths = []
+    for k, c in enumerate(crops):
+        paths.append(tmp_path / f"crop{k}{suffix}")
+        if suffix == ".tif":
+            tifffile.imwrite(paths[-1], c[..., ::-1], tile=(64, 64), photometric="rgb")
+        else:
+            cv2.imwrite(str(paths[-1]), c)
+    _, diff = differences(paths, tmp_path, StitchConfig(mode="scans", keep_megapix=0))
+    assert diff.max() <= 3 and diff.mean() < 0.05
 
 
 def test_sixteen_bit_and_claims(crops: list[np.ndarray], tmp_path: Path) -> None:

@@ -68,7 +68,7 @@ def test_bad_inputs_give_one_line_errors(tmp_path: Path) -> None:
 
 
 def test_masks_by_order_and_by_name(tmp_path: Path) -> None:
-    """An empty mask for panorama_3.png leaves it without features: dropped, exit 1."""
+    """An empty mask for panorama_3.png is refused up front, naming it (it was dropped as not overlapping)."""
     images = sorted(FOLDER.glob("panorama_*.png"))
     shape = cv2.imread(str(images[2])).shape[:2]
     full, empty = tmp_path / "full.png", tmp_path / "empty.png"
@@ -76,7 +76,8 @@ def test_masks_by_order_and_by_name(tmp_path: Path) -> None:
     cv2.imwrite(str(empty), np.zeros(shape, np.uint8))
     out = tmp_path / "p.png"
     result = invoke("stitch", *images, "-o", out, "--mask", "panorama_3.png=" + str(empty))
-    assert result.exit_code == 1 and "dropped panorama_3.png" in result.output
+    assert result.exit_code == 2 and "panorama_3.png: its mask covers nothing" in result.output
+    assert not out.exists()
     report = tmp_path / "r.json"
     masks = [a for m in (full, full, full) for a in ("--mask", m)]
     result = invoke("stitch", *images, "-o", tmp_path / "q.png", "--report", report, *masks)

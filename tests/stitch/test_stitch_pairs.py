@@ -76,7 +76,7 @@ def test_no_overlap_names_images() -> None:
 
 def test_masks_restrict_features_and_coverage(crops: list[np.ndarray]) -> None:
     """A mask hiding all but the left 40 px of the middle crop: its coverage is taken inside
-    the mask; hiding it all leaves the middle crop without features, so it is dropped."""
+    the mask; a mask hiding it all is refused, naming the image."""
     left = np.zeros((CROP_H, CROP_W), np.uint8)
     left[:, :40] = 255
     config = StitchConfig(mode="scans")
@@ -86,5 +86,5 @@ def test_masks_restrict_features_and_coverage(crops: list[np.ndarray]) -> None:
     without = [p.matches for p in free.pairs if "image2" in p.images]
     assert all(m < n for m, n in zip(with_mask, without, strict=True))
     assert masked.entropy_coverage["image2"] > 0.5
-    with pytest.raises(StitchError, match="overlap"):
+    with pytest.raises(StitchError, match="image2: its mask covers nothing"):
         Stitcher(config).stitch(crops[:2], masks=[None, np.zeros((CROP_H, CROP_W), np.uint8)])

@@ -18,18 +18,19 @@ from infra.meta import ImageMeta, length_unit
 
 from .types import Camera, Canvas, PixelSize
 
-__all__ = ["AGREEMENT", "panorama_pixel_size"]
+__all__ = ["AGREEMENT", "panorama_pixel_size", "warp_jacobian"]
 
 #: Relative spread of the per-image estimates beyond which the panorama gets no pixel size.
 AGREEMENT = 0.02
 
 
-def _jacobian(camera: Camera, canvas: Canvas, warper: str) -> np.ndarray:
-    """d(panorama pixel) / d(input pixel) at the image's centre: (2, 2)."""
+def warp_jacobian(camera: Camera, scale: float, warper: str) -> np.ndarray:
+    """d(panorama pixel) / d(input pixel) at the image's centre, through ``cv2.PyRotationWarper(warper,
+    scale)``: (2, 2)."""
     f, (cx, cy) = camera.focal_px, camera.principal_point
     k = np.array([[f, 0, cx], [0, f * camera.aspect, cy], [0, 0, 1]], np.float32)
     r = np.asarray(camera.rotation, np.float32)
-    warp = cv2.PyRotationWarper(warper, canvas.scale)
+    warp = cv2.PyRotationWarper(warper, scale)
     h, w = camera.size
     x, y = (w - 1) / 2.0, (h - 1) / 2.0
     at = [np.asarray(warp.warpPoint((px, py), k, r), np.float64) for px, py in ((x - 0.5, y), (x + 0.5, y))]
@@ -68,7 +69,7 @@ def panorama_pixel_size(
     (unit,) = units
     sizes = []
     for camera, meta in zip(cameras, used, strict=True):
-        step = np.linalg.inv(_jacobian(camera, canvas, warper))  # input pixels per panorama pixel
+        step = np.linalg.inv(warp_jacobian(camera, canvas.scale, warper))  # input pixels per panorama pixel
         sizes.append(np.linalg.norm(np.diag(meta.pixel_size or (1.0, 1.0)) @ step, axis=0))
     spread = np.ptp(sizes, axis=0) / np.mean(sizes, axis=0)
     if float(spread.max()) > AGREEMENT:

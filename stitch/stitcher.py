@@ -43,6 +43,7 @@ from .compose import compose
 from .config import StitchConfig
 from .crop import crop
 from .errors import StitchError
+from .evidence import doubt
 from .exposure import fit_gains
 from .load import ImageInput, Loaded, load
 from .observe import log_pairs, log_stitch
@@ -77,6 +78,8 @@ class _Plan:
     gains: list[np.ndarray]
     seams: list[np.ndarray]
     tiled: bool
+    doubt: str | None = None
+    notes: tuple[str, ...] = ()
 
 
 class Stitcher:
@@ -131,14 +134,14 @@ class Stitcher:
             tile (``config.tiled``), which :meth:`stitch_to` writes to a file.
         """
         timer = Timer(progress)
-        plan = self._plan(images, masks, names, observer, timer)
+        stitcher, plan = self._believable(images, masks, names, observer, timer)
         if plan.tiled:
             raise StitchError(
                 _tiled_message(
-                    plan, self.config, "use Stitcher.stitch_to(path, images) to compose it tile by tile"
+                    plan, stitcher.config, "use Stitcher.stitch_to(path, images) to compose it tile by tile"
                 )
             )
-        return self._in_memory(plan, observer, timer)
+        return stitcher._in_memory(plan, observer, timer)
 
     def stitch_to(
         self,
@@ -181,10 +184,23 @@ class Stitcher:
             When the output cannot be written (up front when the disk cannot hold it).
         """
         path = Path(path)
-        c, timer = self.config, Timer(progress)
-        if c.tiled == "on":
-            check_tiled(path, c)
-        plan = self._plan(images, masks, names, observer, timer)
+        timer = Timer(progress)
+        if self.config.tiled == "on":
+            check_tiled(path, self.config)
+        stitcher, plan = self._believable(images, masks, names, observer, timer)
+        return stitcher._compose_to(path, plan, observer, timer, tiles, write)
+
+    def _compose_to(
+        self,
+        path: Path,
+        plan: _Plan,
+        observer: Observer,
+        timer: Timer,
+        tiles: Callable[[int, int], None] | None,
+        write: Callable[[Path, np.ndarray, StitchReport], None] | None,
+    ) -> StitchReport:
+        """Compose a planned stitch into ``path``: in memory, or tile by tile (:meth:`stitch_to`)."""
+        c = self.config
         if not plan.tiled:
             panorama, report = self._in_memory(plan, observer, timer)
             report = dataclasses.replace(report, output=str(path))
@@ -247,8 +263,10 @@ class Stitcher:
         with timer("wave_correct"):
             cameras = wave_correct(cameras, mode, surface)
             error = reprojection_error(cameras, features, keep, fits, mode, threshold) / scales.work
-        with timer("warp"):
             sizes = [loaded.sizes[k] for k in keep]
+            described = describe_cameras(cameras, keep, names, sizes, (scales.work, scales.compose), mode)
+            unlikely = doubt(described, warp_scale(cameras) * scales.compose / scales.work, surface)
+        with timer("warp"):
             composed = [(round(h * scales.compose), round(w * scales.compose)) for h, w in sizes]
             limits = (c.max_canvas_side, c.max_canvas_megapix)
             aspect = scales.compose / scales.work
@@ -263,8 +281,32 @@ class Stitcher:
             seams = find_seams(low, c.seam_finder)
         return _Plan(
             loaded, list(keep), kept, list(dropped), list(features), list(fits), list(coverage),
-            list(cameras), error, sizes, canvas, gains, seams, tiled,
+            list(cameras), error, sizes, canvas, gains, seams, tiled, unlikely,
         )  # fmt: skip
+
+    def _believable(
+        self,
+        images: Sequence[ImageInput],
+        masks: Sequence[ImageInput | None] | None,
+        names: Sequence[str] | None,
+        observer: Observer,
+        timer: Timer,
+    ) -> tuple[Stitcher, _Plan]:
+        """:meth:`_plan`, and the model the evidence supports: a panorama whose cameras stretch an
+        image (:func:`stitch.evidence.doubt`) is planned again as scans (affine); kept, and
+        reported ``doubtful``, when the scans do no better."""
+        plan = self._plan(images, masks, names, observer, timer)
+        if plan.doubt is None or self.config.mode != "panorama":
+            return self, plan
+        flat = Stitcher(dataclasses.replace(self.config, mode="scans", warper=None))
+        try:
+            other = flat._plan(images, masks, names, NULL_OBSERVER, timer)
+        except StitchError:
+            return self, plan
+        if other.doubt is not None or len(other.keep) < len(plan.keep):
+            return self, plan
+        note = f"{plan.doubt}: stitched as scans (affine) instead, which the matches support"
+        return flat, dataclasses.replace(other, notes=(note,))
 
     def _in_memory(self, plan: _Plan, observer: Observer, timer: Timer) -> tuple[np.ndarray, StitchReport]:
         """Compose, crop and report a planned stitch in memory."""
@@ -305,10 +347,14 @@ class Stitcher:
                 plan.features, plan.keep, plan.fits, scales.work, c.confidence_threshold, CONTROL_POINTS
             ),
         )
-        return make_report(
+        report = make_report(
             c, size, plan.kept, plan.dropped, loaded.names, plan.fits, plan.error, plan.coverage,
-            timer.total(), geometry, loaded.metas, loaded.notes,
+            timer.total(), geometry, loaded.metas, (*plan.notes, *loaded.notes),
         )  # fmt: skip
+        if plan.doubt is None:
+            return report
+        why = f"{plan.doubt}; check the panorama, or try --mode scans or --warper plane"
+        return dataclasses.replace(report, status="doubtful", warnings=(*report.warnings, why))
 
 
 def plan_size(plan: _Plan) -> tuple[int, int]:

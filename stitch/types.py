@@ -203,8 +203,10 @@ class StitchReport:
 
     Attributes
     ----------
-    status : {"ok", "partial"}
-        ``"ok"`` only when every input image is in the output.
+    status : {"ok", "partial", "doubtful"}
+        ``"ok"`` only when every input image is in the output; ``"doubtful"`` when the cameras
+        stretch an image (:func:`stitch.evidence.doubt`) and no other model did better
+        (``warnings`` says which and why).
     mode : str
         Stitching mode.
     warper : str

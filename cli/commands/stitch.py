@@ -271,5 +271,7 @@ def stitch(
             write_document(report, stamp(result.to_dict()))
     echo([*stitch_summary(result), *written([out, report, pto, recording])])
     detail(stage_times(result.timings_s))
+    if result.status == "doubtful":
+        raise fail("the panorama is doubtful; see the warning above", EXIT_WARNING)
     if result.status != "ok":
         raise fail("not every image is in the panorama; see the reasons above", EXIT_WARNING)

@@ -16,6 +16,7 @@ import numpy as np
 import register as registration
 from cli.console import EXIT_WARNING, counter, detail, echo, fail, warn
 from cli.outputs import stamp, write_document, written
+from infra.io import check_file, is_tiff, read_head
 from infra.pyramid import Pyramid, open_pyramid
 from infra.raster import lost_metadata
 from register.io import check_suffix, read_points
@@ -32,12 +33,15 @@ TILED_ABOVE = 100e6
 def needs_tiles(fixed: Path, moving: Path, tiled: str) -> bool:
     """Whether ``--tiled`` (``auto``, ``on``, ``off``) sends the pair to :func:`register_tiled`.
 
-    ``auto`` looks at the files' sizes without decoding them (TIFF); a small PNG or JPEG is
-    decoded, which it would be anyway.
+    ``auto`` looks at the sizes of TIFFs (the format of images this large) from their headers;
+    other formats are read whole, as OpenCV decodes them.
     """
     if tiled != "auto":
         return tiled == "on"
     for path in (fixed, moving):
+        check_file(path)
+        if not is_tiff(read_head(path)):
+            continue
         with open_pyramid(path) as pyramid:
             h, w = pyramid.levels[0]
             if h * w > TILED_ABOVE:

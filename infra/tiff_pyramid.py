@@ -123,6 +123,9 @@ class TiffPyramid(FilePyramid):
 
     def __init__(self, tf: tifffile.TiffFile, path: Path, series: int, meta: ImageMeta) -> None:
         self._tf, self.path = tf, path
+        # tifffile's file lock is a no-op until asked for: without it, two threads reading windows
+        # interleave seek and read on the one file handle (LIBDEFLATE_BAD_DATA on the gigapixel set)
+        tf.filehandle.set_lock(True)
         self._levels = [_Level(level) for level in tf.series[series].levels]
         first = self._levels[0]
         self.meta = dataclasses.replace(meta, unread=(*meta.unread, *first.notes))

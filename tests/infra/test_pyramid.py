@@ -212,3 +212,19 @@ def test_make_ome_pyramid_grey_levels(tmp_path: Path) -> None:
     with open_pyramid(path) as pyr:
         assert pyr.channels == 1 and len(pyr.levels) == 2
         np.testing.assert_array_equal(pyr.read(1), read_raster(path, level=1).pixels)
+
+
+def test_windows_read_from_two_threads_at_once_are_right(tmp_path) -> None:
+    """One file handle, two threads: each window must still be its own (tifffile's lock on)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from infra.pyramid import open_pyramid
+
+    image = (np.random.default_rng(7).random((1024, 1024)) * 255).astype(np.uint8)
+    tifffile.imwrite(tmp_path / "t.tif", image, tile=(64, 64), compression="zlib")
+    windows = [(y, y + 200, x, x + 300) for y in range(0, 800, 37) for x in range(0, 700, 53)]
+    with open_pyramid(tmp_path / "t.tif") as pyramid, ThreadPoolExecutor(2) as pool:
+        for _ in range(3):
+            got = list(pool.map(lambda w: pyramid.read(0, w), windows))
+            for (y0, y1, x0, x1), part in zip(windows, got, strict=True):
+                np.testing.assert_array_equal(part, image[y0:y1, x0:x1])

@@ -1,15 +1,10 @@
-"""The pyramid shared by every backend of :mod:`infra.pyramid`: checks, level geometry, built levels.
+"""The :class:`Pyramid` protocol and what its backends share: checks, level geometry, built levels.
 
-:func:`open_pyramid` opens a file and decodes only the windows asked for: OME-TIFF and pyramidal
-TIFF levels through tifffile, tile by tile (or strip by strip); GeoTIFF and COG through rasterio
-windows and overviews; a TIFF without (enough of) a pyramid gets its coarser levels built on first
-use by streaming row bands of its coarsest level through :class:`infra.halve.Halver`, never holding
-that level (kept in memory when small, else in an anonymous temporary file); PNG, JPEG and the
-other formats OpenCV reads are decoded whole into :func:`array_pyramid`.
-
-Pixels come as :func:`infra.io.read_image` gives them: ``(h, w)`` grey, ``(h, w, C)`` with 3/4
-channels in OpenCV's BGR(A) order. Levels relate as ``cv2.resize`` does (:func:`scale_matrix` of
-the sizes' ratio): :meth:`Pyramid.level_to_full`.
+Each backend (:mod:`infra.tiff_pyramid`, :mod:`infra.geotiff_pyramid`, the in-memory
+:func:`infra.pyramid.array_pyramid`) reads the levels its file has; what they share is here: the
+window and level checks with one error family, ``level_to_full`` and ``level_for`` from the
+levels' sizes (``cv2.resize``'s convention, :func:`infra.meta.scale_matrix`), and the coarser
+levels a file lacks, built on first use by streaming row bands through :class:`infra.halve.Halver`.
 """
 
 from __future__ import annotations

@@ -358,9 +358,21 @@ def make_tiles(
         writer.writerows([[n, x, y, tile_side, tile_side] for n, x, y in records])
 
 
+def run_measured(args: list[object]) -> tuple[float, int]:
+    """Run a command as a child process: its wall time (s) and the children's peak RSS (kB, the
+    largest so far, as ``/usr/bin/time`` reports it); stop on an exit status other than 0 or 1."""
+    import subprocess
+
+    start = time.perf_counter()
+    done = subprocess.run([str(a) for a in args], capture_output=True, text=True, cwd=ROOT)
+    seconds = time.perf_counter() - start
+    if done.returncode not in (0, 1):
+        raise SystemExit(f"{' '.join(map(str, args[2:4]))} failed ({done.returncode}): {done.stderr}")
+    return seconds, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+
+
 def register_pair(data: Path, out: Path) -> dict[str, object]:
     """``ahfd register`` on the made pair in a child process: time, peak memory, errors, output levels."""
-    import subprocess
 
     import tifffile
 
@@ -369,13 +381,7 @@ def register_pair(data: Path, out: Path) -> dict[str, object]:
     args += ["-o", out / "warped.ome.tif", "--transform", out / "transform.json"]
     args += ["--report", out / "report.json"]
     args += ["--points-fixed", data / "fixed_points.csv", "--points-moving", data / "moving_points.csv", "-f"]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    start = time.perf_counter()
-    done = subprocess.run([str(a) for a in args], capture_output=True, text=True, cwd=ROOT)
-    seconds = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    if done.returncode not in (0, 1):
-        raise SystemExit(f"ahfd register failed ({done.returncode}): {done.stderr}")
+    seconds, peak = run_measured(args)
     report = json.loads((out / "report.json").read_text(encoding="utf-8"))
     with tifffile.TiffFile(out / "warped.ome.tif") as tif:
         levels = [list(level.shape[:2]) for level in tif.series[0].levels]
@@ -387,7 +393,7 @@ def register_pair(data: Path, out: Path) -> dict[str, object]:
         "max_error_px": round(tre["max_px"], 3),
         "coarse_alone_median_px": round(report["coarse_to_fine"]["coarse_tre"]["median_px"], 3),
         "seconds": round(seconds, 1),
-        "peak_mb": round(max(peak, before) / 1024),
+        "peak_mb": round(peak / 1024),
         "output_levels": levels,
     }
 
@@ -420,7 +426,6 @@ def placement_errors(report: dict[str, object], truth: Path) -> dict[str, float]
 def stitch_tiles(data: Path, out: Path, keep: bool) -> dict[str, object]:
     """``ahfd stitch --mode scans`` on the made tiles in a child process: time, peak memory,
     output levels, placement errors."""
-    import subprocess
 
     import tifffile
 
@@ -429,13 +434,7 @@ def stitch_tiles(data: Path, out: Path, keep: bool) -> dict[str, object]:
     panorama, report_path = out / "panorama.tif", out / "report.json"
     args = [sys.executable, "-m", "ahfd", "stitch", *tiles, "--mode", "scans", "-o", panorama]
     args += ["--report", report_path, "-f"]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    start = time.perf_counter()
-    done = subprocess.run([str(a) for a in args], capture_output=True, text=True, cwd=ROOT)
-    seconds = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    if done.returncode not in (0, 1):
-        raise SystemExit(f"ahfd stitch failed ({done.returncode}): {done.stderr}")
+    seconds, peak = run_measured(args)
     report = json.loads(report_path.read_text(encoding="utf-8"))
     with tifffile.TiffFile(panorama) as tif:
         levels = [list(level.shape) for level in tif.series[0].levels]
@@ -446,7 +445,7 @@ def stitch_tiles(data: Path, out: Path, keep: bool) -> dict[str, object]:
         "size": report["size"],
         "seconds": round(seconds, 1),
         "blend_s": report["timings_s"].get("blend"),
-        "peak_mb": round(max(peak, before) / 1024),
+        "peak_mb": round(peak / 1024),
         "output_levels": levels,
         "tiff_tile": tile,
         "output_gb": round(panorama.stat().st_size / 1e9, 2),

@@ -201,10 +201,7 @@ class Sources:
         self.loaded = loaded
         self._open: dict[int, Pyramid] = {}
         self._decoded: list[int] = []
-        self._lock = threading.Lock()
-        # infra.pyramid's TIFF reads share the file handle's position without a lock (tifffile's
-        # FileHandle.lock is a no-op unless set): one read per file at a time.
-        self._reading = [threading.Lock() for _ in loaded.sources]
+        self._lock = threading.Lock()  # the pyramids' reads are thread-safe (infra.pyramid)
 
     def alpha(self, k: int) -> bool:
         seam = self.loaded.seam[k]
@@ -234,11 +231,7 @@ class Sources:
         """Image ``k``'s pixels in ``window`` (y0, y1, x0, x1)."""
         y0, y1, x0, x1 = window
         full = self.loaded.full[k]
-        if full is not None:
-            pixels = full[y0:y1, x0:x1]
-        else:
-            with self._reading[k]:
-                pixels = self._pyramid(k).read(0, window)
+        pixels = full[y0:y1, x0:x1] if full is not None else self._pyramid(k).read(0, window)
         if self.alpha(k):
             if pixels.ndim == 2 or pixels.shape[2] != 4:
                 raise StitchError(f"{self.loaded.names[k]}: its transparency changed since it was loaded")

@@ -26,6 +26,8 @@ GDAL_CACHE_MB = 256
 class GeoTiffPyramid(FilePyramid):
     """A GeoTIFF's level 0 and overviews through rasterio (thread-safe: one lock per file).
 
+    Pickles as its path and metadata (opened again where it is unpickled, e.g. on a Dask worker).
+
     Parameters
     ----------
     path : Path
@@ -65,6 +67,9 @@ class GeoTiffPyramid(FilePyramid):
         if self._bgr:
             data = np.concatenate([data[..., 2::-1], data[..., 3:]], axis=2)
         return np.ascontiguousarray(data)
+
+    def __reduce__(self) -> tuple[Any, tuple[Path | None, ImageMeta]]:
+        return GeoTiffPyramid, (self.path, self.meta)
 
     def close(self) -> None:
         super().close()

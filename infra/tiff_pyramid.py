@@ -111,6 +111,9 @@ class _Level:
 class TiffPyramid(FilePyramid):
     """The levels of one series of a TIFF, read window by window through tifffile.
 
+    Pickles as its path and series (opened again where it is unpickled, e.g. on a Dask worker
+    that sees the same file system).
+
     Parameters
     ----------
     tf : tifffile.TiffFile
@@ -122,7 +125,7 @@ class TiffPyramid(FilePyramid):
     """
 
     def __init__(self, tf: tifffile.TiffFile, path: Path, series: int, meta: ImageMeta) -> None:
-        self._tf, self.path = tf, path
+        self._tf, self.path, self._series = tf, path, series
         # tifffile's file lock is a no-op until asked for: without it, two threads reading windows
         # interleave seek and read on the one file handle (LIBDEFLATE_BAD_DATA on the gigapixel set)
         tf.filehandle.set_lock(True)
@@ -189,6 +192,10 @@ class TiffPyramid(FilePyramid):
                 ya - sy : yb - sy, xa - sx : xb - sx
             ]
         return out
+
+    def __reduce__(self) -> tuple[Any, tuple[Path | None, int]]:
+        # pickled (to a Dask worker) as the file to open again: a file handle does not travel
+        return open_tiff_pyramid, (self.path, self._series)
 
     def close(self) -> None:
         super().close()

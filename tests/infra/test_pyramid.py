@@ -228,3 +228,17 @@ def test_windows_read_from_two_threads_at_once_are_right(tmp_path) -> None:
             got = list(pool.map(lambda w: pyramid.read(0, w), windows))
             for (y0, y1, x0, x1), part in zip(windows, got, strict=True):
                 np.testing.assert_array_equal(part, image[y0:y1, x0:x1])
+
+
+@pytest.mark.parametrize("kind", ["ome_pyramid", "geotiff"])
+def test_a_file_pyramid_pickles_as_its_file(kind: str, request: pytest.FixtureRequest) -> None:
+    import pickle
+
+    path = request.getfixturevalue(kind)
+    with open_pyramid(path) as pyr:
+        data = pickle.dumps(pyr)
+        assert len(data) < 4096  # the path, not the pixels or a file handle
+        with pickle.loads(data) as again:
+            assert type(again) is type(pyr) and again.levels == pyr.levels and again.meta == pyr.meta
+            for level, window in ((0, (3, 170, 250, 511)), (1, (0, 40, 7, 90))):
+                np.testing.assert_array_equal(again.read(level, window), pyr.read(level, window))

@@ -239,7 +239,8 @@ def register_pyramid(
     Returns
     -------
     PyramidRegistration
-        A ``failed`` coarse registration is returned as it is (identity, no refinement).
+        A ``failed`` coarse registration is returned as it is (identity, no refinement); so is one
+        on level 0 of both images (images within the budget): that is :func:`register.register`'s.
     """
     config = config or RegisterConfig()
     options = options or PyramidOptions()
@@ -250,7 +251,9 @@ def register_pyramid(
         start = to_level0(coarse.transform, fixed, moving, levels)
     transform, rounds, reasons = start, [], list(coarse.reasons)
     src = dst = np.zeros((0, 2))
-    if coarse.status != "failed" and options.rounds:
+    # both at level 0: the coarse stage was the in-memory registration, with its own refinement;
+    # patches would only measure the same pixels again (and measured worse on the test pair)
+    if coarse.status != "failed" and options.rounds and levels != (0, 0):
         with timer("patches"):
             windows = choose_patches(fixed_coarse, coarse.transform, fixed, levels[0], options)
         lock = threading.Lock()  # a pyramid reader need not be thread-safe

@@ -138,3 +138,16 @@ def test_a_failed_coarse_registration_is_returned_as_it_is() -> None:
 def test_bad_options_are_refused(kwargs) -> None:
     with pytest.raises(InvalidParameterError, match=next(iter(kwargs))):
         PyramidOptions(**kwargs)
+
+
+def test_images_within_the_budget_get_the_in_memory_registration() -> None:
+    from register import register
+
+    size = (600, 800)
+    fixed = fixed_image(size)
+    moving = moving_image(fixed, 1.0)
+    result = register_pyramid(array_pyramid(fixed), array_pyramid(moving))
+    whole = register(fixed, moving)
+    assert result.levels == (0, 0) and result.rounds == () and result.status == whole.status
+    grid = np.stack(np.meshgrid(np.linspace(0, 799, 9), np.linspace(0, 599, 7)), -1).reshape(-1, 2)
+    np.testing.assert_allclose(result.transform.map_points(grid), whole.transform.map_points(grid), atol=0.01)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable
+from concurrent.futures import Executor
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -249,11 +250,13 @@ def write_warped(
     tile: int = 512,
     levels: int | None = None,
     progress: Callable[..., Any] | None = None,
+    executor: Executor | None = None,
 ) -> None:
     """The moving image warped onto the fixed grid, written tile by tile as a tiled pyramidal file.
 
     A thin front of :func:`warp_tiled` and ``infra.tiled_writer.write_tiled``; ``meta`` is the
-    fixed image's (the output lies on its grid).
+    fixed image's (the output lies on its grid). ``executor`` runs the tiles (threads, or Dask
+    through ``infra.cluster.tile_executor``); None: in this thread.
     """
     tiles = warp_tiled(moving, transform, tile=tile)
     write_tiled(
@@ -266,6 +269,7 @@ def write_warped(
         tile=tile,
         levels=levels,
         progress=progress,
+        executor=executor,
     )
 
 

@@ -23,7 +23,7 @@ from register.io import check_suffix, read_points, report_payload, transform_of,
 from register.observe import batch_blueprint, register_blueprint
 from register.shift import centre_shift
 
-from .register_tiled import TILED_ABOVE, needs_tiles, register_tiled
+from .register_tiled import TILED_ABOVE, TiledOutputs, needs_tiles, register_tiled
 
 __all__ = ["REGISTER_FLAGS", "REGISTER_OPTIONS", "register", "register_batch", "registration_summary"]
 
@@ -120,6 +120,15 @@ def register(
             f"{TILED_ABOVE / 1e6:.0f} MP.",
         ),
     ] = "auto",
+    workers: Annotated[
+        int,
+        typer.Option(
+            min=1, help="Tile by tile: local Dask worker processes for the tiles (1: this process's threads)."
+        ),
+    ] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Tile by tile: address of an existing Dask scheduler for the tiles.")
+    ] = None,
     force: ForceOpt = False,
     *,
     reg_config: registration.RegisterConfig,
@@ -142,8 +151,12 @@ def register(
                 f"{TILED_ABOVE / 1e6:.0f} MP); leave them out, or give --tiled off to read the images whole"
             )
         pair = None if points_fixed is None or points_moving is None else (points_fixed, points_moving)
-        register_tiled(fixed, moving, reg_config, out=out, transform=transform, report=report, points=pair)
+        written_ = TiledOutputs(out, transform, report)
+        register_tiled(fixed, moving, reg_config, written_, points=pair, cluster=(workers, scheduler))
         return
+    if workers > 1 or scheduler is not None:
+        flag = "--scheduler" if scheduler is not None else "--workers"
+        raise fail(f"{flag}: runs the tiles of a tiled registration; give --tiled on, or leave it out")
     fixed_raster, moving_raster = read_raster(fixed, level=level), read_raster(moving, level=level)
     fixed_image, moving_image = fixed_raster.pixels, moving_raster.pixels
     metas = (fixed_raster.meta, moving_raster.meta)

@@ -9,6 +9,7 @@ a tiled, pyramidal file (:func:`register.tiled.write_warped`): neither image is 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ import numpy as np
 import register as registration
 from cli.console import EXIT_WARNING, counter, detail, echo, fail, warn
 from cli.outputs import stamp, write_document, written
+from infra.cluster import close_client, open_client, tile_executor
 from infra.io import check_file, is_tiff, read_head
 from infra.pyramid import Pyramid, open_pyramid
 from infra.raster import lost_metadata
@@ -24,7 +26,7 @@ from register.pyramid import PyramidRegistration, register_pyramid
 from register.shift import centre_shift
 from register.tiled import write_warped
 
-__all__ = ["TILED_ABOVE", "needs_tiles", "register_tiled"]
+__all__ = ["TILED_ABOVE", "TiledOutputs", "needs_tiles", "register_tiled"]
 
 #: Images above this many pixels (either of the two) are registered tile by tile by default.
 TILED_ABOVE = 100e6
@@ -49,17 +51,30 @@ def needs_tiles(fixed: Path, moving: Path, tiled: str) -> bool:
     return False
 
 
+@dataclass(frozen=True)
+class TiledOutputs:
+    """What a tiled registration writes (None: not asked for)."""
+
+    out: Path | None
+    transform: Path | None
+    report: Path | None
+
+
 def register_tiled(
     fixed: Path,
     moving: Path,
     config: registration.RegisterConfig,
+    outputs: TiledOutputs,
     *,
-    out: Path | None,
-    transform: Path | None,
-    report: Path | None,
     points: tuple[Path, Path] | None,
+    cluster: tuple[int, str | None] = (1, None),
 ) -> None:
-    """Register MOVING onto FIXED tile by tile and write the outputs; exit 1 unless ``ok``."""
+    """Register MOVING onto FIXED tile by tile and write the outputs; exit 1 unless ``ok``.
+
+    ``cluster`` = (``--workers``, ``--scheduler``): where the warp's tiles run (1 and None: on
+    this process's threads).
+    """
+    out = outputs.out
     with open_pyramid(fixed) as fp, open_pyramid(moving) as mp:
         for path, pyramid in ((fixed, fp), (moving, mp)):
             for note in pyramid.meta.unread:
@@ -74,17 +89,29 @@ def register_tiled(
                 fp, mp, config, points=known, progress=lambda stage, done, total: progress(done, total)
             )
         if out is not None and result.status != "failed":
-            with counter("tiles") as progress:
-                write_warped(out, mp, result.transform, fp.meta, progress=progress)
-        if transform is not None:
-            write_document(transform, result.transform.to_dict())
-        if report is not None:
-            write_document(report, _report(result, fp, mp))
+            _write_tiles(out, mp, result, fp, cluster)
+        if outputs.transform is not None:
+            write_document(outputs.transform, result.transform.to_dict())
+        if outputs.report is not None:
+            write_document(outputs.report, _report(result, fp, mp))
         images = [] if result.status == "failed" else [out]
-        echo([*_summary(moving.name, result, fp, mp), *written([transform, report, *images])])
+        echo([*_summary(moving.name, result, fp, mp), *written([outputs.transform, outputs.report, *images])])
     detail(["stage times: " + ", ".join(f"{k} {v:.3f} s" for k, v in result.timings_s.items())])
     if result.status != "ok":
         raise fail(f"registration {result.status}: {'; '.join(result.reasons)}", EXIT_WARNING)
+
+
+def _write_tiles(
+    out: Path, moving: Pyramid, result: PyramidRegistration, fixed: Pyramid, cluster: tuple[int, str | None]
+) -> None:
+    """The warped image, tile by tile, on threads or the Dask cluster ``cluster`` asks for."""
+    workers, scheduler = cluster
+    client, local = open_client(workers, scheduler, tasks=workers)
+    try:
+        with tile_executor(client) as executor, counter("tiles") as progress:
+            write_warped(out, moving, result.transform, fixed.meta, progress=progress, executor=executor)
+    finally:
+        close_client(client, local)
 
 
 def _report(result: PyramidRegistration, fixed: Pyramid, moving: Pyramid) -> dict:

@@ -40,7 +40,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return paths
 
 
-def run(files: dict[str, Path], out: Path, tiled: str) -> object:
+def run(files: dict[str, Path], out: Path, tiled: str, *extra: str) -> object:
     args = [
         "register",
         files["fixed"],
@@ -51,7 +51,7 @@ def run(files: dict[str, Path], out: Path, tiled: str) -> object:
         out / "t.json",
     ]
     args += ["--report", out / "r.json", "--points-fixed", files["points_fixed"]]
-    args += ["--points-moving", files["points_moving"], "--tiled", tiled]
+    args += ["--points-moving", files["points_moving"], "--tiled", tiled, *extra]
     return CliRunner().invoke(app, [str(a) for a in args])
 
 
@@ -68,18 +68,30 @@ def test_tiled_reaches_the_truth_and_writes_a_pyramid(files: dict[str, Path], tm
     assert report["shift"]["unit"] == "µm"
 
 
-def test_tiled_and_in_memory_agree(files: dict[str, Path], tmp_path: Path) -> None:
+def test_tiled_on_a_local_cluster_equals_in_memory(files: dict[str, Path], tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
-    tiled, whole = run(files, tmp_path / "a", "on"), run(files, tmp_path / "b", "off")
+    tiled = run(files, tmp_path / "a", "on", "--workers", "2")
+    whole = run(files, tmp_path / "b", "off")
     assert tiled.exit_code in (0, 1) and whole.exit_code in (0, 1), (tiled.output, whole.output)
     a, b = (Transform.load(tmp_path / k / "t.json") for k in ("a", "b"))
-    grid = np.stack(np.meshgrid(np.linspace(200, 1400, 7), np.linspace(200, 1000, 5)), -1).reshape(-1, 2)
+    grid = np.stack(np.meshgrid(np.linspace(0, 1599, 17), np.linspace(0, 1199, 13)), -1).reshape(-1, 2)
+    assert np.abs(a.map_points(grid) - b.map_points(grid)).max() <= 0.01
+    pixels = [tifffile.imread(tmp_path / k / "w.ome.tif").astype(np.int16) for k in ("a", "b")]
+    assert pixels[0].shape == pixels[1].shape == SIZE
+    assert np.abs(pixels[0] - pixels[1]).max() <= 1
+    # and the transform is right: the pair's truth within a tenth of a pixel at the median
     right = truth(grid, SIZE, AMPLITUDE)
-    # both near the truth; the tiled one no worse than the in-memory one by more than 0.5 px
-    err_a = np.linalg.norm(a.map_points(grid) - right, axis=1)
-    err_b = np.linalg.norm(b.map_points(grid) - right, axis=1)
-    assert np.median(err_a) < 0.5 and np.median(err_a) <= np.median(err_b) + 0.5
+    inner = (grid[:, 0] > 100) & (grid[:, 0] < 1500) & (grid[:, 1] > 100) & (grid[:, 1] < 1100)
+    assert np.median(np.linalg.norm(a.map_points(grid) - right, axis=1)[inner]) < 0.1
+
+
+def test_cluster_options_need_the_tiled_path(files: dict[str, Path], tmp_path: Path) -> None:
+    for extra in (["--workers", "2"], ["--scheduler", "tcp://127.0.0.1:1"]):
+        done = run(files, tmp_path, "off", *extra)
+        assert done.exit_code == 2 and extra[0] in done.output and "--tiled on" in done.output
+        assert not list(tmp_path.iterdir())
 
 
 def test_what_needs_whole_images_is_refused_tile_by_tile(files: dict[str, Path], tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ __all__ = [
     "EXIT_TERMINATED",
     "EXIT_USAGE",
     "EXIT_WARNING",
+    "Steps",
     "Terminated",
     "counter",
     "detail",
@@ -201,22 +202,27 @@ def _bar(columns: str) -> Iterator[Any]:
         yield progress
 
 
+class Steps:
+    """``step(description)`` marks the previous step done and names the next;
+    ``step.count(done, total)`` shows a count within the current one (tiles written)."""
+
+    def __init__(self, progress: Any, task: int) -> None:
+        self._progress, self._task = progress, task
+        self._started, self._description = False, ""
+
+    def __call__(self, description: str) -> None:
+        self._progress.update(self._task, description=description, advance=1 if self._started else 0)
+        self._started, self._description = True, description
+
+    def count(self, done: int, total: int) -> None:
+        self._progress.update(self._task, description=f"{self._description}: {done}/{total}")
+
+
 @contextmanager
-def steps(total: int) -> Iterator[Callable[[str], None]]:
-    """A transient bar counting ``total`` steps, on stderr and only on a terminal.
-
-    Yields ``step(description)``, which marks the previous step done and names the next.
-    """
+def steps(total: int) -> Iterator[Steps]:
+    """A transient bar counting ``total`` steps, on stderr and only on a terminal (:class:`Steps`)."""
     with _bar("steps") as progress:
-        task = progress.add_task("", total=total)
-        started = False
-
-        def step(description: str) -> None:
-            nonlocal started
-            progress.update(task, description=description, advance=1 if started else 0)
-            started = True
-
-        yield step
+        yield Steps(progress, progress.add_task("", total=total))
 
 
 @contextmanager

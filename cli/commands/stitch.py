@@ -261,6 +261,7 @@ def stitch(
             masks,
             observer=observer,
             progress=lambda stage: step(stage.replace("_", " ")),
+            tiles=step.count,
             write=write,
         )
         for note in result.warnings:

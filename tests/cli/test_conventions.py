@@ -306,6 +306,17 @@ def test_progress_goes_to_stderr_on_a_terminal_and_nowhere_else(
     assert "quiet" not in terminal.getvalue()
 
 
+def test_steps_show_a_count_within_a_step(monkeypatch: pytest.MonkeyPatch) -> None:
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    with console.session(), console.steps(3) as step:
+        step("features")
+        step("blend")
+        step.count(7, 40)
+        assert step._progress.tasks[0].description == "blend: 7/40"
+        assert step._progress.tasks[0].completed == 1
+
+
 def test_a_command_in_a_pipe_writes_no_bar(tmp_path: Path) -> None:
     done = subprocess.run(
         [sys.executable, "-m", "ahfd", "stitch", str(PANORAMA), "-o", str(tmp_path / "p.png")],

@@ -29,7 +29,7 @@ from .halve import Halver, level_sizes
 from .meta import ImageMeta
 from .raster import GEO_SUFFIXES, OME_SUFFIXES
 
-__all__ = ["MAX_TOP_SIDE", "TileFn", "Window", "write_tiled"]
+__all__ = ["MAX_TOP_SIDE", "TileFn", "Window", "check_space", "write_tiled"]
 
 Window = tuple[int, int, int, int]
 #: ``tile_fn((y0, y1, x0, x1)) -> (y1 - y0, x1 - x0[, C])`` pixels of level 0.
@@ -91,17 +91,7 @@ def write_tiled(
     path = Path(path)
     dtype = np.dtype(dtype)
     h, w = _check_args(path, shape, dtype, channels, tile, levels)
-    sizes = level_sizes(h, w, max_side=MAX_TOP_SIDE) if levels is None else level_sizes(h, w)[:levels]
-    if levels is not None and len(sizes) < levels:
-        raise OutputError(
-            f"{path}: levels={levels} asked for, a {w}x{h} image halves into {len(sizes)}; ask for fewer"
-        )
-    name = path.name.lower()
-    geo = meta.georef is not None and name.endswith(GEO_SUFFIXES) and not name.endswith(OME_SUFFIXES)
-    if geo:
-        import importlib.util
-
-        geo = importlib.util.find_spec("rasterio") is not None
+    sizes, geo = _layout(path, (h, w), meta, levels)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -118,7 +108,9 @@ def write_tiled(
 
             write_geotiff_tiled(Path(tmp), sizes, dtype, channels, rows, meta, tile, counter)
         else:
-            _write_tifffile(Path(tmp), sizes, dtype, channels, rows, meta, tile, counter, name, executor)
+            _write_tifffile(
+                Path(tmp), sizes, dtype, channels, rows, meta, tile, counter, path.name.lower(), executor
+            )
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
@@ -129,6 +121,42 @@ def write_tiled(
     finally:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def check_space(path: str | Path, shape: tuple[int, int], dtype: Any, channels: int, meta: ImageMeta) -> None:
+    """Refuse, before any work, an output of :func:`write_tiled` that the disk cannot hold.
+
+    Raises
+    ------
+    OutputError
+        When the (uncompressed) levels, and the scratch copies of a TIFF's coarser levels, need
+        more than the free space of the output's folder (the nearest that exists).
+    """
+    path = Path(path)
+    sizes, geo = _layout(path, (int(shape[0]), int(shape[1])), meta, None)
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    _check_space(path, sizes, channels, np.dtype(dtype), scratch=not geo, folder=folder)
+
+
+def _layout(
+    path: Path, shape: tuple[int, int], meta: ImageMeta, levels: int | None
+) -> tuple[list[tuple[int, int]], bool]:
+    """The levels' sizes, and whether the file is written as a GeoTIFF (by rasterio)."""
+    h, w = shape
+    sizes = level_sizes(h, w, max_side=MAX_TOP_SIDE) if levels is None else level_sizes(h, w)[:levels]
+    if levels is not None and len(sizes) < levels:
+        raise OutputError(
+            f"{path}: levels={levels} asked for, a {w}x{h} image halves into {len(sizes)}; ask for fewer"
+        )
+    name = path.name.lower()
+    geo = meta.georef is not None and name.endswith(GEO_SUFFIXES) and not name.endswith(OME_SUFFIXES)
+    if geo:
+        import importlib.util
+
+        geo = importlib.util.find_spec("rasterio") is not None
+    return sizes, geo
 
 
 def _check_args(
@@ -166,15 +194,22 @@ def estimate_bytes(sizes: list[tuple[int, int]], channels: int, dtype: np.dtype,
 
 
 def _check_space(
-    path: Path, sizes: list[tuple[int, int]], channels: int, dtype: np.dtype, *, scratch: bool
+    path: Path,
+    sizes: list[tuple[int, int]],
+    channels: int,
+    dtype: np.dtype,
+    *,
+    scratch: bool,
+    folder: Path | None = None,
 ) -> None:
+    folder = folder or path.parent
     need = estimate_bytes(sizes, channels, dtype, scratch=scratch)
-    free = shutil.disk_usage(path.parent).free
+    free = shutil.disk_usage(folder).free
     if need > free:
         h, w = sizes[0]
         raise OutputError(
             f"{path}: a {w}x{h} image of {channels} x {dtype} needs up to {need / 1e9:.1f} GB "
-            f"(uncompressed, with its levels), and {path.parent} has {free / 1e9:.1f} GB free; "
+            f"(uncompressed, with its levels), and {folder} has {free / 1e9:.1f} GB free; "
             "free some space or write it elsewhere"
         )
 

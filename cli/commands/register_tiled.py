@@ -21,6 +21,7 @@ from infra.cluster import close_client, open_client, tile_executor
 from infra.io import check_file, is_tiff, read_head
 from infra.pyramid import Pyramid, open_pyramid
 from infra.raster import lost_metadata
+from infra.tiled_writer import check_space
 from register.io import check_suffix, read_points
 from register.pyramid import PyramidRegistration, register_pyramid
 from register.shift import centre_shift
@@ -81,6 +82,7 @@ def register_tiled(
                 warn(f"{path}: {note}")
         if out is not None:
             check_suffix(out, np.zeros((1, 1, mp.channels) if mp.channels > 1 else (1, 1), mp.dtype))
+            check_space(out, fp.levels[0], mp.dtype, mp.channels, fp.meta)  # before the work
             for lost in lost_metadata(out, fp.meta):
                 warn(f"{out}: loses the fixed image's {lost.removeprefix('the ')}")
         known = None if points is None else (read_points(points[0]), read_points(points[1]))

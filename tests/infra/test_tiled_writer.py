@@ -189,6 +189,23 @@ def test_the_disk_space_is_checked_up_front(tmp_path: Path, monkeypatch: pytest.
     assert calls == [] and list(tmp_path.iterdir()) == []
 
 
+def test_check_space_asks_the_nearest_folder_that_exists(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    usage = namedtuple("usage", "total used free")
+    asked = []
+
+    def disk_usage(folder: Path) -> object:
+        asked.append(Path(folder))
+        return usage(10**12, 0, 10**9)
+
+    monkeypatch.setattr(tiled_writer.shutil, "disk_usage", disk_usage)
+    tiled_writer.check_space(tmp_path / "new" / "small.tif", (1000, 1000), np.uint8, 1, ImageMeta())
+    with pytest.raises(OutputError, match=r"w.tif: a 40000x30000 image of 1 x uint16 needs up to 4.0 GB"):
+        tiled_writer.check_space(tmp_path / "new" / "w.tif", (30000, 40000), np.uint16, 1, ImageMeta())
+    assert asked == [tmp_path, tmp_path] and not (tmp_path / "new").exists()
+
+
 def test_bad_arguments_and_tiles_are_output_errors(tmp_path: Path) -> None:
     zeros = _tiles_of(np.zeros((100, 100), np.uint8))
     with pytest.raises(OutputError, match=r"multiple of 16"):

@@ -98,3 +98,24 @@ def test_what_needs_whole_images_is_refused_tile_by_tile(files: dict[str, Path],
     args = ["register", files["fixed"], files["moving"], "--tiled", "on", "--preview", tmp_path / "p.png"]
     done = CliRunner().invoke(app, [str(a) for a in args])
     assert done.exit_code == 2 and "--preview" in done.output and "--tiled off" in done.output
+
+
+def test_a_disk_too_small_is_refused_before_the_work(
+    files: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from collections import namedtuple
+
+    from cli.commands import register_tiled
+    from infra import tiled_writer
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(tiled_writer.shutil, "disk_usage", lambda _: usage(10**9, 10**9 - 10**5, 10**5))
+
+    def no_work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("registered although the output cannot be written")
+
+    monkeypatch.setattr(register_tiled, "register_pyramid", no_work)
+    done = run(files, tmp_path, "on")
+    assert done.exit_code == 2, done.output
+    assert "w.ome.tif" in done.output and "free some space or write it elsewhere" in done.output
+    assert not list(tmp_path.iterdir())

@@ -23,8 +23,9 @@ It prints each file's time and the process's peak memory. Conventions are OpenCV
 
 ``register --data DIR`` then runs ``ahfd register`` on the pair in its own process (tile by
 tile: ``--tiled auto`` takes that path above 100 MP), with the known points, and prints its
-time, the peak resident memory of the whole process tree (``ru_maxrss`` of the waited
-children: the largest process, as ``/usr/bin/time`` reports it), the median and largest error
+time, the peak resident memory (``ru_maxrss`` of the waited children: the largest process, as
+``/usr/bin/time`` reports it, and the peak of the whole process tree's summed RSS, Dask workers
+included, sampled with psutil), the median and largest error
 at level 0 and the levels of the output as tifffile reads them.
 
 ``stitch --data DIR`` runs ``ahfd stitch --mode scans`` on the tiles (``DIR/tiles/*.tif``, a
@@ -39,7 +40,7 @@ Usage::
 
     python benchmarks/large_images.py make --out DIR [--side 40000] [--rgb] [--workers 2]
         [--seed 14] [--no-tiles] [--tile-side 8000] [--grid 5x6] [--overlap 0.15]
-    python benchmarks/large_images.py register --data DIR [--out DIR/registered]
+    python benchmarks/large_images.py register --data DIR [--out DIR/registered] [--workers N]
     python benchmarks/large_images.py stitch --data DIR [--out DIR/stitched] [--keep]
 """
 
@@ -358,21 +359,53 @@ def make_tiles(
         writer.writerows([[n, x, y, tile_side, tile_side] for n, x, y in records])
 
 
-def run_measured(args: list[object]) -> tuple[float, int]:
-    """Run a command as a child process: its wall time (s) and the children's peak RSS (kB, the
-    largest so far, as ``/usr/bin/time`` reports it); stop on an exit status other than 0 or 1."""
+def run_measured(args: list[object]) -> tuple[float, int, int]:
+    """Run a command as a child process: its wall time (s), the children's peak RSS (kB, the
+    largest process so far, as ``/usr/bin/time`` reports it) and the peak of the summed RSS of
+    the child and all its descendants (kB, sampled every 0.1 s with psutil; Dask workers
+    included; 0 without psutil); stop on an exit status other than 0 or 1."""
     import subprocess
 
     start = time.perf_counter()
-    done = subprocess.run([str(a) for a in args], capture_output=True, text=True, cwd=ROOT)
+    child = subprocess.Popen(
+        [str(a) for a in args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
+    )
+    tree = 0
+    with ThreadPoolExecutor(1) as pool:
+        output = pool.submit(child.communicate)
+        while not output.done():
+            tree = max(tree, _tree_rss_kb(child.pid))
+            time.sleep(0.1)
+        _, stderr = output.result()
     seconds = time.perf_counter() - start
-    if done.returncode not in (0, 1):
-        raise SystemExit(f"{' '.join(map(str, args[2:4]))} failed ({done.returncode}): {done.stderr}")
-    return seconds, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    if child.returncode not in (0, 1):
+        raise SystemExit(f"{' '.join(map(str, args[2:4]))} failed ({child.returncode}): {stderr}")
+    return seconds, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, tree
 
 
-def register_pair(data: Path, out: Path) -> dict[str, object]:
-    """``ahfd register`` on the made pair in a child process: time, peak memory, errors, output levels."""
+def _tree_rss_kb(pid: int) -> int:
+    """Summed resident memory (kB) of process ``pid`` and its descendants (0 without psutil)."""
+    try:
+        import psutil
+    except ImportError:
+        return 0
+    try:
+        root = psutil.Process(pid)
+        procs = [root, *root.children(recursive=True)]
+    except psutil.Error:
+        return 0
+    total = 0
+    for proc in procs:
+        try:
+            total += proc.memory_info().rss
+        except psutil.Error:
+            continue
+    return total // 1024
+
+
+def register_pair(data: Path, out: Path, workers: int = 1) -> dict[str, object]:
+    """``ahfd register`` on the made pair in a child process (the warp's tiles on ``workers``
+    Dask processes when more than 1): time, peak memory, errors, output levels."""
 
     import tifffile
 
@@ -381,7 +414,8 @@ def register_pair(data: Path, out: Path) -> dict[str, object]:
     args += ["-o", out / "warped.ome.tif", "--transform", out / "transform.json"]
     args += ["--report", out / "report.json"]
     args += ["--points-fixed", data / "fixed_points.csv", "--points-moving", data / "moving_points.csv", "-f"]
-    seconds, peak = run_measured(args)
+    args += ["--workers", workers]
+    seconds, peak, tree = run_measured(args)
     report = json.loads((out / "report.json").read_text(encoding="utf-8"))
     with tifffile.TiffFile(out / "warped.ome.tif") as tif:
         levels = [list(level.shape[:2]) for level in tif.series[0].levels]
@@ -394,6 +428,8 @@ def register_pair(data: Path, out: Path) -> dict[str, object]:
         "coarse_alone_median_px": round(report["coarse_to_fine"]["coarse_tre"]["median_px"], 3),
         "seconds": round(seconds, 1),
         "peak_mb": round(peak / 1024),
+        "tree_peak_mb": round(tree / 1024),
+        "workers": workers,
         "output_levels": levels,
     }
 
@@ -434,7 +470,7 @@ def stitch_tiles(data: Path, out: Path, keep: bool) -> dict[str, object]:
     panorama, report_path = out / "panorama.tif", out / "report.json"
     args = [sys.executable, "-m", "ahfd", "stitch", *tiles, "--mode", "scans", "-o", panorama]
     args += ["--report", report_path, "-f"]
-    seconds, peak = run_measured(args)
+    seconds, peak, tree = run_measured(args)
     report = json.loads(report_path.read_text(encoding="utf-8"))
     with tifffile.TiffFile(panorama) as tif:
         levels = [list(level.shape) for level in tif.series[0].levels]
@@ -446,6 +482,7 @@ def stitch_tiles(data: Path, out: Path, keep: bool) -> dict[str, object]:
         "seconds": round(seconds, 1),
         "blend_s": report["timings_s"].get("blend"),
         "peak_mb": round(peak / 1024),
+        "tree_peak_mb": round(tree / 1024),
         "output_levels": levels,
         "tiff_tile": tile,
         "output_gb": round(panorama.stat().st_size / 1e9, 2),
@@ -473,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
     reg = sub.add_parser("register", help="ahfd register on the made pair: time, memory, errors")
     reg.add_argument("--data", type=Path, required=True)
     reg.add_argument("--out", type=Path, default=None)
+    reg.add_argument("--workers", type=int, default=1, help="Dask worker processes for the warp's tiles")
     sti = sub.add_parser("stitch", help="ahfd stitch on the made tiles: time, memory, levels, placement")
     sti.add_argument("--data", type=Path, required=True)
     sti.add_argument("--out", type=Path, default=None)
@@ -482,7 +520,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(stitch_tiles(args.data, args.out or args.data / "stitched", args.keep)))
         return 0
     if args.command == "register":
-        print(json.dumps(register_pair(args.data, args.out or args.data / "registered")))
+        print(json.dumps(register_pair(args.data, args.out or args.data / "registered", args.workers)))
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

@@ -7,9 +7,10 @@ The first image fixes the scales of every stage (:class:`Scales`): features and 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,14 +20,20 @@ import numpy as np
 
 from ahfd.errors import InvalidImageError
 from ahfd.image import bit_depth, check_image, unit_float
-from infra.io import read_image
+from infra.io import is_tiff, read_head, read_image
 from infra.meta import ImageMeta
+from infra.pyramid import Pyramid, open_pyramid
 from infra.raster import read_raster
 
 from .errors import StitchError
 from .threads import map2
 
+#: TIFF inputs above this many pixels are read from the pyramid level the stages before
+#: compositing need (whole-slide images, scans), never whole; composing then reads windows.
+WHOLE_INPUT_PIXELS = 2**27
+
 __all__ = [
+    "WHOLE_INPUT_PIXELS",
     "ImageInput",
     "Loaded",
     "Scales",
@@ -155,22 +162,22 @@ def alpha_mask(image: np.ndarray) -> np.ndarray | None:
     return np.where(image[:, :, 3] >= half, np.uint8(255), np.uint8(0))
 
 
-def _work_mask(full: np.ndarray, user: np.ndarray | None, scale: float) -> np.ndarray | None:
+def _work_mask(given: _Input, user: np.ndarray | None, scale: float) -> np.ndarray | None:
     """The feature mask at the work scale: the user's, and only where the image is not transparent."""
-    alpha = alpha_mask(full)
+    alpha = alpha_mask(given.image)
     if alpha is None:
         return user
-    alpha = resize(alpha, scale, cv2.INTER_NEAREST)
+    alpha = dataclasses.replace(given, image=alpha).at(scale, cv2.INTER_NEAREST)
     return alpha if user is None else cv2.bitwise_and(alpha, user)
 
 
-def _seam_image(full: np.ndarray, work: np.ndarray, scales: Scales) -> np.ndarray:
+def _seam_image(given: _Input, work: np.ndarray, scales: Scales) -> np.ndarray:
     """The seam-scale image (8-bit BGR, or BGRA keeping a transparent image's alpha)."""
     if scales.seam <= scales.work:
         seam = resize(work, scales.seam / scales.work)
     else:
-        seam = to_bgr8(resize(full, scales.seam))
-    alpha = alpha_mask(full)
+        seam = to_bgr8(given.at(scales.seam))
+    alpha = alpha_mask(given.image)
     if alpha is None:
         return seam
     alpha = cv2.resize(alpha, (seam.shape[1], seam.shape[0]), interpolation=cv2.INTER_NEAREST)
@@ -188,10 +195,15 @@ def read_input(source: ImageInput, name: str) -> np.ndarray:
     return _read_input(source, name)[0]
 
 
-def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta, str | None]:
-    """:func:`read_input` and the file's metadata (empty for an array)."""
+def _read_input(
+    source: ImageInput, name: str, pyramid: Pyramid | None = None, level: int = 0
+) -> tuple[np.ndarray, ImageMeta, str | None]:
+    """:func:`read_input` (or ``level`` of the file's open ``pyramid``) and the file's metadata
+    (empty for an array; level 0's for a level)."""
     try:
-        if isinstance(source, (str, Path)):
+        if pyramid is not None:
+            img, meta = pyramid.read(level), pyramid.meta
+        elif isinstance(source, (str, Path)):
             raster = read_raster(source)
             img, meta = raster.pixels, raster.meta
         else:
@@ -200,6 +212,57 @@ def _read_input(source: ImageInput, name: str) -> tuple[np.ndarray, ImageMeta, s
     except InvalidImageError as exc:
         raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
     return keep_alpha(img), meta, _note(img, name)
+
+
+@dataclass(frozen=True)
+class _Input:
+    """An input as the stages before compositing see it: ``image`` is level 0, or for a TIFF over
+    :data:`WHOLE_INPUT_PIXELS` the finest pyramid level the stages need (``level_scale`` its
+    scale; its full size ``size``), so that a whole-slide image is never decoded whole."""
+
+    image: np.ndarray
+    size: tuple[int, int]
+    level_scale: float
+    meta: ImageMeta
+    note: str | None
+
+    def at(self, scale: float, interpolation: int = cv2.INTER_AREA) -> np.ndarray:
+        """The image at ``scale`` of its full size (the size ``resize`` of level 0 would give)."""
+        if self.level_scale == 1.0:
+            return resize(self.image, scale, interpolation)
+        h, w = self.size
+        return cv2.resize(self.image, (round(w * scale), round(h * scale)), interpolation=interpolation)
+
+
+def _open_input(source: ImageInput, name: str, need: Callable[[tuple[int, int]], float]) -> _Input:
+    """``source`` read whole, or a large TIFF's finest level at least ``need(size)`` of its size."""
+    if isinstance(source, (str, Path)) and is_tiff(_head(Path(source))):
+        try:
+            pyramid = open_pyramid(source)
+        except InvalidImageError as exc:
+            raise StitchError(f"cannot stitch: {exc}; or leave {name} out") from None
+        with pyramid:
+            levels = pyramid.levels
+            size = levels[0]
+            if size[0] * size[1] > WHOLE_INPUT_PIXELS:
+                scale = need(size)
+                level = max(k for k, (_, w) in enumerate(levels) if k == 0 or w >= scale * size[1] - 0.5)
+                image, meta, note = _read_input(source, name, pyramid, level)
+                return _Input(image, size, levels[level][1] / size[1], meta, note)
+    image, meta, note = _read_input(source, name)
+    return _Input(image, (int(image.shape[0]), int(image.shape[1])), 1.0, meta, note)
+
+
+def _need(scales: Scales) -> float:
+    """The finest scale the stages before compositing read an image at."""
+    return max(scales.work, scales.seam)
+
+
+def _head(path: Path) -> bytes:
+    try:
+        return read_head(path)
+    except InvalidImageError:
+        return b""  # read_raster names the problem
 
 
 def _note(image: np.ndarray, name: str) -> str | None:
@@ -312,21 +375,22 @@ def load(
     """
     images = list(images)
     names, mask_list = _checked(images, masks, names)
-    first, first_meta, first_note = _read_input(images[0], names[0])
-    scales = scales_for(first.shape, *megapix)
-    keep_files = len(images) * first.shape[0] * first.shape[1] <= keep_megapix * 1e6
+    first = _open_input(images[0], names[0], lambda size: _need(scales_for(size, *megapix)))
+    scales = scales_for(first.size, *megapix)
+    keep_files = len(images) * first.size[0] * first.size[1] <= keep_megapix * 1e6
 
     def prepare(k: int) -> tuple[Any, ...]:
-        full, meta, note = (first, first_meta, first_note) if k == 0 else _read_input(images[k], names[k])
-        work = to_bgr8(resize(full, scales.work))
-        seam = _seam_image(full, work, scales)
+        given = first if k == 0 else _open_input(images[k], names[k], lambda size: _need(scales))
+        work = to_bgr8(given.at(scales.work))
+        seam = _seam_image(given, work, scales)
         source = mask_list[k]
         mask = None
         if source is not None:
-            mask = resize(read_mask(source, names[k], full.shape[:2]), scales.work, cv2.INTER_NEAREST)
-        mask = _work_mask(full, mask, scales.work)
-        kept = full if keep_files or not isinstance(images[k], (str, Path)) else None
-        return work, seam, mask, kept, (int(full.shape[0]), int(full.shape[1])), full.dtype, meta, note
+            mask = resize(read_mask(source, names[k], given.size), scales.work, cv2.INTER_NEAREST)
+        mask = _work_mask(given, mask, scales.work)
+        whole = given.level_scale == 1.0
+        kept = given.image if whole and (keep_files or not isinstance(images[k], (str, Path))) else None
+        return work, seam, mask, kept, given.size, given.image.dtype, given.meta, given.note
 
     prepared = zip(*map2(prepare, range(len(images))), strict=True)
     work, seam, work_masks, full, sizes, dtypes, metas, notes = prepared

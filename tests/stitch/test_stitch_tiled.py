@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tifffile
+from stitch_cases import CROP_H, CROP_W, OFFSETS
 from typer.testing import CliRunner
 
 import cli
@@ -148,3 +149,52 @@ def test_cli_tiled_option(crops: list[np.ndarray], tmp_path: Path) -> None:
     assert tiled_panorama(out).shape == ref.shape
     result = CliRunner().invoke(cli.app, [*args, "-o", str(tmp_path / "x.png"), "--tiled", "on"])
     assert result.exit_code == 2 and "NAME.tif" in result.output
+
+
+def test_large_tiff_inputs_are_read_from_their_levels_never_whole(
+    crops: list[np.ndarray], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Inputs over ``WHOLE_INPUT_PIXELS`` (here: all) load from the pyramid level the work and seam
+    scales need (level 1 at these scales) and compose from windows of level 0: the panorama is
+    the one from inputs decoded whole."""
+    import cv2
+
+    import stitch.load
+    from tests.infra.rasters import make_ome_pyramid
+
+    big = [cv2.resize(c, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC) for c in crops]
+    paths = [make_ome_pyramid(tmp_path / f"crop{k}.ome.tif", c) for k, c in enumerate(big)]
+    config = StitchConfig(mode="scans", tiled="on", tile_size=256, work_megapix=0.15, seam_megapix=0.05)
+    whole = Stitcher(config).stitch_to(tmp_path / "whole.tif", paths)
+    levels_read: list[tuple[int, object]] = []
+
+    def spying_open(path: object) -> object:
+        pyramid = open_pyramid(path)
+        read = pyramid.read
+
+        def spy(level: int = 0, window: object = None) -> np.ndarray:
+            levels_read.append((level, window))
+            return read(level, window)
+
+        pyramid.read = spy  # type: ignore[method-assign]
+        return pyramid
+
+    from infra.pyramid import open_pyramid
+
+    monkeypatch.setattr(stitch.load, "WHOLE_INPUT_PIXELS", 1000)
+    monkeypatch.setattr(stitch.load, "open_pyramid", spying_open)
+
+    def no_whole_read(*args: object, **kwargs: object) -> None:
+        raise AssertionError("an input was decoded whole")
+
+    monkeypatch.setattr(stitch.load, "read_raster", no_whole_read)
+    by_levels = Stitcher(config).stitch_to(tmp_path / "levels.tif", paths)
+    assert sorted({level for level, _ in levels_read}) == [1]  # loaded from level 1, whole
+    assert by_levels.status == whole.status == "ok"
+    # the work images differ a little (INTER_AREA from level 1, not from level 0): both
+    # panoramas are as near the truth, three times the crops' union
+    truth = np.array([3 * (max(y for _, y in OFFSETS) + CROP_H), 3 * (max(x for x, _ in OFFSETS) + CROP_W)])
+    print(f"panorama {by_levels.size} from levels, {whole.size} read whole; truth {tuple(truth)}")
+    for report in (by_levels, whole):
+        assert np.all(np.abs(np.array(report.size) - truth) <= 0.01 * truth)
+    assert tiled_panorama(tmp_path / "levels.tif").shape[:2] == by_levels.size

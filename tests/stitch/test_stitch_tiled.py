@@ -168,11 +168,11 @@ def test_large_tiff_inputs_are_read_from_their_levels_never_whole(
     whole = Stitcher(config).stitch_to(tmp_path / "whole.tif", paths)
     levels_read: list[tuple[int, object]] = []
 
-    def spying_open(path: object) -> object:
+    def spying_open(path: Path) -> object:
         pyramid = open_pyramid(path)
         read = pyramid.read
 
-        def spy(level: int = 0, window: object = None) -> np.ndarray:
+        def spy(level: int = 0, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
             levels_read.append((level, window))
             return read(level, window)
 

@@ -289,9 +289,12 @@ def _opencv_instead(
 def _pixel_size(
     tf: tifffile.TiffFile, page: Any, series: int
 ) -> tuple[tuple[float, float] | None, str | None]:
-    """Physical size of a level-0 pixel: OME-XML, else ImageJ's unit, else the resolution tags."""
+    """Physical size of a level-0 pixel: OME-XML, else Aperio's ``MPP`` (SVS), else ImageJ's unit,
+    else the resolution tags (NDPI, Leica SCN and the other whole-slide TIFFs carry them)."""
     if tf.is_ome:
         return _ome_pixel_size(tf.ome_metadata or "", series)
+    if tf.is_svs:
+        return _svs_pixel_size(page.description)
     x, y = page.tags.valueof("XResolution"), page.tags.valueof("YResolution")
     if not x or not y or not x[0] or not y[0]:
         return None, None
@@ -301,6 +304,17 @@ def _pixel_size(
         return (size, unit) if unit else (None, None)
     unit = _RESOLUTION_UNITS.get(int(page.tags.valueof("ResolutionUnit", 2)))
     return (size, unit) if unit else (None, None)
+
+
+def _svs_pixel_size(description: str) -> tuple[tuple[float, float] | None, str | None]:
+    """An Aperio SVS's pixel size: its description's ``MPP`` (µm per pixel, square pixels)."""
+    from tifffile.tifffile import svs_description_metadata
+
+    try:
+        mpp = float(svs_description_metadata(description).get("MPP", 0.0))
+    except (ValueError, TypeError):
+        return None, None
+    return ((mpp, mpp), "µm") if mpp > 0 and math.isfinite(mpp) else (None, None)
 
 
 def _ome_pixel_size(xml: str, series: int) -> tuple[tuple[float, float] | None, str | None]:

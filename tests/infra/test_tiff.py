@@ -259,3 +259,42 @@ def test_without_imagecodecs_opencv_stands_in_or_the_extra_is_named(tmp_path: Pa
         "pip install 'ahfd[tiff]'\n"
     )
     assert run.stderr == ""
+
+
+def _aperio(size: str, mpp: str = "0.4990") -> str:
+    return f"Aperio Image Library v12.0.15 \r\n{size} (256x256) RAW/RGB|AppMag = 20|MPP = {mpp}|Filename = t"
+
+
+def test_an_aperio_svs_gives_its_levels_and_its_microns_per_pixel(tmp_path: Path) -> None:
+    """An SVS as Aperio lays it out (baseline, thumbnail, reduced levels by 4): tifffile's series,
+    read by windows, and the pixel size from the description's MPP."""
+    from infra.pyramid import open_pyramid
+
+    rng = np.random.default_rng(3)
+    base = rng.integers(0, 255, (1000, 1200, 3), dtype=np.uint8)
+    levels = [base] + [
+        cv2.resize(base, None, fx=4.0**-k, fy=4.0**-k, interpolation=cv2.INTER_AREA) for k in (1, 2)
+    ]
+    path = tmp_path / "slide.svs"
+    with tifffile.TiffWriter(path) as tw:
+        tw.write(
+            base,
+            tile=(256, 256),
+            photometric="rgb",
+            description=_aperio("1200x1000 [0,0 1200x1000]"),
+            metadata=None,
+        )
+        tw.write(
+            levels[2][:50, :60], photometric="rgb", description=_aperio("1200x1000 -> 60x50"), metadata=None
+        )
+        for lv in levels[1:]:
+            size = f"1200x1000 -> {lv.shape[1]}x{lv.shape[0]}"
+            tw.write(lv, tile=(256, 256), photometric="rgb", description=_aperio(size), metadata=None)
+    with open_pyramid(path) as slide:
+        assert slide.levels[:3] == ((1000, 1200), (250, 300), (62, 75))
+        assert slide.meta.pixel_size == pytest.approx((0.499, 0.499)) and slide.meta.unit == "µm"
+        np.testing.assert_array_equal(slide.read(1, (10, 90, 20, 200)), levels[1][10:90, 20:200, ::-1])
+    raster = read_raster(path)
+    assert raster.meta.pixel_size == pytest.approx((0.499, 0.499)) and raster.pixels.shape == (1000, 1200, 3)
+    with pytest.raises(InvalidImageError):  # the thumbnail is series 1, not a level
+        read_raster(path, level=3)

@@ -47,7 +47,7 @@ def _noise(image: np.ndarray, seed: int) -> np.ndarray:
 
 def _shift(image: np.ndarray, seed: int) -> np.ndarray:
     h, w = image.shape[:2]
-    matrix = np.float64([[1, 0, SHIFT_PX], [0, 1, SHIFT_PX]])
+    matrix = np.array([[1.0, 0.0, SHIFT_PX], [0.0, 1.0, SHIFT_PX]])
     return cv2.warpAffine(image, matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 

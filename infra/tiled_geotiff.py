@@ -1,8 +1,17 @@
-"""The GeoTIFF side of :func:`infra.tiled_writer.write_tiled`: rasterio's windowed writes into a
-tiled BigTIFF GeoTIFF, then GDAL's internal overviews (average), in bounded memory."""
+"""The GeoTIFF side of :func:`infra.tiled_writer.write_tiled`: a Cloud Optimized GeoTIFF written in
+bounded memory.
+
+GDAL's COG driver takes no windowed writes, so level 0 goes by rasterio's windowed writes into a
+tiled BigTIFF GeoTIFF beside the output, GDAL builds its internal overviews (average), and GDAL's
+COG driver then copies it, keeping those overviews, into the COG layout (the header and overview
+IFDs first, tiles in order), streaming; the intermediate file is removed in every case.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Protocol
@@ -32,10 +41,51 @@ def write_geotiff_tiled(
     tile: int,
     counter: _Counter,
 ) -> None:
-    """Write level 0 row band by row band, then overviews for ``sizes[1:]`` (factors 2, 4, ...).
+    """Write level 0 row band by row band, overviews for ``sizes[1:]`` (factors 2, 4, ...), as a COG.
 
     ``rows`` yields ``(y0, tiles)`` of level 0, BGR(A) for 3/4 channels (stored as RGB(A) bands).
     """
+    fd, name = tempfile.mkstemp(prefix=f".{tmp.name}.", suffix=".gtiff", dir=tmp.parent)
+    os.close(fd)
+    plain = Path(name)
+    try:
+        _write_gtiff(plain, sizes, dtype, channels, rows, meta, tile, counter)
+        _to_cog(plain, tmp, dtype, tile)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            plain.unlink()
+
+
+def _to_cog(plain: Path, out: Path, dtype: np.dtype, tile: int) -> None:
+    """GDAL's COG driver copying ``plain`` (with its overviews) to ``out``."""
+    with _quiet() as rasterio:
+        from rasterio.shutil import copy
+
+        with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+            copy(
+                plain,
+                out,
+                driver="COG",
+                COMPRESS="DEFLATE",
+                LEVEL=DEFLATE_LEVEL,
+                PREDICTOR="YES" if dtype.kind in "ui" else "NO",
+                BLOCKSIZE=tile,
+                BIGTIFF="YES",
+                OVERVIEWS="FORCE_USE_EXISTING",
+            )
+
+
+def _write_gtiff(
+    tmp: Path,
+    sizes: list[tuple[int, int]],
+    dtype: np.dtype,
+    channels: int,
+    rows: Iterator[tuple[int, list[np.ndarray]]],
+    meta: ImageMeta,
+    tile: int,
+    counter: _Counter,
+) -> None:
+    """The tiled GeoTIFF with its internal overviews, windowed writes."""
     from .errors import OutputError
 
     assert meta.georef is not None

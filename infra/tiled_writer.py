@@ -7,8 +7,8 @@ executor when given one), writes the tiles as they come and streams each row ban
 
 By suffix, as :func:`infra.raster.write_raster`: ``.ome.tif``/``.ome.tiff``: OME-TIFF with the
 levels as sub-IFDs and ``PhysicalSizeX/Y``; ``.tif``/``.tiff`` with a georeference (and rasterio):
-a tiled GeoTIFF with internal overviews (GDAL's average, windowed writes); other ``.tif``/``.tiff``:
-a tiled BigTIFF with sub-IFD levels and the resolution tags. Deflate (level 1, horizontal predictor
+a Cloud Optimized GeoTIFF (:mod:`infra.tiled_geotiff`; overviews by GDAL's average); other
+``.tif``/``.tiff``: a tiled BigTIFF with sub-IFD levels and the resolution tags. Deflate (level 1, horizontal predictor
 for integers) throughout; 3/4 channels are BGR(A) in and stored as RGB(A).
 """
 
@@ -96,7 +96,7 @@ def write_tiled(
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"{path}: its folder cannot be created ({exc.strerror or exc})") from None
-    _check_space(path, sizes, channels, dtype, scratch=not geo)
+    _check_space(path, sizes, channels, dtype, copy=geo)
     counter = _Progress(progress, sum(_tiles(s, tile) for s in sizes) if not geo else _tiles(sizes[0], tile))
     rows = _level0_rows((h, w), dtype, channels, tile, tile_fn, executor)
     tmp = None
@@ -137,7 +137,7 @@ def check_space(path: str | Path, shape: tuple[int, int], dtype: Any, channels: 
     folder = path.parent
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent
-    _check_space(path, sizes, channels, np.dtype(dtype), scratch=not geo, folder=folder)
+    _check_space(path, sizes, channels, np.dtype(dtype), copy=geo, folder=folder)
 
 
 def _layout(
@@ -187,10 +187,11 @@ def _tiles(size: tuple[int, int], tile: int) -> int:
     return -(-size[0] // tile) * -(-size[1] // tile)
 
 
-def estimate_bytes(sizes: list[tuple[int, int]], channels: int, dtype: np.dtype, *, scratch: bool) -> int:
-    """Uncompressed bytes of all levels, plus the temporary copies of levels 1.. when ``scratch``."""
+def estimate_bytes(sizes: list[tuple[int, int]], channels: int, dtype: np.dtype, *, copy: bool) -> int:
+    """Uncompressed bytes of all levels, plus what is written beside them meanwhile: the temporary
+    copies of levels 1.. (a TIFF), or a whole intermediate file (``copy``: a COG)."""
     per_level = [h * w * channels * dtype.itemsize for h, w in sizes]
-    return sum(per_level) + (sum(per_level[1:]) if scratch else 0)
+    return sum(per_level) + (sum(per_level) if copy else sum(per_level[1:]))
 
 
 def _check_space(
@@ -199,11 +200,11 @@ def _check_space(
     channels: int,
     dtype: np.dtype,
     *,
-    scratch: bool,
+    copy: bool,
     folder: Path | None = None,
 ) -> None:
     folder = folder or path.parent
-    need = estimate_bytes(sizes, channels, dtype, scratch=scratch)
+    need = estimate_bytes(sizes, channels, dtype, copy=copy)
     free = shutil.disk_usage(folder).free
     if need > free:
         h, w = sizes[0]

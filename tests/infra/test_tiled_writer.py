@@ -84,7 +84,7 @@ def test_every_level_reads_back_in_tifffile_as_inter_area_halvings(tmp_path: Pat
         np.testing.assert_allclose(ome_pixel_size(path), (0.25, 0.25))
 
 
-def test_geotiff_with_overviews_reads_back_in_rasterio(tmp_path: Path) -> None:
+def test_geotiff_is_a_cog_with_overviews_that_rasterio_reads_back(tmp_path: Path) -> None:
     rasterio = pytest.importorskip("rasterio")
     image = _image(1200, 2080, 3)
     path = tmp_path / "scene.tif"
@@ -92,7 +92,9 @@ def test_geotiff_with_overviews_reads_back_in_rasterio(tmp_path: Path) -> None:
     with rasterio.open(path) as ds:
         assert ds.crs.to_epsg() == EPSG and tuple(ds.transform)[:6] == TRANSFORM
         assert ds.overviews(1) == [2, 4] and ds.block_shapes[0] == (256, 256)
+        assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"  # GDAL's mark of a COG
         np.testing.assert_array_equal(np.moveaxis(ds.read(), 0, 2)[..., ::-1], image)
+    assert [p.name for p in tmp_path.iterdir()] == ["scene.tif"]  # the intermediate GeoTIFF is gone
     for k, expected in enumerate(_halvings(image, 3)[1:]):
         with rasterio.open(path, overview_level=k) as ds:
             got = np.moveaxis(ds.read(), 0, 2)[..., ::-1]

@@ -26,6 +26,7 @@ __all__ = [
     "OPTIONS",
     "REFINEMENTS",
     "LocalConfig",
+    "PyramidOptions",
     "RegisterConfig",
 ]
 
@@ -299,3 +300,52 @@ OPTIONS: dict[str, Any] = {
     "local": Literal[LOCAL_MODES],
     "seed": int,
 }
+
+
+@dataclass(frozen=True)
+class PyramidOptions:
+    """Options of :func:`register_pyramid` (the registration's own are its ``RegisterConfig``).
+
+    Attributes
+    ----------
+    budget_pixels : float
+        The coarse stage registers the finest level of each image with at most this many pixels.
+    patches : int
+        Patches of the refinement, spread over the fixed image on a grid of about this many cells
+        (one patch per cell, where it has the most texture).
+    patch_side : int
+        Side of a patch, level-0 pixels.
+    rounds : int
+        Rounds of refinement (measure the patches, refit); 0 keeps the coarse transform.
+    min_response : float
+        Phase-correlation peaks weaker than this are rejected (``cv2.phaseCorrelate``'s response).
+    max_shift : float
+        Residual shifts longer than this share of ``patch_side`` are rejected.
+    min_texture : float
+        Cells whose best patch has less gradient energy than this share of the cells' 90th
+        percentile are skipped (glass around tissue, water, sky).
+    """
+
+    budget_pixels: float = 4e6
+    patches: int = 64
+    patch_side: int = 512
+    rounds: int = 2
+    min_response: float = 0.05
+    max_shift: float = 0.25
+    min_texture: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check(self.budget_pixels >= 1e4, "budget_pixels", self.budget_pixels, "give at least 1e4 pixels")
+        _check(
+            isinstance(self.patches, int) and self.patches >= 4, "patches", self.patches, "give at least 4"
+        )
+        _check(
+            isinstance(self.patch_side, int) and self.patch_side >= 32,
+            "patch_side",
+            self.patch_side,
+            "give at least 32 pixels, e.g. 512",
+        )
+        _check(isinstance(self.rounds, int) and self.rounds >= 0, "rounds", self.rounds, "give 0 or more")
+        _check(0 <= self.min_response < 1, "min_response", self.min_response, "give a value in [0, 1)")
+        _check(0 < self.max_shift <= 0.5, "max_shift", self.max_shift, "give a share in (0, 0.5]")
+        _check(0 <= self.min_texture < 1, "min_texture", self.min_texture, "give a share in [0, 1)")

@@ -151,3 +151,14 @@ def test_images_within_the_budget_get_the_in_memory_registration() -> None:
     assert result.levels == (0, 0) and result.rounds == () and result.status == whole.status
     grid = np.stack(np.meshgrid(np.linspace(0, 799, 9), np.linspace(0, 599, 7)), -1).reshape(-1, 2)
     np.testing.assert_allclose(result.transform.map_points(grid), whole.transform.map_points(grid), atol=0.01)
+
+
+def test_an_inverted_pair_is_refined_on_the_coarse_stages_representation(pair) -> None:
+    """Contrast inversion (a stain or a sensor): the coarse stage matches inverted grey levels, and
+    the patches are compared the same way (as grey levels, every peak was weak: 70 of 70)."""
+    fixed, moving, points = pair
+    inverted = array_pyramid(255 - moving.read(0))
+    result = register_pyramid(fixed, inverted, options=PyramidOptions(budget_pixels=BUDGET), points=points)
+    assert result.coarse.hypothesis == "inverted" and result.status == "ok"
+    assert result.rounds[0].used >= 0.8 * result.rounds[0].patches
+    assert result.coarse_tre.median > 0.5 and result.tre.median < 0.5  # measured 1.21 -> 0.04 px

@@ -17,7 +17,14 @@ import numpy as np
 from ahfd.errors import InvalidParameterError
 from ahfd.types import Features, Matches
 
-__all__ = ["ESTIMATORS", "Estimate", "HomographyConfig", "estimate_homography", "load_homography"]
+__all__ = [
+    "ESTIMATORS",
+    "Estimate",
+    "HomographyConfig",
+    "estimate_homography",
+    "load_homography",
+    "plausible",
+]
 
 #: Robust estimators of ``cv2.findHomography``, by name (the ``estimator`` field and ``--estimator``).
 ESTIMATORS: dict[str, int] = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC}
@@ -152,6 +159,40 @@ def estimate_homography(
         return none
     inliers = mask.ravel().astype(bool)
     return Estimate(h / h[2, 2], inliers, config.verified(int(inliers.sum()), len(matches)))
+
+
+def plausible(H: np.ndarray | None, size: tuple[int, int]) -> bool:  # noqa: N803 (a homography)
+    """Whether ``H`` maps image 1 onto a real view of it: in front of the camera, not folded.
+
+    A homography fitted to few matches can pass the inlier count while sending part of
+    image 1 through the line at infinity (the warped corners' third coordinate changes
+    sign) or folding it (the warped outline is no longer a convex quadrilateral of the same
+    orientation); no camera sees a plane that way.
+
+    Parameters
+    ----------
+    H : (3, 3) float64 or None
+        ``x2 ~ H x1``.
+    size : (int, int)
+        (height, width) of image 1.
+
+    Returns
+    -------
+    bool
+        False for no ``H``.
+    """
+    if H is None:
+        return False
+    h, w = size
+    corners = np.array([[0, 0, 1], [w - 1, 0, 1], [w - 1, h - 1, 1], [0, h - 1, 1]], np.float64)
+    warped = corners @ np.asarray(H, np.float64).T
+    if not np.all(warped[:, 2] > 1e-9):
+        return False
+    xy = warped[:, :2] / warped[:, 2:]
+    edges = np.roll(xy, -1, axis=0) - xy
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    # The image's corners turn clockwise on screen (y down): positive cross products.
+    return bool(np.all(turns > 0))
 
 
 def load_homography(path: Path, key: str = "H_1to2") -> np.ndarray:

@@ -8,6 +8,8 @@ import numpy as np
 from ahfd.observe import INLIER_RGB, OUTLIER_RGB, OUTLINE_RGB, Observer, gray_u8, table
 from ahfd.types import Features, Matches
 
+from .views import ViewRetry, views_summary
+
 __all__ = ["log_match", "side_by_side"]
 
 
@@ -29,6 +31,7 @@ def log_match(
     H: np.ndarray | None = None,  # noqa: N803 (the usual name of a homography)
     inliers: np.ndarray | None = None,
     verified: bool | None = None,
+    views: ViewRetry | None = None,
 ) -> None:
     """Both images side by side (``images``), the matches as lines (``inliers``, ``outliers``),
     image 1's border mapped into image 2 by ``H`` (``outline``) and a ``summary``.
@@ -46,6 +49,9 @@ def log_match(
         Inlier flag per match; without it every match is drawn as an outlier.
     verified : bool, optional
         Whether the caller trusts ``H`` (enough inliers); shown in the summary.
+    views : ViewRetry, optional
+        The view-synthesis retry, when it ran: a summary row and the scalar
+        ``summary/view_pairs_tried``.
     """
     if not observer.enabled:
         return
@@ -73,6 +79,9 @@ def log_match(
     ]
     if verified is not None:
         rows.append(("verified", "yes" if verified else "no (too few inliers)"))
+    if views is not None:
+        rows.append(("view synthesis", "; ".join(views_summary(views))))
+        observer.scalar("summary/view_pairs_tried", float(views.search.tried))
     observer.text("summary", table("Matching", rows))
     observer.scalar("summary/tau", matches.tau)
     observer.scalar("summary/inlier_share", k / n if n else 0.0)

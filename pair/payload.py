@@ -19,6 +19,7 @@ from infra.output import versions
 
 from .homography import HomographyConfig
 from .run import PairResult
+from .views import views_payload
 
 __all__ = ["f32", "features_brief", "features_payload", "match_payload"]
 
@@ -125,7 +126,7 @@ def match_payload(
     dict
         Versions, the images, each image's :func:`features_brief`, match and inlier
         counts, tau, whether the fit is verified, ``H`` (3x3 lists, or None) and its
-        convention, and the settings.
+        convention, the view-synthesis retry (``views``, :func:`pair.views.views_payload`) and the settings.
     """
     fit = pair.fit
     return {
@@ -140,6 +141,7 @@ def match_payload(
         "verified": fit.verified,
         "H": fit.H.tolist() if fit.H is not None else None,
         "convention": "x2 ~ H @ [x1, y1, 1]; (x, y) pixels, OpenCV",
+        "views": views_payload(pair.views),
         "config": config.options(),
         "match_config": dataclasses.asdict(match_config),
         "homography": dataclasses.asdict(homography),

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ahfd.config import AHFDConfig, MatchConfig
+from ahfd.views import ViewConfig
 from cli.commands.detect import features_summary
 from cli.console import EXIT_WARNING, echo, fail, steps
 from cli.options import (
@@ -28,8 +29,19 @@ from pair.draw import draw_matches
 from pair.homography import HomographyConfig
 from pair.payload import match_payload
 from pair.run import PairResult, run_pair
+from pair.views import views_summary
 
-__all__ = ["match", "matched", "pair_summary"]
+__all__ = ["ViewsOpt", "match", "matched", "pair_summary"]
+
+#: ``--views/--no-views``: the view-synthesis retry of a pair whose plain match fails.
+ViewsOpt = Annotated[
+    bool,
+    typer.Option(
+        "--views/--no-views",
+        help="When the plain match verifies no homography, retry on affine-simulated views "
+        "(ASIFT tilts, MODS order); pairs that verify at once never pay for it.",
+    ),
+]
 
 
 def pair_summary(pair: PairResult, homography: HomographyConfig) -> list[str]:
@@ -49,7 +61,7 @@ def pair_summary(pair: PairResult, homography: HomographyConfig) -> list[str]:
         wanted = homography.needed(len(matches))
         verdict = "" if fit.verified else f"; unverified: needs more than {wanted:.0f} inliers"
         lines.append(f"homography: {inliers} inliers ({inliers / len(matches):.0%}), {method}{verdict}")
-    return lines
+    return [*lines, *views_summary(pair.views)]
 
 
 def matched(
@@ -58,10 +70,11 @@ def matched(
     match_config: MatchConfig,
     homography: HomographyConfig,
     rerun: RerunSink | None,
+    views: ViewConfig | None = ViewConfig(),  # noqa: B008 (frozen: one shared default is safe)
 ) -> PairResult:
     """:func:`pair.run.run_pair` with the ``--rerun`` observer and progress on a terminal."""
     with observing(rerun, images=("image1", "image2"), pairs=("pair",)) as observer, steps(5) as step:
-        return run_pair(paths, config, match_config, homography, observer, progress=step)
+        return run_pair(paths, config, match_config, homography, observer, progress=step, views=views)
 
 
 @command(AHFD_OPTIONS, MATCH_OPTIONS, HOMOGRAPHY_OPTIONS, RERUN_OPTIONS)
@@ -74,6 +87,7 @@ def match(
     ] = None,
     draw: DrawOpt = None,
     force: ForceOpt = False,
+    views: ViewsOpt = True,
     *,
     config: AHFDConfig,
     match_config: MatchConfig,
@@ -83,7 +97,7 @@ def match(
     """Match IMAGE1 to IMAGE2 and fit a homography x2 ~ H x1; exit 1 when none is verified."""
     recording = rerun.path if rerun is not None else None
     check_outputs([(out, JSON), (draw, IMAGE), (recording, RRD)], [image1, image2], force)
-    pair = matched((image1, image2), config, match_config, homography, rerun)
+    pair = matched((image1, image2), config, match_config, homography, rerun, ViewConfig() if views else None)
     if out:
         write_document(out, match_payload(pair, config, match_config, homography))
     if draw:

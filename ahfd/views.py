@@ -35,6 +35,8 @@ from .pipeline import extract
 from .types import Features, Matches
 
 __all__ = [
+    "BORDER_MARGIN",
+    "BORDER_SCALE",
     "IDENTITY",
     "VIEW_STEPS",
     "View",
@@ -47,12 +49,16 @@ __all__ = [
     "match_views",
     "synthesize",
     "view_list",
+    "view_pairs",
 ]
 
-#: Width of the band along the synthetic border (view pixels) where no keypoint is kept: the
-#: step from the image to the fill is an edge of the view, not of the scene, and FAST's circle
-#: (radius 3) and the finest Hessian filter (9 px) respond to it within about 4 px.
-BORDER_MARGIN = 5
+#: The step from the image to the fill of a view is an edge of the view, not of the scene: a
+#: keypoint of scale ``s`` (view pixels) is kept only when it lies at least
+#: ``max(BORDER_MARGIN, BORDER_SCALE * s)`` px from it. BORDER_SCALE is half the side of the
+#: Hessian box filter of scale s (L = 7.5 s), which covers FAST's circle too (radius 1.5 s on
+#: its level); BORDER_MARGIN keeps the finest filters (9 px) off it.
+BORDER_MARGIN = 5.0
+BORDER_SCALE = 3.75
 #: Pixel-centre bounds tolerance when a keypoint is mapped back into the original image.
 _INSIDE_EPS = 1e-3
 
@@ -208,7 +214,7 @@ class View:
         linear = np.diag([1.0 / self.tilt, 1.0]) @ rot
         shift = -np.diag([1.0 / self.tilt, 1.0]) @ lo
         extent = (corners.max(0) - lo) * np.array([1.0 / self.tilt, 1.0])
-        view_size = (math.floor(extent[1] + 1e-9) + 1, math.floor(extent[0] + 1e-9) + 1)
+        view_size = (math.ceil(extent[1] - 1e-9) + 1, math.ceil(extent[0] - 1e-9) + 1)
         return np.hstack([linear, shift[:, None]]), view_size
 
     def as_dict(self) -> dict[str, float]:
@@ -278,11 +284,12 @@ def synthesize(
     Returns
     -------
     view_image : (Hv, Wv) uint8 or float32
-        Grey, 0 outside the image: 8-bit when ``image`` is (so that the detector treats
-        it as it treats the image), else float32 in [0, 1].
-    mask : (Hv, Wv) bool
-        True at view pixels that come from the image and lie at least
-        :data:`BORDER_MARGIN` px from the synthetic border.
+        Grey; outside the image its edge pixels are repeated (a fill of constant value
+        would make a step edge all along the border). 8-bit when ``image`` is (so that the
+        detector treats it as it treats the image), else float32 in [0, 1].
+    distance : (Hv, Wv) float32
+        Distance of each view pixel from the synthetic border (the nearest view pixel that
+        does not come from the image); 0 outside the image, inf everywhere for the identity.
     affine : (2, 3) float64
         Image pixels to view pixels (:meth:`View.affine`).
     """
@@ -291,31 +298,33 @@ def synthesize(
     if view.identity:
         same = np.asarray(image).dtype == np.uint8
         out = np.rint(gray * 255.0).astype(np.uint8) if same else gray
-        return out, np.ones(gray.shape[:2], bool), affine
+        return out, np.full(gray.shape[:2], np.inf, np.float32), affine
     # Rotate at full resolution, blur across the tilt, then subsample x by t (ASIFT's order).
+    replicate = cv2.BORDER_REPLICATE
     rotation = np.diag([view.tilt, 1.0]) @ affine
-    wr = math.floor((wv - 1) * view.tilt + 1e-9) + 1
-    rotated = cv2.warpAffine(gray, rotation, (wr, hv), flags=cv2.INTER_LINEAR, borderValue=0.0)
+    wr = math.ceil((wv - 1) * view.tilt - 1e-9) + 1
+    rotated = cv2.warpAffine(gray, rotation, (wr, hv), flags=cv2.INTER_LINEAR, borderMode=replicate)
     sigma = antialias * math.sqrt(view.tilt**2 - 1.0)
     if sigma > 0:
         radius = math.ceil(4 * sigma)
         kernel = cv2.getGaussianKernel(2 * radius + 1, sigma, cv2.CV_32F)
         rotated = cv2.sepFilter2D(rotated, cv2.CV_32F, kernel, np.ones((1, 1), np.float32))
     squeeze = np.array([[1.0 / view.tilt, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    out = cv2.warpAffine(rotated, squeeze, (wv, hv), flags=cv2.INTER_LINEAR, borderValue=0.0)
+    out = cv2.warpAffine(rotated, squeeze, (wv, hv), flags=cv2.INTER_LINEAR, borderMode=replicate)
     if np.asarray(image).dtype == np.uint8:
         out = np.rint(np.clip(out, 0.0, 1.0) * 255.0).astype(np.uint8)
-    return np.ascontiguousarray(out), _inside(gray.shape[:2], affine, (hv, wv)), affine
+    return np.ascontiguousarray(out), _border_distance(gray.shape[:2], affine, (hv, wv)), affine
 
 
-def _inside(size: tuple[int, int], affine: np.ndarray, view_size: tuple[int, int]) -> np.ndarray:
-    """View pixels whose preimage lies in the image, :data:`BORDER_MARGIN` px from the border."""
+def _border_distance(size: tuple[int, int], affine: np.ndarray, view_size: tuple[int, int]) -> np.ndarray:
+    """Distance of each view pixel from the nearest view pixel whose preimage is not in the image."""
     h, w = size
-    ones = np.full((h, w), 255, np.uint8)
-    mask = cv2.warpAffine(ones, affine, view_size[::-1], flags=cv2.INTER_NEAREST, borderValue=0)
-    side = 2 * BORDER_MARGIN + 1
-    mask = cv2.erode(mask, np.ones((side, side), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    return mask > 0
+    inside = cv2.warpAffine(
+        np.full((h, w), 255, np.uint8), affine, view_size[::-1], flags=cv2.INTER_NEAREST, borderValue=0
+    )
+    # A frame of fill around the view, so that the view's own edges count as border too.
+    framed = cv2.copyMakeBorder(inside, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    return np.ascontiguousarray(cv2.distanceTransform(framed, cv2.DIST_L2, 5)[1:-1, 1:-1])
 
 
 def extract_view(
@@ -341,19 +350,22 @@ def extract_view(
     -------
     Features
         ``xy`` mapped back through the inverse affine (float32); keypoints outside the
-        original image or within :data:`BORDER_MARGIN` px of the synthetic border dropped;
+        original image or too near the synthetic border (:data:`BORDER_SCALE`) dropped;
         ``scale`` divided by the view's linear scale (``sqrt(det)`` of its affine) and
         ``angle`` the direction the keypoint's orientation has in the image; descriptors are
         those of the view. ``image_size`` is the original image's.
     """
     if view.identity:
         return features if features is not None else extract(image, config)
-    view_image, mask, affine = synthesize(image, view, antialias)
-    f = extract(view_image, config, mask)
+    view_image, distance, affine = synthesize(image, view, antialias)
+    f = extract(view_image, config, distance >= BORDER_MARGIN)
     h, w = np.asarray(image).shape[:2]
     xy = map_back(f.xy, affine)
+    col = np.clip(np.rint(f.xy[:, 0]).astype(np.intp), 0, distance.shape[1] - 1)
+    row = np.clip(np.rint(f.xy[:, 1]).astype(np.intp), 0, distance.shape[0] - 1)
     keep = (
-        (xy[:, 0] >= -_INSIDE_EPS)
+        (distance[row, col] >= np.maximum(BORDER_MARGIN, BORDER_SCALE * f.scale))
+        & (xy[:, 0] >= -_INSIDE_EPS)
         & (xy[:, 0] <= w - 1 + _INSIDE_EPS)
         & (xy[:, 1] >= -_INSIDE_EPS)
         & (xy[:, 1] <= h - 1 + _INSIDE_EPS)

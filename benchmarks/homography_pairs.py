@@ -11,8 +11,16 @@ repeatability and matching accuracy at 3 px and the keypoints per image.
 ``--rev REV`` adds ``ahfd@REV``, the ``ahfd`` package of an earlier commit, to
 the same run (before/after in one process).
 
+``--views`` measures instead what ``ahfd match`` does (:func:`pair.run.run_pair`: AHFD, the
+adaptive ratio test, MAGSAC and the verification) with and without the view-synthesis retry
+(:mod:`ahfd.views`), both in one process, interleaved per pair in alternating order, ``--repeat``
+times: the corner error of each, whether the retry ran and which views verified, and the time
+ratio with/without per pair (pairs verified at once run the same code both ways, so their
+ratio is the machine's noise).
+
     python benchmarks/homography_pairs.py [--manifest PATH] [--methods ahfd,sift,...] [--rev REV]
         [--repeat N] [--json OUT]
+    python benchmarks/homography_pairs.py --views [--repeat N] [--json OUT]
 """
 
 from __future__ import annotations
@@ -179,12 +187,23 @@ def main(argv=None):
         default=0,
         help="also RANSAC on N random orders of the matches (expected shares)",
     )
+    ap.add_argument(
+        "--views",
+        action="store_true",
+        help="ahfd match's path with and without the view-synthesis retry (interleaved, --repeat times)",
+    )
     ap.add_argument("--verbose", action="store_true")
     args = ap.parse_args(argv)
     if not args.manifest.exists():
         sys.exit(f"manifest {args.manifest} not found; pass --manifest PATH")
     entries = json.loads(args.manifest.read_text())
     root = args.manifest.parent
+    if args.views:
+        view_rows = run_views(entries, root, args.repeat)
+        summarise_views(view_rows, args.manifest)
+        if args.json:
+            args.json.write_text(json.dumps(view_rows, indent=1))
+        return
     names = args.methods.split(",") + register_variants(args.ahfd or [])
     unknown = [n for n in names if n not in METHODS]
     if unknown:
@@ -269,6 +288,76 @@ def summarise(names, entries, rows, manifest):
             print(
                 f"time ratio {n} / sift: {np.median(t) / np.median(ts):.2f} "
                 f"(median of per-image ratios {np.median(t / ts):.2f})"
+            )
+
+
+def run_views(entries, root, repeat):
+    """Each pair through ``run_pair`` without and with view synthesis, ``repeat`` times each."""
+    from ahfd.views import ViewConfig
+    from pair.run import run_pair
+    from pair.views import views_payload
+
+    modes = {"plain": None, "views": ViewConfig()}
+    run_pair((root / entries[0]["image1"], root / entries[0]["image2"]), views=None)  # warm-up
+    rows = []
+    for i, entry in enumerate(entries):
+        paths = (root / entry["image1"], root / entry["image2"])
+        h_true = np.array(entry["H_1to2"], np.float64)
+        row = {"pair": entry["name"], "kind": entry["kind"]}
+        times = {m: [] for m in modes}
+        for r in range(repeat):
+            order = list(modes) if (i + r) % 2 == 0 else list(modes)[::-1]
+            for mode in order:
+                t = time.perf_counter()
+                result = run_pair(paths, views=modes[mode])
+                times[mode].append(time.perf_counter() - t)
+                err = corner_error(result.fit.H, h_true, result.images[0].shape[:2])
+                row[mode] = {
+                    "corner_error_px": err,
+                    "verified": bool(result.fit.verified),
+                    "inliers": int(result.fit.inliers.sum()),
+                    "matches": len(result.matches),
+                    "views": views_payload(result.views),
+                }
+        for mode in modes:
+            row[mode]["seconds"] = times[mode]
+            row[mode]["median_s"] = float(np.median(times[mode]))
+        row["ratio"] = row["views"]["median_s"] / row["plain"]["median_s"]
+        rows.append(row)
+        v = row["views"]["views"]
+        used = f"views {v['step']} {v['view1']} {v['view2']} in {v['seconds']} s" if v["used"] else ""
+        print(
+            f"{entry['name']:26s} plain {row['plain']['corner_error_px']:9.2f} px "
+            f"views {row['views']['corner_error_px']:9.2f} px  time ratio {row['ratio']:.3f} {used}",
+            flush=True,
+        )
+    return rows
+
+
+def summarise_views(rows, manifest):
+    print(f"\n{len(rows)} pairs from {manifest}: ahfd match's path without / with view synthesis")
+    for px in (3.0, 5.0):
+        counts = [sum(r[m]["corner_error_px"] <= px for r in rows) for m in ("plain", "views")]
+        print(f"correct @{px:g} px: {counts[0]}/{len(rows)} without, {counts[1]}/{len(rows)} with")
+    worse = [r["pair"] for r in rows if r["plain"]["corner_error_px"] <= 3 < r["views"]["corner_error_px"]]
+    print(f"correct without, wrong with (@3 px): {worse or 'none'}")
+    easy = [r for r in rows if not r["views"]["views"]["used"]]
+    ratios = np.array([r["ratio"] for r in easy])
+    if easy:
+        total = sum(r["views"]["median_s"] for r in easy) / sum(r["plain"]["median_s"] for r in easy)
+        print(
+            f"{len(easy)} pairs where no retry ran: time with/without, median {np.median(ratios):.3f}, "
+            f"range {ratios.min():.3f}..{ratios.max():.3f}, total {total:.3f}"
+        )
+    for r in rows:
+        v = r["views"]["views"]
+        if v["used"]:
+            print(
+                f"  retried {r['pair']:24s} {'verified' if v['verified'] else 'not verified'} in step "
+                f"{v['step']} views {v['view1']} {v['view2']}, {v['tried']} view pairs, "
+                f"retry {v['seconds']} s; "
+                f"pair {r['plain']['median_s']:.2f} s -> {r['views']['median_s']:.2f} s, "
+                f"error {r['plain']['corner_error_px']:.2f} -> {r['views']['corner_error_px']:.2f} px"
             )
 
 

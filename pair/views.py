@@ -3,8 +3,9 @@
 :func:`retry_with_views` runs :func:`ahfd.views.match_views` with the pair's homography
 test, made stricter by :func:`pair.homography.plausible` (many view pairs are judged, so a
 fit that passes the inlier count by chance must also be a possible view of a plane), then
-refines the verified homography by guided matching (:func:`guided_refit`): the ratio test
-that found it keeps few of a tilted view's correct matches.
+refines the verified homography by guided matching (:func:`guided_refit`, up to
+:data:`GUIDED_ROUNDS` rounds): the ratio test that found it keeps few of a tilted view's
+correct matches.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from .homography import Estimate, HomographyConfig, estimate_homography, plausib
 
 __all__ = [
     "GUIDED_NEIGHBOURS",
+    "GUIDED_ROUNDS",
     "ViewRetry",
     "guided_refit",
     "retry_with_views",
@@ -34,6 +36,9 @@ __all__ = [
 #: Nearest descriptors of each image-1 keypoint among which guided matching looks for one that
 #: the verified homography puts within the inlier threshold.
 GUIDED_NEIGHBOURS = 8
+#: Most rounds of guided matching and refitting (each round starts from the last fit, as the
+#: local optimisation of LO-RANSAC does); they stop early once the inliers stop growing.
+GUIDED_ROUNDS = 4
 
 
 @dataclass(frozen=True)
@@ -116,7 +121,12 @@ def retry_with_views(
             ViewRetry(search, len(matches), int(fit.inliers.sum()), views, 0, seconds),
         )
     found = search.found
-    refined, refit = guided_refit(found.features, found.matches, found.fit, homography)
+    refined, refit = found.matches, found.fit
+    for _ in range(GUIDED_ROUNDS):
+        last = int(refit.inliers.sum())
+        refined, refit = guided_refit(found.features, refined, refit, homography)
+        if refit.inliers.sum() <= last:
+            break
     seconds = time.perf_counter() - start
     retry = ViewRetry(
         search, len(matches), int(fit.inliers.sum()), views, int(found.fit.inliers.sum()), seconds

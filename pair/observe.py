@@ -50,8 +50,7 @@ def log_match(
     verified : bool, optional
         Whether the caller trusts ``H`` (enough inliers); shown in the summary.
     views : ViewRetry, optional
-        The view-synthesis retry, when it ran: a summary row and the scalar
-        ``summary/view_pairs_tried``.
+        The view-synthesis retry, when it ran: a ``view synthesis`` row of the summary.
     """
     if not observer.enabled:
         return
@@ -81,7 +80,6 @@ def log_match(
         rows.append(("verified", "yes" if verified else "no (too few inliers)"))
     if views is not None:
         rows.append(("view synthesis", "; ".join(views_summary(views))))
-        observer.scalar("summary/view_pairs_tried", float(views.search.tried))
     observer.text("summary", table("Matching", rows))
     observer.scalar("summary/tau", matches.tau)
     observer.scalar("summary/inlier_share", k / n if n else 0.0)

@@ -3,9 +3,8 @@
 :func:`retry_with_views` runs :func:`ahfd.views.match_views` with the pair's homography
 test, made stricter by :func:`pair.homography.plausible` (many view pairs are judged, so a
 fit that passes the inlier count by chance must also be a possible view of a plane), then
-refines the verified homography by guided matching (:func:`guided_refit`, up to
-:data:`GUIDED_ROUNDS` rounds): the ratio test that found it keeps few of a tilted view's
-correct matches.
+refines the verified homography by guided matching (:func:`guided_refit`): the ratio test
+that found it keeps few of a tilted view's correct matches.
 """
 
 from __future__ import annotations
@@ -121,12 +120,7 @@ def retry_with_views(
             ViewRetry(search, len(matches), int(fit.inliers.sum()), views, 0, seconds),
         )
     found = search.found
-    refined, refit = found.matches, found.fit
-    for _ in range(GUIDED_ROUNDS):
-        last = int(refit.inliers.sum())
-        refined, refit = guided_refit(found.features, refined, refit, homography)
-        if refit.inliers.sum() <= last:
-            break
+    refined, refit = guided_refit(found.features, found.matches, found.fit, homography)
     seconds = time.perf_counter() - start
     retry = ViewRetry(
         search, len(matches), int(fit.inliers.sum()), views, int(found.fit.inliers.sum()), seconds
@@ -140,9 +134,11 @@ def guided_refit(
     """More matches for a verified homography, and the homography fitted again to them.
 
     Each image-1 keypoint is matched to the nearest of its :data:`GUIDED_NEIGHBOURS` nearest
-    descriptors that ``fit.H`` puts within ``homography.reproj_threshold`` px, and the
-    homography is fitted to those matches. The guided matches agree with ``fit.H`` by
-    construction, so they refine it but cannot verify it: the result keeps ``fit``'s verdict.
+    descriptors that the fit puts within ``homography.reproj_threshold`` px, and the
+    homography is fitted to those matches; again from that fit, up to :data:`GUIDED_ROUNDS`
+    rounds, while the inliers grow (the neighbours are searched once). The guided matches
+    agree with the fit by construction, so they refine it but cannot verify it: the result
+    keeps ``fit``'s verdict.
 
     Parameters
     ----------
@@ -157,8 +153,8 @@ def guided_refit(
     -------
     matches, fit
         The guided matches (``ratio``: the chosen distance over the next neighbour's;
-        ``tau`` 1) and their fit when it is plausible and has more inliers than ``fit``;
-        else ``matches`` and ``fit`` as they were.
+        ``tau`` 1) and their fit, of the last round whose fit was plausible and had more
+        inliers than the one before; ``matches`` and ``fit`` when no round had.
     """
     fa, fb = features
     if fit.H is None or len(fa) == 0 or len(fb) < 2:
@@ -167,18 +163,37 @@ def guided_refit(
     dtype = cv2.CV_32S if fa.norm == cv2.NORM_HAMMING else cv2.CV_32F
     dist, idx = cv2.batchDistance(fa.descriptors, fb.descriptors, dtype, normType=fa.norm, K=k)
     dist = dist.astype(np.float32)
-    projected = cv2.perspectiveTransform(fa.xy.reshape(-1, 1, 2).astype(np.float64), fit.H).reshape(-1, 2)
-    near = np.linalg.norm(fb.xy[idx] - projected[:, None, :], axis=2) <= homography.reproj_threshold
+    for _ in range(GUIDED_ROUNDS):
+        guided = _guided_matches(fa, fb, dist, idx, fit.H, homography.reproj_threshold)
+        refit = estimate_homography(fa, fb, guided, homography)
+        if (
+            refit.H is None
+            or not plausible(refit.H, fa.image_size)
+            or refit.inliers.sum() <= fit.inliers.sum()
+        ):
+            break
+        matches, fit = guided, Estimate(refit.H, refit.inliers, fit.verified)
+    return matches, fit
+
+
+def _guided_matches(
+    fa: Features,
+    fb: Features,
+    dist: np.ndarray,
+    idx: np.ndarray,
+    H: np.ndarray,  # noqa: N803 (a homography)
+    threshold: float,
+) -> Matches:
+    """Each image-1 keypoint to its nearest neighbour (of ``idx``) that ``H`` puts within ``threshold``."""
+    projected = cv2.perspectiveTransform(fa.xy.reshape(-1, 1, 2).astype(np.float64), H).reshape(-1, 2)
+    near = np.linalg.norm(fb.xy[idx] - projected[:, None, :], axis=2) <= threshold
     query = np.nonzero(near.any(1))[0]
     first = near[query].argmax(1)
+    k = idx.shape[1]
     chosen, following = dist[query, first], dist[query, np.minimum(first + 1, k - 1)]
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(following > 0, chosen / following, 1.0).astype(np.float32)
-    guided = Matches(query.astype(np.int32), idx[query, first].astype(np.int32), chosen, ratio, 1.0, len(fa))
-    refit = estimate_homography(fa, fb, guided, homography)
-    if refit.H is None or not plausible(refit.H, fa.image_size) or refit.inliers.sum() <= fit.inliers.sum():
-        return matches, fit
-    return guided, Estimate(refit.H, refit.inliers, fit.verified)
+    return Matches(query.astype(np.int32), idx[query, first].astype(np.int32), chosen, ratio, 1.0, len(fa))
 
 
 def views_payload(retry: ViewRetry | None) -> dict[str, Any]:
@@ -188,8 +203,8 @@ def views_payload(retry: ViewRetry | None) -> dict[str, Any]:
     -------
     dict
         ``{"used": false}`` when no retry ran (the plain fit was verified, or view
-        synthesis was off); else ``used`` (true), ``verified``, ``step`` and the verifying ``view1``/``view2``
-        (``{"tilt", "angle"}``; tilt 1 is the image as it is) or None, view pairs
+        synthesis was off); else ``used`` (true), ``verified``, ``step`` and the verifying
+        ``view1``/``view2`` (``{"tilt", "angle"}``; tilt 1 is the image as it is) or None, view pairs
         ``tried``, views ``synthesized`` per image, the ``steps`` run, ``seconds``,
         the inliers of the verifying view pair before guided matching
         (``verified_inliers``), the failed plain match (``plain``) and the ``config``.

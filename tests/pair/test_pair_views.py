@@ -75,7 +75,7 @@ def test_a_failed_plain_match_is_retried_on_views(hard_pair, corner_error) -> No
     assert pair.features[0].image_size == (h, w)
     by_path = observer.by_path()
     assert "view synthesis" in by_path["match/pair/summary"][1]
-    assert by_path["match/pair/summary/view_pairs_tried"][1] == pair.views.search.tried
+    assert f"{pair.views.search.tried} view pairs" in by_path["match/pair/summary"][1]
 
 
 def test_the_json_says_which_views_verified(hard_pair) -> None:

@@ -29,7 +29,7 @@ import numpy as np
 
 from .config import AHFDConfig, MatchConfig
 from .errors import InvalidParameterError
-from .image import to_gray_float
+from .image import to_gray_float, validate_mask
 from .match import match
 from .pipeline import extract
 from .types import Features, Matches
@@ -333,6 +333,7 @@ def extract_view(
     config: AHFDConfig | None = None,
     antialias: float = ViewConfig.antialias,
     features: Features | None = None,
+    mask: np.ndarray | None = None,
 ) -> Features:
     """AHFD features of a simulated view, in the original image's pixels.
 
@@ -345,6 +346,8 @@ def extract_view(
         ASIFT's ``c``.
     features : Features, optional
         The image's own features, returned as they are for the identity view.
+    mask : (H, W) array, optional
+        Non-zero where keypoints may be detected in the image (warped into the view).
 
     Returns
     -------
@@ -356,10 +359,23 @@ def extract_view(
         those of the view. ``image_size`` is the original image's.
     """
     if view.identity:
-        return features if features is not None else extract(image, config)
+        return features if features is not None else extract(image, config, mask)
     view_image, distance, affine = synthesize(image, view, antialias)
-    f = extract(view_image, config, distance >= BORDER_MARGIN)
+    allowed = distance >= BORDER_MARGIN
     h, w = np.asarray(image).shape[:2]
+    if mask is not None:
+        valid = validate_mask(mask, (h, w), "the mask")
+        if valid is not None:
+            warped = cv2.warpAffine(
+                valid.astype(np.uint8), affine, distance.shape[::-1], flags=cv2.INTER_NEAREST, borderValue=0
+            )
+            allowed &= warped > 0
+    return _mapped_back(extract(view_image, config, allowed), affine, distance, (h, w))
+
+
+def _mapped_back(f: Features, affine: np.ndarray, distance: np.ndarray, size: tuple[int, int]) -> Features:
+    """A view's features in the image's pixels, those off the image or near the border dropped."""
+    h, w = size
     xy = map_back(f.xy, affine)
     col = np.clip(np.rint(f.xy[:, 0]).astype(np.intp), 0, distance.shape[1] - 1)
     row = np.clip(np.rint(f.xy[:, 1]).astype(np.intp), 0, distance.shape[0] - 1)
@@ -462,6 +478,7 @@ def match_views(
     config: ViewConfig | None = None,
     ahfd_config: AHFDConfig | None = None,
     match_config: MatchConfig | None = None,
+    masks: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
 ) -> ViewSearch[T]:
     """Match simulated views step by step until a view pair verifies a model (MODS).
 
@@ -482,6 +499,8 @@ def match_views(
         Detector settings for the views (those of ``features``).
     match_config : MatchConfig, optional
         Ratio test settings.
+    masks : (ndarray or None, ndarray or None), optional
+        Where keypoints may be detected in each image (those ``features`` were found with).
 
     Returns
     -------
@@ -499,7 +518,7 @@ def match_views(
     def view_features(side: int, view: View) -> Features:
         if view not in cache[side]:
             cache[side][view] = extract_view(
-                images[side], view, ahfd_config, config.antialias, features[side]
+                images[side], view, ahfd_config, config.antialias, features[side], masks[side]
             )
         return cache[side][view]
 

@@ -323,6 +323,8 @@ def run_views(entries, root, repeat):
             row[mode]["seconds"] = times[mode]
             row[mode]["median_s"] = float(np.median(times[mode]))
         row["ratio"] = row["views"]["median_s"] / row["plain"]["median_s"]
+        # The fastest of the repeats is the least disturbed by the machine's other load.
+        row["ratio_min"] = min(times["views"]) / min(times["plain"])
         rows.append(row)
         v = row["views"]["views"]
         used = f"views {v['step']} {v['view1']} {v['view2']} in {v['seconds']} s" if v["used"] else ""
@@ -345,9 +347,13 @@ def summarise_views(rows, manifest):
     ratios = np.array([r["ratio"] for r in easy])
     if easy:
         total = sum(r["views"]["median_s"] for r in easy) / sum(r["plain"]["median_s"] for r in easy)
+        fastest = np.array([r["ratio_min"] for r in easy])
         print(
-            f"{len(easy)} pairs where no retry ran: time with/without, median {np.median(ratios):.3f}, "
-            f"range {ratios.min():.3f}..{ratios.max():.3f}, total {total:.3f}"
+            f"{len(easy)} pairs where no retry ran: time with/without (medians of the repeats) "
+            f"median {np.median(ratios):.3f}, range {ratios.min():.3f}..{ratios.max():.3f}, "
+            f"total {total:.3f}; "
+            f"(fastest of the repeats) median {np.median(fastest):.3f}, "
+            f"range {fastest.min():.3f}..{fastest.max():.3f}"
         )
     for r in rows:
         v = r["views"]["views"]

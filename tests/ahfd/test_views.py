@@ -215,6 +215,16 @@ def test_extract_view_keeps_keypoints_inside_the_image(astronaut: np.ndarray) ->
     assert extract_view(astronaut, IDENTITY, features=plain) is plain
 
 
+def test_extract_view_keeps_to_the_mask(astronaut: np.ndarray) -> None:
+    h, w = astronaut.shape
+    mask = np.zeros((h, w), np.uint8)
+    mask[:, : w // 2] = 1
+    f = extract_view(astronaut, View(2.0, 36.0), mask=mask)
+    assert len(f) > 20 and np.all(f.xy[:, 0] <= w // 2 + 1.0)
+    with pytest.raises(ahfd.InvalidMaskError, match="the mask"):
+        extract_view(astronaut, View(2.0, 36.0), mask=np.ones((3, 3), np.uint8))
+
+
 # --- the retry ----------------------------------------------------------------------------------
 
 

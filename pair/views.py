@@ -253,5 +253,6 @@ def views_summary(retry: ViewRetry | None) -> list[str]:
     v1, v2 = found.views
     return [
         f"{head}; verified in step {found.step}: image 1 {_view(v1.tilt, v1.angle)}, "
-        f"image 2 {_view(v2.tilt, v2.angle)}"
+        f"image 2 {_view(v2.tilt, v2.angle)}, {retry.verified_inliers} inliers "
+        f"(the homography's inliers above are of guided matching, which refined it)"
     ]

@@ -4,15 +4,28 @@ Success (issue 5): median TRE <= 5 px for retina and remote sensing, median rTRE
 for histology. Prints one row per pair and a table per kind; ``--json`` keeps every row.
 
     python benchmarks/registration_pairs.py [--manifest PATH] [--only retina] [--json out.json]
+        [--repeat N] [--against REV]
+
+The machine's load moves absolute times between runs, so speed is compared as ratios within
+one run: ``--repeat N`` registers each pair N times (alternating the order of the methods)
+and keeps the median time per pair; ``--against REV`` also registers each pair with the
+``register`` package of an earlier commit (``git archive``, imported under another name)
+and reports the median per-pair time ratio now / REV and every pair whose status changed or
+whose TRE moved by more than 0.5 px.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -24,7 +37,10 @@ from infra.io import read_image
 from register.io import read_points
 from register.metrics import tre
 
-DEFAULT = Path(__file__).resolve().parents[2] / "shared/data/registration/pairs.json"
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT = ROOT.parent / "shared/data/registration/pairs.json"
+#: A TRE that moves by more than this (px) between two versions is listed.
+TRE_MOVED = 0.5
 
 
 def success(kind: str, median: float, rtre: float) -> bool:
@@ -54,71 +70,155 @@ def sift_ransac(fixed: np.ndarray, moving: np.ndarray) -> np.ndarray | None:
     return h
 
 
+def old_register(rev: str, into: Path) -> Callable[..., Any]:
+    """``register.register`` as it was at ``rev`` (the package imports itself only relatively)."""
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", rev, "register"], check=True, capture_output=True
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    name = "register_" + "".join(c if c.isalnum() else "_" for c in rev)
+    (into / "register").rename(into / name)
+    sys.path.insert(0, str(into))
+    return importlib.import_module(name).register  # type: ignore[no-any-return]
+
+
+def _ours(fn: Callable[..., Any], fixed: np.ndarray, moving: np.ndarray, pts: Any) -> dict[str, Any]:
+    r = fn(fixed, moving, points=pts)
+    return {
+        "status": r.status,
+        "model": r.model,
+        "hypothesis": r.hypothesis,
+        "inliers": r.inliers,
+        "local": r.local_warp is not None,
+        "tre": r.tre.median,
+        "rtre": r.tre.rtre,
+    }
+
+
+def _sift(fixed: np.ndarray, moving: np.ndarray, pts: Any) -> dict[str, Any]:
+    h = sift_ransac(fixed, moving)
+    e = tre(h, *pts, fixed.shape[:2]) if h is not None else None
+    return {"tre": e.median if e else float("inf"), "rtre": e.rtre if e else float("inf")}
+
+
+def run_pair(
+    methods: dict[str, Callable[..., dict[str, Any]]],
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    pts: Any,
+    repeat: int,
+) -> dict[str, dict[str, Any]]:
+    """Each method ``repeat`` times, in alternating order: its result and its median time.
+
+    A result that differs between repeats is marked ``deterministic: False``.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    times: dict[str, list[float]] = {k: [] for k in methods}
+    for i in range(repeat):
+        for k in list(methods) if i % 2 == 0 else list(methods)[::-1]:
+            t = time.perf_counter()
+            res = methods[k](fixed, moving, pts)
+            times[k].append(time.perf_counter() - t)
+            if k in out and res != {a: b for a, b in out[k].items() if a != "deterministic"}:
+                out[k]["deterministic"] = False
+            out.setdefault(k, {**res, "deterministic": True})
+    for k, v in times.items():
+        out[k]["time"] = float(np.median(v))
+    return out
+
+
+def _print_row(name: str, kind: str, res: dict[str, dict[str, Any]]) -> None:
+    o = res["now"]
+    ok = success(kind, o["tre"], o["rtre"])
+    line = (
+        f"{name:24s} {o['status']:15s} {o['model']:11s}{'+tps' if o['local'] else '    '} "
+        f"{o['hypothesis']:9s} inl {o['inliers']:5d} "
+        f"TRE {o['tre']:8.2f} rTRE {100 * o['rtre']:6.2f}% {'OK ' if ok else 'bad'} {o['time']:5.2f}s"
+    )
+    if "old" in res:
+        b = res["old"]
+        line += f" | old {b['status']:15s} TRE {b['tre']:8.2f} {b['time']:5.2f}s"
+    if "sift" in res:
+        line += f" | SIFT TRE {res['sift']['tre']:8.2f} {res['sift']['time']:5.2f}s"
+    if not all(r["deterministic"] for r in res.values()):
+        line += " | NOT DETERMINISTIC"
+    print(line, flush=True)
+
+
+def _table(rows: list[dict[str, Any]], key: str, label: str) -> None:
+    """The per-kind table of method ``key`` (``now`` or ``old``) beside SIFT + RANSAC."""
+    print(
+        f"\n{label}\n| kind | pairs | ours: success | ours: median TRE (px) | ours: median time (s) "
+        "| SIFT+RANSAC: success | SIFT: median TRE (px) | SIFT: median time (s) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for kind in sorted({r["kind"] for r in rows}):
+        rs = [r for r in rows if r["kind"] == kind]
+        ours = sum(success(kind, r[key]["tre"], r[key]["rtre"]) for r in rs)
+        line = (
+            f"| {kind} | {len(rs)} | {ours} ({100 * ours / len(rs):.0f}%) "
+            f"| {np.median([r[key]['tre'] for r in rs]):.2f} "
+            f"| {np.median([r[key]['time'] for r in rs]):.2f} |"
+        )
+        if "sift" in rs[0]:
+            s = sum(success(kind, r["sift"]["tre"], r["sift"]["rtre"]) for r in rs)
+            line += (
+                f" {s} ({100 * s / len(rs):.0f}%) | {np.median([r['sift']['tre'] for r in rs]):.2f} "
+                f"| {np.median([r['sift']['time'] for r in rs]):.2f} |"
+            )
+        print(line)
+    t = np.array([r[key]["time"] for r in rows])
+    line = f"all {len(rows)} pairs: median time {np.median(t):.2f} s"
+    if "sift" in rows[0]:
+        s = np.array([r["sift"]["time"] for r in rows])
+        line += f", SIFT + RANSAC {np.median(s):.2f} s: {np.median(t) / np.median(s):.2f}x"
+    print(line)
+
+
+def _compare(rows: list[dict[str, Any]], rev: str) -> None:
+    """Per-pair time ratio now / ``rev`` and the pairs whose status or TRE changed."""
+    ratio = np.array([r["now"]["time"] / r["old"]["time"] for r in rows])
+    print(f"\nnow / {rev}: median per-pair time ratio {np.median(ratio):.3f}")
+    for r in rows:
+        a, b = r["now"], r["old"]
+        if a["status"] != b["status"] or abs(a["tre"] - b["tre"]) > TRE_MOVED:
+            print(
+                f"changed: {r['name']}: {b['status']} TRE {b['tre']:.2f} -> {a['status']} TRE {a['tre']:.2f}"
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--manifest", type=Path, default=DEFAULT)
     ap.add_argument("--only", default="", help="Run pairs whose name starts with this.")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--no-sift", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1, help="Runs per pair and method (median time).")
+    ap.add_argument("--against", metavar="REV", help="Also run the register package of this git revision.")
     args = ap.parse_args()
     root = args.manifest.parent
-    rows = []
-    for p in json.loads(args.manifest.read_text()):
-        if not p["name"].startswith(args.only):
-            continue
-        fixed, moving = read_image(root / p["fixed"]), read_image(root / p["moving"])
-        pts = (read_points(root / p["points_fixed"]), read_points(root / p["points_moving"]))
-        t = time.perf_counter()
-        r = register.register(fixed, moving, points=pts)
-        t_ours = time.perf_counter() - t
-        row = {
-            "name": p["name"],
-            "kind": p["kind"],
-            "status": r.status,
-            "model": r.model,
-            "hypothesis": r.hypothesis,
-            "inliers": r.inliers,
-            "local": r.local_warp is not None,
-            "tre": r.tre.median,
-            "rtre": r.tre.rtre,
-            "time": t_ours,
-        }
+    methods: dict[str, Callable[..., dict[str, Any]]] = {
+        "now": lambda f, m, p: _ours(register.register, f, m, p)
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.against:
+            old = old_register(args.against, Path(tmp))
+            methods["old"] = lambda f, m, p: _ours(old, f, m, p)
         if not args.no_sift:
-            t = time.perf_counter()
-            h = sift_ransac(fixed, moving)
-            row["sift_time"] = time.perf_counter() - t
-            e = tre(h, *pts, fixed.shape[:2]) if h is not None else None
-            row["sift_tre"] = e.median if e else float("inf")
-            row["sift_rtre"] = e.rtre if e else float("inf")
-        rows.append(row)
-        ok = success(p["kind"], row["tre"], row["rtre"])
-        print(
-            f"{p['name']:24s} {r.status:15s} {r.model:11s}{'+tps' if row['local'] else '    '} "
-            f"{r.hypothesis:9s} inl {r.inliers:5d} "
-            f"TRE {row['tre']:8.2f} rTRE {100 * row['rtre']:6.2f}% {'OK ' if ok else 'bad'} {t_ours:5.2f}s"
-            + (f" | SIFT TRE {row['sift_tre']:8.2f} {row['sift_time']:5.2f}s" if "sift_tre" in row else ""),
-            flush=True,
-        )
-    print(
-        "\n| kind | pairs | ours: success | ours: median TRE (px) | ours: median time (s) "
-        "| SIFT+RANSAC: success | SIFT: median TRE (px) | SIFT: median time (s) |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
-    for kind in sorted({r["kind"] for r in rows}):
-        rs = [r for r in rows if r["kind"] == kind]
-        ours = sum(success(kind, r["tre"], r["rtre"]) for r in rs)
-        line = (
-            f"| {kind} | {len(rs)} | {ours} ({100 * ours / len(rs):.0f}%) "
-            f"| {np.median([r['tre'] for r in rs]):.2f} "
-            f"| {np.median([r['time'] for r in rs]):.2f} |"
-        )
-        if "sift_tre" in rs[0]:
-            s = sum(success(kind, r["sift_tre"], r["sift_rtre"]) for r in rs)
-            line += (
-                f" {s} ({100 * s / len(rs):.0f}%) | {np.median([r['sift_tre'] for r in rs]):.2f} "
-                f"| {np.median([r['sift_time'] for r in rs]):.2f} |"
-            )
-        print(line)
+            methods["sift"] = _sift
+        rows = []
+        for p in json.loads(args.manifest.read_text()):
+            if not p["name"].startswith(args.only):
+                continue
+            fixed, moving = read_image(root / p["fixed"]), read_image(root / p["moving"])
+            pts = (read_points(root / p["points_fixed"]), read_points(root / p["points_moving"]))
+            res = run_pair(methods, fixed, moving, pts, args.repeat)
+            _print_row(p["name"], p["kind"], res)
+            rows.append({"name": p["name"], "kind": p["kind"], **res})
+    _table(rows, "now", "now")
+    if args.against:
+        _table(rows, "old", args.against)
+        _compare(rows, args.against)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

@@ -79,7 +79,7 @@ def old_register(rev: str, into: Path) -> Callable[..., Any]:
     name = "register_" + "".join(c if c.isalnum() else "_" for c in rev)
     (into / "register").rename(into / name)
     sys.path.insert(0, str(into))
-    return importlib.import_module(name).register  # type: ignore[no-any-return]
+    return importlib.import_module(name).register
 
 
 def _ours(fn: Callable[..., Any], fixed: np.ndarray, moving: np.ndarray, pts: Any) -> dict[str, Any]:
@@ -97,7 +97,7 @@ def _ours(fn: Callable[..., Any], fixed: np.ndarray, moving: np.ndarray, pts: An
 
 def _sift(fixed: np.ndarray, moving: np.ndarray, pts: Any) -> dict[str, Any]:
     h = sift_ransac(fixed, moving)
-    e = tre(h, *pts, fixed.shape[:2]) if h is not None else None
+    e = tre(h, pts[0], pts[1], fixed.shape[:2]) if h is not None else None
     return {"tre": e.median if e else float("inf"), "rtre": e.rtre if e else float("inf")}
 
 
@@ -170,8 +170,8 @@ def _table(rows: list[dict[str, Any]], key: str, label: str) -> None:
     t = np.array([r[key]["time"] for r in rows])
     line = f"all {len(rows)} pairs: median time {np.median(t):.2f} s"
     if "sift" in rows[0]:
-        s = np.array([r["sift"]["time"] for r in rows])
-        line += f", SIFT + RANSAC {np.median(s):.2f} s: {np.median(t) / np.median(s):.2f}x"
+        st = np.array([r["sift"]["time"] for r in rows])
+        line += f", SIFT + RANSAC {np.median(st):.2f} s: {np.median(t) / np.median(st):.2f}x"
     print(line)
 
 

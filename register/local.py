@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ahfd.parallel import single_threaded_blas
+
 from .errors import RegisterError
 from .tps import ThinPlateSpline
 from .warp import LocalWarp
@@ -87,11 +89,12 @@ def cross_validate(
     global_px = float(np.median(np.linalg.norm(r, axis=1))) if len(r) else float("nan")
     fold = np.random.default_rng(seed).permutation(len(q)) % folds
     held = {float(s): np.zeros(len(q)) for s in smoothings}
-    for f in range(folds):
-        train, test = fold != f, fold == f
-        for s in held:
-            warp = fit(np.eye(3), q[train], r[train], s, scale, cell)
-            held[s][test] = np.linalg.norm(r[test] - warp.displacement(q[test]), axis=1)
+    with single_threaded_blas():  # small dense solves: BLAS threads only spin (register.pipeline)
+        for f in range(folds):
+            train, test = fold != f, fold == f
+            for s in held:
+                warp = fit(np.eye(3), q[train], r[train], s, scale, cell)
+                held[s][test] = np.linalg.norm(r[test] - warp.displacement(q[test]), axis=1)
     return global_px, {s: float(np.median(v)) for s, v in held.items()}
 
 

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ahfd.observe import NULL_OBSERVER, Observer
+from ahfd.parallel import single_threaded_blas
 from infra.timing import Timer
 
 from .config import RegisterConfig
@@ -73,6 +74,26 @@ def register(
     config = config or RegisterConfig()
     fixed, moving = check_pair(fixed, moving)
     points = None if points is None else check_points(points)
+    # The matrices here are small (thin-plate systems of a few hundred centres, 3x3 fits):
+    # OpenBLAS's threads only spin and steal the cores (measured: a 400-centre solve 0.16 s
+    # on two threads under load, 9 ms on one; the local gate of the 512 x 512 sample
+    # 1.7-6.9 s against 0.04-0.3 s).
+    with single_threaded_blas():
+        result = _stages(fixed, moving, config, (fixed_mask, moving_mask), points)
+    if observer.enabled:
+        log_registration(observer, fixed, moving, result)
+    return result
+
+
+def _stages(
+    fixed: np.ndarray,
+    moving: np.ndarray,
+    config: RegisterConfig,
+    masks: tuple[np.ndarray | None, np.ndarray | None],
+    points: tuple[np.ndarray, np.ndarray] | None,
+) -> Registration:
+    """The stages of :func:`register` on checked inputs."""
+    fixed_mask, moving_mask = masks
     timer = Timer()
     cv2.setRNGSeed(config.seed)
     with timer("prepare"):
@@ -91,8 +112,6 @@ def register(
     result = _result(pf, pm, views, current, inliers, evidence, (before, after), local, timer)
     if points is not None:
         result = dataclasses.replace(result, tre=tre_mapped(result.map_points(points[1]), points[0], pf.size))
-    if observer.enabled:
-        log_registration(observer, fixed, moving, result)
     return result
 
 

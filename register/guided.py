@@ -31,6 +31,22 @@ def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
     return tuple(c[order][first] for c in columns)
 
 
+def _best_per_row(
+    idx: np.ndarray, found: np.ndarray, rows: np.ndarray, slots: np.ndarray, dist: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The slot of smallest ``dist`` in each row of ``idx`` that has one: (row, idx there, dist).
+
+    ``rows, slots = np.nonzero(found)`` and ``dist`` holds one value per found slot. As
+    :func:`_best_per` on the rows (ties: the first slot), without sorting all candidates.
+    """
+    table = np.full(idx.shape, np.inf, dist.dtype)
+    table[rows, slots] = dist
+    best = np.argmin(table, axis=1)
+    keep = np.flatnonzero(found.any(axis=1))
+    best = best[keep]
+    return keep, idx[keep, best], table[keep, best]
+
+
 def guided_pairs(view: View, matrix: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Mutually best descriptor matches among keypoints that ``matrix`` brings within ``radius``.
 
@@ -67,13 +83,13 @@ def pairs_near(
     k = int(min(GUIDED_CANDIDATES, len(ff), max(8, math.ceil(expected))))
     _, idx = fixed_tree.query(predicted, k=k, distance_upper_bound=radius)
     idx = idx.reshape(len(fm), k)
-    im, slot = np.nonzero(idx < len(ff))
+    found = idx < len(ff)
+    im, slot = np.nonzero(found)
     if im.size == 0:
         return empty, empty
-    i_f = idx[im, slot]
-    dist = row_distances(fm.descriptors[im], ff.descriptors[i_f], fm.norm)
+    dist = row_distances(fm.descriptors[im], ff.descriptors[idx[im, slot]], fm.norm)
     # Best per moving keypoint, then best per fixed keypoint: a one-to-one set.
-    im, i_f, dist = _best_per(im, im, i_f, dist)
+    im, i_f, dist = _best_per_row(idx, found, im, slot, dist)
     i_f, im, dist = _best_per(i_f, i_f, im, dist)
     if len(dist) > 20:
         keep = dist < np.percentile(dist, 75)

@@ -84,7 +84,7 @@ def cross_validate(
     local_px : dict
         Smoothing -> median held-out |r - f(q)|.
     """
-    fit = LOCAL_MODELS[model].fit
+    cls = LOCAL_MODELS[model]
     q, r = np.asarray(q, np.float64), np.asarray(r, np.float64)
     global_px = float(np.median(np.linalg.norm(r, axis=1))) if len(r) else float("nan")
     fold = np.random.default_rng(seed).permutation(len(q)) % folds
@@ -92,10 +92,27 @@ def cross_validate(
     with single_threaded_blas():  # small dense solves: BLAS threads only spin (register.pipeline)
         for f in range(folds):
             train, test = fold != f, fold == f
-            for s in held:
-                warp = fit(np.eye(3), q[train], r[train], s, scale, cell)
-                held[s][test] = np.linalg.norm(r[test] - warp.displacement(q[test]), axis=1)
+            predicted = _fit_predict(cls, q[train], r[train], q[test], tuple(held), scale, cell)
+            for s, p in zip(held, predicted, strict=True):
+                held[s][test] = np.linalg.norm(r[test] - p, axis=1)
     return global_px, {s: float(np.median(v)) for s, v in held.items()}
+
+
+def _fit_predict(
+    cls: type[LocalWarp],
+    q: np.ndarray,
+    r: np.ndarray,
+    at: np.ndarray,
+    smoothings: tuple[float, ...],
+    scale: float,
+    cell: float | None,
+) -> list[np.ndarray]:
+    """The displacement at ``at`` of the model fitted to ``(q, r)`` with each smoothing; through
+    the model's own ``fit_predict`` when it shares work between smoothings (the spline does)."""
+    shared = getattr(cls, "fit_predict", None)
+    if shared is not None:
+        return list(shared(q, r, at, smoothings, scale, cell))
+    return [cls.fit(np.eye(3), q, r, s, scale, cell).displacement(at) for s in smoothings]
 
 
 def best_smoothing(held_out: dict[float, float]) -> float:

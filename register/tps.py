@@ -10,7 +10,7 @@ single matches. :class:`ThinPlateSpline` is the first entry of
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -19,7 +19,7 @@ import numpy as np
 from .geometry import transform_points
 from .warp import invert_on_grid
 
-__all__ = ["MIN_SPREAD", "ThinPlateSpline", "fit_tps"]
+__all__ = ["MIN_SPREAD", "ThinPlateSpline", "fit_tps", "fit_tps_smoothings"]
 
 #: Rows of points evaluated at once (bounds the (rows, centres) kernel matrix to ~50 MB).
 _CHUNK = 4096
@@ -47,11 +47,29 @@ def _kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _binned(u: np.ndarray, r: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean position and displacement per square cell of side ``cell``, and the count per cell."""
     key = np.floor(u / cell).astype(np.int64)
-    _, inverse, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
+    # One integer per cell, ordered as the (column, row) pairs are (np.unique's rows, sorted
+    # lexicographically, without its slow row comparison).
+    key -= key.min(0) if len(key) else 0
+    flat = key[:, 0] * (int(key[:, 1].max(initial=0)) + 1) + key[:, 1]
+    _, inverse, count = np.unique(flat, return_inverse=True, return_counts=True)
     mean_u = np.stack([np.bincount(inverse, u[:, i]) for i in (0, 1)], 1) / count[:, None]
     mean_r = np.stack([np.bincount(inverse, r[:, i]) for i in (0, 1)], 1) / count[:, None]
     return mean_u, mean_r, count.astype(np.float64)
+
+
+def _displacements(splines: Sequence[ThinPlateSpline], q: np.ndarray) -> list[np.ndarray]:
+    """``f(q)`` of splines with the same centres and scale, the kernel matrix computed once per chunk."""
+    q = np.asarray(q, np.float64).reshape(-1, 2)
+    outs = [np.empty_like(q) for _ in splines]
+    scale = np.asarray(splines[0].scale, np.float64)
+    c = splines[0].centres / scale
+    for s in range(0, len(q), _CHUNK):
+        u = q[s : s + _CHUNK] / scale
+        poly = np.c_[np.ones(len(u)), u]
+        kernel = _kernel(u, c)
+        for spline, out in zip(splines, outs, strict=True):
+            out[s : s + _CHUNK] = poly @ spline.affine + kernel @ spline.weights
+    return outs
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,14 +132,31 @@ class ThinPlateSpline:
 
     def displacement(self, q: np.ndarray) -> np.ndarray:
         """``f(q)`` for (N, 2) fixed-frame points: (N, 2) float64."""
-        q = np.asarray(q, np.float64).reshape(-1, 2)
-        out = np.empty_like(q)
-        scale = np.asarray(self.scale, np.float64)
-        c = self.centres / scale
-        for s in range(0, len(q), _CHUNK):
-            u = q[s : s + _CHUNK] / scale
-            out[s : s + _CHUNK] = np.c_[np.ones(len(u)), u] @ self.affine + _kernel(u, c) @ self.weights
-        return out
+        return _displacements([self], q)[0]
+
+    @classmethod
+    def fit_predict(
+        cls,
+        q: np.ndarray,
+        r: np.ndarray,
+        at: np.ndarray,
+        smoothings: Sequence[float],
+        scale: float,
+        cell: float | None,
+    ) -> list[np.ndarray]:
+        """``f(at)`` of the spline fitted to ``(q, r)`` with each of ``smoothings`` (on the identity).
+
+        The same values as ``fit(np.eye(3), q, r, s, scale, cell).displacement(at)`` for each
+        ``s``, with the cells, the kernel matrix of the centres and that of ``at`` computed once
+        (cross-validation, :func:`register.local.cross_validate`).
+        """
+        splines = [
+            cls(np.eye(3), centres, weights, affine, float(scale), float(s))
+            for s, (centres, weights, affine) in zip(
+                smoothings, fit_tps_smoothings(q, r, smoothings, scale, cell), strict=True
+            )
+        ]
+        return _displacements(splines, at)
 
     def map_points(self, xy_moving: np.ndarray) -> np.ndarray:
         """Moving points (N, 2) mapped into the fixed frame: (N, 2) float64."""
@@ -206,6 +241,24 @@ def fit_tps(
         All zero (``f = 0``) when the centres are fewer than 3 or collinear (spread under
         :data:`MIN_SPREAD`), where the affine part is undetermined.
     """
+    return fit_tps_smoothings(q, r, (smoothing,), scale, cell)[0]
+
+
+def fit_tps_smoothings(
+    q: np.ndarray,
+    r: np.ndarray,
+    smoothings: Sequence[float],
+    scale: float,
+    cell: float | None,
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`fit_tps` for each of ``smoothings`` on the same points: the cells and the kernel
+    matrix are computed once (only the diagonal depends on the smoothing).
+
+    Returns
+    -------
+    list of (centres, weights, affine)
+        One per smoothing, in order; the centres are one shared array.
+    """
     u = np.asarray(q, np.float64) / scale
     r = np.asarray(r, np.float64)
     if cell is not None:
@@ -213,18 +266,23 @@ def fit_tps(
     else:
         count = np.ones(len(u))
     k = len(u)
+    centres = u * scale
     spread = np.linalg.svd(u - u.mean(0), compute_uv=False) / math.sqrt(max(k, 1)) if k else np.zeros(2)
     if k < 3 or spread.min() < MIN_SPREAD:  # collinear: f = 0 (the global model alone)
-        return u * scale, np.zeros((k, 2)), np.zeros((3, 2))
-    system = np.zeros((k + 3, k + 3))
-    system[:k, :k] = _kernel(u, u) + np.diag(smoothing / count)
+        return [(centres, np.zeros((k, 2)), np.zeros((3, 2))) for _ in smoothings]
+    kernel = _kernel(u, u)
     poly = np.c_[np.ones(k), u]
-    system[:k, k:] = poly
-    system[k:, :k] = poly.T
     rhs = np.zeros((k + 3, 2))
     rhs[:k] = r
-    try:
-        solution = np.linalg.solve(system, rhs)
-    except np.linalg.LinAlgError:  # singular despite the spread: the least-squares solution
-        solution = np.linalg.lstsq(system, rhs, rcond=None)[0]
-    return u * scale, solution[:k], solution[k:]
+    out = []
+    for smoothing in smoothings:
+        system = np.zeros((k + 3, k + 3))
+        system[:k, :k] = kernel + np.diag(smoothing / count)
+        system[:k, k:] = poly
+        system[k:, :k] = poly.T
+        try:
+            solution = np.linalg.solve(system, rhs)
+        except np.linalg.LinAlgError:  # singular despite the spread: the least-squares solution
+            solution = np.linalg.lstsq(system, rhs, rcond=None)[0]
+        out.append((centres, solution[:k], solution[k:]))
+    return out

@@ -7,7 +7,7 @@ from register_cases import KNOWN
 from scipy.interpolate import RBFInterpolator
 
 from register.geometry import transform_points
-from register.tps import ThinPlateSpline
+from register.tps import ThinPlateSpline, _binned
 from register.warp import grid_step, remap_maps
 
 #: Amplitude (px) and wavelength (px) of a smooth displacement field.
@@ -76,3 +76,23 @@ def test_the_inverse_converges_for_a_strong_field():
     gy, gx = np.mgrid[5 : grid.shape[0] - 5, 5 : grid.shape[1] - 5] * 8
     back = warp.map_points(inner.astype(np.float64))
     assert np.median(np.linalg.norm(back - np.c_[gx.ravel(), gy.ravel()], axis=1)) < 0.02
+
+
+def test_fit_predict_is_each_smoothings_own_fit_and_cells_are_the_rows_np_unique_finds():
+    # Cross-validation shares the cells and kernel matrices between smoothings: each result
+    # must be what fitting that smoothing alone gives, or the local gate would change.
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-20, 600, (400, 2))
+    r = wave(q) + rng.normal(0, 0.5, q.shape)
+    probe = rng.uniform(0, 600, (5000, 2))  # more than one chunk of the kernel matrix
+    smoothings = (1.0, 10.0, 1000.0)
+    for cell in (2.5, None):
+        shared = ThinPlateSpline.fit_predict(q, r, probe, smoothings, 6.0, cell)
+        for s, got in zip(smoothings, shared, strict=True):
+            alone = ThinPlateSpline.fit(np.eye(3), q, r, s, 6.0, cell).displacement(probe)
+            np.testing.assert_allclose(got, alone, rtol=0, atol=1e-12)
+    u = q / 6.0
+    mean_u, _, count = _binned(u, r, 2.5)
+    rows, expected = np.unique(np.floor(u / 2.5).astype(np.int64), axis=0, return_counts=True)
+    np.testing.assert_array_equal(count, expected)
+    np.testing.assert_array_equal(np.floor(mean_u / 2.5).astype(np.int64), rows)

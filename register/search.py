@@ -282,17 +282,18 @@ def search_views(
 
     ``auto`` searches the grey levels first and adds the multi-modal representations only
     when the grey-level result is weak (fewer than ``3 x confident_inliers`` agreeing matches).
+    A candidate agrees with at most every ratio-test match, so when the grey levels have
+    fewer matches than that, their search cannot be strong and is not run.
     """
     names = BY_MODALITY[config.modality]
     working = working_model(config)
+    strong = _STRONG_SAME * config.confident_inliers
     with timer("features"):
         views = find_views(pf, pm, names[:1] if config.modality == "auto" else names, config)
-    found = search(views, pf, pm, working, config, timer)
-    best = found.best
-    if config.modality == "auto" and not (
-        best is not None and best.agreeing >= _STRONG_SAME * config.confident_inliers
-    ):
-        with timer("features"):
-            views += find_views(pf, pm, names[1:], config)
+    if config.modality != "auto" or sum(len(v.matches.query) for v in views) >= strong:
         found = search(views, pf, pm, working, config, timer)
-    return views, found
+        if config.modality != "auto" or (found.best is not None and found.best.agreeing >= strong):
+            return views, found
+    with timer("features"):
+        views += find_views(pf, pm, names[1:], config)
+    return views, search(views, pf, pm, working, config, timer)

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .geometry import resize_matrix
-from .metrics import mutual_information
+from .metrics import mi_codes, mutual_information_coded
 
 __all__ = ["MI_GAIN", "MI_MODEL", "refine_mi"]
 
@@ -55,7 +55,7 @@ def _params(m: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
 
 def _cost(
     p: np.ndarray,
-    fixed: np.ndarray,
+    fixed_codes: np.ndarray,
     moving: np.ndarray,
     fixed_valid: np.ndarray,
     moving_mask: np.ndarray,
@@ -63,14 +63,17 @@ def _cost(
     radius: float,
     min_area: float,
 ) -> float:
-    """Negative MI of the overlap under parameters ``p``; 0 when the overlap is below ``min_area``."""
+    """Negative MI of the overlap under parameters ``p``; 0 when the overlap is below ``min_area``.
+
+    ``fixed_codes`` is :func:`register.metrics.mi_codes` of the fixed level, computed once.
+    """
     a = _affine(p, centre, radius)[:2]
-    size = fixed.shape[::-1]
+    size = fixed_codes.shape[::-1]
     warped = cv2.warpAffine(moving, a, size, flags=cv2.INTER_LINEAR)
     valid = (cv2.warpAffine(moving_mask, a, size, flags=cv2.INTER_NEAREST) > 0) & fixed_valid
-    if valid.sum() < min_area:
+    if np.count_nonzero(valid) < min_area:
         return 0.0
-    return -mutual_information(fixed[valid], warped[valid])
+    return -mutual_information_coded(fixed_codes[valid], warped[valid])
 
 
 def refine_mi(
@@ -120,7 +123,7 @@ def refine_mi(
         res = minimize(
             _cost,
             p0,
-            args=(f, mv, fm, mm, centre, radius, MIN_OVERLAP * area),
+            args=(mi_codes(f), mv, fm, mm, centre, radius, MIN_OVERLAP * area),
             method="Powell",
             options={"xtol": 0.05, "ftol": 1e-4, "maxfev": 600},
         )

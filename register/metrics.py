@@ -8,7 +8,15 @@ import numpy as np
 from .geometry import transform_points
 from .types import TRE, Overlap
 
-__all__ = ["mutual_information", "ncc", "overlap", "tre", "tre_mapped"]
+__all__ = [
+    "mi_codes",
+    "mutual_information",
+    "mutual_information_coded",
+    "ncc",
+    "overlap",
+    "tre",
+    "tre_mapped",
+]
 
 #: Histogram bins per axis of the mutual information.
 MI_BINS = 32
@@ -24,13 +32,22 @@ def ncc(a: np.ndarray, b: np.ndarray) -> float:
 
 def mutual_information(a: np.ndarray, b: np.ndarray, bins: int = MI_BINS) -> float:
     """Mutual information (nats) of two equally long uint8 samples, ``bins`` x ``bins`` histogram."""
-    if a.size == 0:
+    return mutual_information_coded(mi_codes(a, bins), b, bins)
+
+
+def mi_codes(a: np.ndarray, bins: int = MI_BINS) -> np.ndarray:
+    """The first sample's part of the joint-histogram index of :func:`mutual_information`
+    (int32, same shape as ``a``): computed once for a fixed image that is sampled many times."""
+    return (a.astype(np.int32) >> (8 - int(np.log2(bins)))) * bins
+
+
+def mutual_information_coded(codes: np.ndarray, b: np.ndarray, bins: int = MI_BINS) -> float:
+    """:func:`mutual_information` of the samples whose :func:`mi_codes` are ``codes`` and ``b`` (uint8)."""
+    if codes.size == 0:
         return 0.0
     shift = 8 - int(np.log2(bins))
-    joint = np.bincount(
-        (a.astype(np.int32) >> shift) * bins + (b.astype(np.int32) >> shift), minlength=bins * bins
-    )
-    p = joint.reshape(bins, bins) / a.size
+    joint = np.bincount(codes + (b.astype(np.int32) >> shift), minlength=bins * bins)
+    p = joint.reshape(bins, bins) / codes.size
     pa, pb = p.sum(1, keepdims=True), p.sum(0, keepdims=True)
     nz = p > 0
     return float(np.sum(p[nz] * np.log(p[nz] / (pa @ pb)[nz])))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from register.metrics import mutual_information, ncc, overlap, tre
+from register.metrics import mi_codes, mutual_information, mutual_information_coded, ncc, overlap, tre
 
 
 def test_ncc_known_values():
@@ -43,3 +43,18 @@ def test_tre_known_answer():
     t = tre(m, pm, pm, (30, 40))
     assert np.allclose(t.errors, 5.0)
     assert t.median == pytest.approx(5.0) and t.rtre == pytest.approx(5.0 / 50.0)
+
+
+def test_coded_mutual_information_of_a_subset_is_the_subsets_own():
+    # The MI search codes the fixed level once and samples the codes where the images overlap:
+    # that must be the MI of the sampled grey levels themselves.
+    rng = np.random.default_rng(1)
+    a = rng.integers(0, 256, (120, 90)).astype(np.uint8)
+    b = (a // 2 + rng.integers(0, 60, a.shape)).astype(np.uint8)
+    where = rng.random(a.shape) < 0.3
+    codes = mi_codes(a)
+    assert mutual_information_coded(codes[where], b[where]) == pytest.approx(
+        mutual_information(a[where], b[where]), abs=1e-12
+    )
+    assert mutual_information_coded(codes[where], b[where]) > 0.1
+    assert mutual_information_coded(codes[:0, 0], b[:0, 0]) == 0.0

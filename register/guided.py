@@ -21,6 +21,8 @@ __all__ = ["GUIDED_CANDIDATES", "guided_pairs", "pairs_near"]
 
 #: Nearest fixed keypoints considered per moving keypoint in guided matching.
 GUIDED_CANDIDATES = 32
+#: Candidate pairs whose descriptor distances are computed at once (2048 x 64 float32: 512 kB).
+_BLOCK = 2048
 
 
 def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -29,6 +31,16 @@ def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
     key = key[order]
     first = np.r_[True, key[1:] != key[:-1]]
     return tuple(c[order][first] for c in columns)
+
+
+def _distances(moving: Features, fixed: Features, im: np.ndarray, i_f: np.ndarray) -> np.ndarray:
+    """Descriptor distances of the pairs ``(im, i_f)``, a block of rows at a time: the gathered
+    descriptors stay in cache (each row's distance is computed as by one call)."""
+    out = np.empty(len(im), np.float32)
+    for s in range(0, len(im), _BLOCK):
+        block = slice(s, s + _BLOCK)
+        out[block] = row_distances(moving.descriptors[im[block]], fixed.descriptors[i_f[block]], moving.norm)
+    return out
 
 
 def _best_per_row(
@@ -87,7 +99,7 @@ def pairs_near(
     im, slot = np.nonzero(found)
     if im.size == 0:
         return empty, empty
-    dist = row_distances(fm.descriptors[im], ff.descriptors[idx[im, slot]], fm.norm)
+    dist = _distances(fm, ff, im, idx[im, slot])
     # Best per moving keypoint, then best per fixed keypoint: a one-to-one set.
     im, i_f, dist = _best_per_row(idx, found, im, slot, dist)
     i_f, im, dist = _best_per(i_f, i_f, im, dist)

@@ -73,7 +73,7 @@ def _cost(
     valid = (cv2.warpAffine(moving_mask, a, size, flags=cv2.INTER_NEAREST) > 0) & fixed_valid
     if np.count_nonzero(valid) < min_area:
         return 0.0
-    return -mutual_information_coded(fixed_codes[valid], warped[valid])
+    return -mutual_information_coded(fixed_codes, warped, valid=valid)
 
 
 def refine_mi(

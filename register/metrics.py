@@ -41,13 +41,26 @@ def mi_codes(a: np.ndarray, bins: int = MI_BINS) -> np.ndarray:
     return (a.astype(np.int32) >> (8 - int(np.log2(bins)))) * bins
 
 
-def mutual_information_coded(codes: np.ndarray, b: np.ndarray, bins: int = MI_BINS) -> float:
-    """:func:`mutual_information` of the samples whose :func:`mi_codes` are ``codes`` and ``b`` (uint8)."""
-    if codes.size == 0:
-        return 0.0
+def mutual_information_coded(
+    codes: np.ndarray, b: np.ndarray, bins: int = MI_BINS, valid: np.ndarray | None = None
+) -> float:
+    """:func:`mutual_information` of the samples whose :func:`mi_codes` are ``codes`` and ``b`` (uint8).
+
+    With ``valid`` (bool, the shape of ``codes`` and ``b``), only the samples where it is true
+    count: the same value as on ``codes[valid], b[valid]``, without gathering them.
+    """
     shift = 8 - int(np.log2(bins))
-    joint = np.bincount(codes + (b.astype(np.int32) >> shift), minlength=bins * bins)
-    p = joint.reshape(bins, bins) / codes.size
+    if valid is None:
+        n = codes.size
+        index = codes + (b.astype(np.int32) >> shift)
+    else:
+        n = int(np.count_nonzero(valid))
+        index = codes + (b >> shift)
+        index[~valid] = bins * bins  # one more bin for the samples left out, dropped below
+    if n == 0:
+        return 0.0
+    joint = np.bincount(index.ravel(), minlength=bins * bins + 1)[: bins * bins]
+    p = joint.reshape(bins, bins) / n
     pa, pb = p.sum(1, keepdims=True), p.sum(0, keepdims=True)
     nz = p > 0
     return float(np.sum(p[nz] * np.log(p[nz] / (pa @ pb)[nz])))

@@ -56,5 +56,9 @@ def test_coded_mutual_information_of_a_subset_is_the_subsets_own():
     assert mutual_information_coded(codes[where], b[where]) == pytest.approx(
         mutual_information(a[where], b[where]), abs=1e-12
     )
+    assert mutual_information_coded(codes, b, valid=where) == pytest.approx(
+        mutual_information(a[where], b[where]), abs=1e-12
+    )
     assert mutual_information_coded(codes[where], b[where]) > 0.1
+    assert mutual_information_coded(codes, b, valid=np.zeros(a.shape, bool)) == 0.0
     assert mutual_information_coded(codes[:0, 0], b[:0, 0]) == 0.0

@@ -158,9 +158,20 @@ def consistent(
         _, nn = cKDTree(src[idx]).query(src, k=neighbours + 1)
         near = idx[nn]
         own = near == np.arange(len(src))[:, None]
-        v = np.where(own[..., None], np.nan, vectors[near])
-        keep = np.linalg.norm(vectors - np.nanmedian(v, axis=1), axis=1) < tolerance
+        keep = np.linalg.norm(vectors - _median_of_others(vectors[near], own), axis=1) < tolerance
     return keep
+
+
+def _median_of_others(v: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """Per row, the median of ``v`` (N, K, 2) over the K neighbours that are not the point itself
+    (``own``, (N, K) bool, at most one per row), as ``np.nanmedian`` with those set to NaN gives
+    it (the mean of the two middle values for an even count), by one sort of all rows."""
+    v = np.where(own[..., None], np.nan, v)
+    ordered = np.sort(v, axis=1)  # NaN last
+    n = v.shape[1] - np.count_nonzero(own, axis=1)
+    rows = np.arange(len(v))
+    low, high = ordered[rows, (n - 1) // 2], ordered[rows, n // 2]
+    return np.where((n % 2 == 1)[:, None], low, (low + high) / 2)
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,7 +14,7 @@ from ahfd.errors import InvalidParameterError
 from register.config import LocalConfig, RegisterConfig
 from register.geometry import transform_points
 from register.io import warp_moving, write_registration
-from register.local import consistent, cross_validate, local_wins
+from register.local import _median_of_others, consistent, cross_validate, local_wins
 
 #: Amplitude (px) and wavelength (px) of the smooth displacement of the non-planar pair.
 WAVE_PX, WAVELENGTH = 4.0, 260.0
@@ -150,3 +150,15 @@ def test_bad_local_options_are_refused_with_the_fix():
         LocalConfig(radii=())
     with pytest.raises(InvalidParameterError, match="local_options"):
         RegisterConfig(local_options={"folds": 5})
+
+
+def test_median_of_others_is_nanmedian_without_the_point_itself():
+    # consistent() takes each match's neighbours' median without the match itself; the sorted
+    # form must give np.nanmedian's values (even counts: the mean of the two middle ones).
+    rng = np.random.default_rng(2)
+    v = rng.normal(0, 3, (500, 9, 2))
+    own = np.zeros((500, 9), bool)
+    own[np.arange(500), rng.integers(0, 9, 500)] = True
+    own[:40] = False  # rows whose point is not among its neighbours (duplicated positions)
+    expected = np.nanmedian(np.where(own[..., None], np.nan, v), axis=1)
+    np.testing.assert_allclose(_median_of_others(v, own), expected, rtol=0, atol=1e-12)

@@ -21,6 +21,8 @@ __all__ = ["GUIDED_CANDIDATES", "guided_pairs", "pairs_near"]
 
 #: Nearest fixed keypoints considered per moving keypoint in guided matching.
 GUIDED_CANDIDATES = 32
+#: Candidate pairs whose descriptor distances are computed at once (2048 x 64 float32: 512 kB).
+_BLOCK = 2048
 
 
 def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -29,6 +31,32 @@ def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
     key = key[order]
     first = np.r_[True, key[1:] != key[:-1]]
     return tuple(c[order][first] for c in columns)
+
+
+def _distances(moving: Features, fixed: Features, im: np.ndarray, i_f: np.ndarray) -> np.ndarray:
+    """Descriptor distances of the pairs ``(im, i_f)``, a block of rows at a time: the gathered
+    descriptors stay in cache (each row's distance is computed as by one call)."""
+    out = np.empty(len(im), np.float32)
+    for s in range(0, len(im), _BLOCK):
+        block = slice(s, s + _BLOCK)
+        out[block] = row_distances(moving.descriptors[im[block]], fixed.descriptors[i_f[block]], moving.norm)
+    return out
+
+
+def _best_per_row(
+    idx: np.ndarray, found: np.ndarray, rows: np.ndarray, slots: np.ndarray, dist: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The slot of smallest ``dist`` in each row of ``idx`` that has one: (row, idx there, dist).
+
+    ``rows, slots = np.nonzero(found)`` and ``dist`` holds one value per found slot. As
+    :func:`_best_per` on the rows (ties: the first slot), without sorting all candidates.
+    """
+    table = np.full(idx.shape, np.inf, dist.dtype)
+    table[rows, slots] = dist
+    best = np.argmin(table, axis=1)
+    keep = np.flatnonzero(found.any(axis=1))
+    best = best[keep]
+    return keep, idx[keep, best], table[keep, best]
 
 
 def guided_pairs(view: View, matrix: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -67,13 +95,13 @@ def pairs_near(
     k = int(min(GUIDED_CANDIDATES, len(ff), max(8, math.ceil(expected))))
     _, idx = fixed_tree.query(predicted, k=k, distance_upper_bound=radius)
     idx = idx.reshape(len(fm), k)
-    im, slot = np.nonzero(idx < len(ff))
+    found = idx < len(ff)
+    im, slot = np.nonzero(found)
     if im.size == 0:
         return empty, empty
-    i_f = idx[im, slot]
-    dist = row_distances(fm.descriptors[im], ff.descriptors[i_f], fm.norm)
+    dist = _distances(fm, ff, im, idx[im, slot])
     # Best per moving keypoint, then best per fixed keypoint: a one-to-one set.
-    im, i_f, dist = _best_per(im, im, i_f, dist)
+    im, i_f, dist = _best_per_row(idx, found, im, slot, dist)
     i_f, im, dist = _best_per(i_f, i_f, im, dist)
     if len(dist) > 20:
         keep = dist < np.percentile(dist, 75)

@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ahfd.parallel import single_threaded_blas
+
 from .errors import RegisterError
 from .tps import ThinPlateSpline
 from .warp import LocalWarp
@@ -82,17 +84,35 @@ def cross_validate(
     local_px : dict
         Smoothing -> median held-out |r - f(q)|.
     """
-    fit = LOCAL_MODELS[model].fit
+    cls = LOCAL_MODELS[model]
     q, r = np.asarray(q, np.float64), np.asarray(r, np.float64)
     global_px = float(np.median(np.linalg.norm(r, axis=1))) if len(r) else float("nan")
     fold = np.random.default_rng(seed).permutation(len(q)) % folds
     held = {float(s): np.zeros(len(q)) for s in smoothings}
-    for f in range(folds):
-        train, test = fold != f, fold == f
-        for s in held:
-            warp = fit(np.eye(3), q[train], r[train], s, scale, cell)
-            held[s][test] = np.linalg.norm(r[test] - warp.displacement(q[test]), axis=1)
+    with single_threaded_blas():  # small dense solves: BLAS threads only spin (register.pipeline)
+        for f in range(folds):
+            train, test = fold != f, fold == f
+            predicted = _fit_predict(cls, q[train], r[train], q[test], tuple(held), scale, cell)
+            for s, p in zip(held, predicted, strict=True):
+                held[s][test] = np.linalg.norm(r[test] - p, axis=1)
     return global_px, {s: float(np.median(v)) for s, v in held.items()}
+
+
+def _fit_predict(
+    cls: type[LocalWarp],
+    q: np.ndarray,
+    r: np.ndarray,
+    at: np.ndarray,
+    smoothings: tuple[float, ...],
+    scale: float,
+    cell: float | None,
+) -> list[np.ndarray]:
+    """The displacement at ``at`` of the model fitted to ``(q, r)`` with each smoothing; through
+    the model's own ``fit_predict`` when it shares work between smoothings (the spline does)."""
+    shared = getattr(cls, "fit_predict", None)
+    if shared is not None:
+        return list(shared(q, r, at, smoothings, scale, cell))
+    return [cls.fit(np.eye(3), q, r, s, scale, cell).displacement(at) for s in smoothings]
 
 
 def best_smoothing(held_out: dict[float, float]) -> float:
@@ -138,9 +158,20 @@ def consistent(
         _, nn = cKDTree(src[idx]).query(src, k=neighbours + 1)
         near = idx[nn]
         own = near == np.arange(len(src))[:, None]
-        v = np.where(own[..., None], np.nan, vectors[near])
-        keep = np.linalg.norm(vectors - np.nanmedian(v, axis=1), axis=1) < tolerance
+        keep = np.linalg.norm(vectors - _median_of_others(vectors[near], own), axis=1) < tolerance
     return keep
+
+
+def _median_of_others(v: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """Per row, the median of ``v`` (N, K, 2) over the K neighbours that are not the point itself
+    (``own``, (N, K) bool, at most one per row), as ``np.nanmedian`` with those set to NaN gives
+    it (the mean of the two middle values for an even count), by one sort of all rows."""
+    v = np.where(own[..., None], np.nan, v)
+    ordered = np.sort(v, axis=1)  # NaN last
+    n = v.shape[1] - np.count_nonzero(own, axis=1)
+    rows = np.arange(len(v))
+    low, high = ordered[rows, (n - 1) // 2], ordered[rows, n // 2]
+    return np.where((n % 2 == 1)[:, None], low, (low + high) / 2)
 
 
 @dataclass(frozen=True, eq=False)

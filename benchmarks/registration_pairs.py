@@ -4,7 +4,7 @@ Success (issue 5): median TRE <= 5 px for retina and remote sensing, median rTRE
 for histology. Prints one row per pair and a table per kind; ``--json`` keeps every row.
 
     python benchmarks/registration_pairs.py [--manifest PATH] [--only retina] [--json out.json]
-        [--repeat N] [--against REV]
+        [--repeat N] [--against REV] [--perturb noise,shift]
 
 The machine's load moves absolute times between runs, so speed is compared as ratios within
 one run: ``--repeat N`` registers each pair N times (alternating the order of the methods)
@@ -12,6 +12,10 @@ and keeps the median time per pair; ``--against REV`` also registers each pair w
 ``register`` package of an earlier commit (``git archive``, imported under another name)
 and reports the median per-pair time ratio now / REV and every pair whose status changed or
 whose TRE moved by more than 0.5 px.
+
+``--perturb noise,shift`` (issue 16, item 4) registers each pair again with its moving image
+perturbed below the noise (``bench.perturb``: +-1 grey level, or shifted by 0.25 px with its
+points) and lists every pair whose status changed or whose median TRE moved by more than 1 px.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import register
+from bench.perturb import PERTURBATIONS, perturb
 from infra.io import read_image
 from register.io import read_points
 from register.metrics import tre
@@ -41,6 +46,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT.parent / "shared/data/registration/pairs.json"
 #: A TRE that moves by more than this (px) between two versions is listed.
 TRE_MOVED = 0.5
+#: A perturbation below the noise may move the median TRE by at most this (px; issue 16).
+STABLE_PX = 1.0
 
 
 def success(kind: str, median: float, rtre: float) -> bool:
@@ -187,6 +194,35 @@ def _compare(rows: list[dict[str, Any]], rev: str) -> None:
             )
 
 
+def _perturbed(
+    names: list[str], fixed: np.ndarray, moving: np.ndarray, pts: Any, seed: int
+) -> dict[str, dict[str, Any]]:
+    """Ours on the moving image under each perturbation (its points moved with it)."""
+    out = {}
+    for name in names:
+        changed, moved = perturb(name, moving, pts[1], seed)
+        out[name] = _ours(register.register, fixed, changed, (pts[0], moved))
+    return out
+
+
+def _stability(rows: list[dict[str, Any]], names: list[str]) -> None:
+    """Pairs whose status changed, or whose median TRE moved by more than STABLE_PX, per perturbation."""
+    print(f"\nunder perturbations below the noise (status the same, TRE within {STABLE_PX:g} px):")
+    for name in names:
+        moved = []
+        for r in rows:
+            a, b = r["now"], r["perturbed"][name]
+            if a["status"] != b["status"] or abs(a["tre"] - b["tre"]) > STABLE_PX:
+                moved.append(f"{r['name']} ({a['status']} {a['tre']:.2f} -> {b['status']} {b['tre']:.2f} px)")
+        shifts = np.array([abs(r["now"]["tre"] - r["perturbed"][name]["tre"]) for r in rows])
+        print(
+            f"{name} ({PERTURBATIONS[name].description}): {len(rows) - len(moved)}/{len(rows)} hold; "
+            f"median |TRE change| {np.median(shifts):.3f} px"
+        )
+        for line in moved:
+            print(f"  moved: {line}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--manifest", type=Path, default=DEFAULT)
@@ -195,7 +231,12 @@ def main() -> None:
     ap.add_argument("--no-sift", action="store_true")
     ap.add_argument("--repeat", type=int, default=1, help="Runs per pair and method (median time).")
     ap.add_argument("--against", metavar="REV", help="Also run the register package of this git revision.")
+    ap.add_argument("--perturb", default="", help=f"Also register under these: {', '.join(PERTURBATIONS)}.")
     args = ap.parse_args()
+    names = [n for n in args.perturb.split(",") if n]
+    unknown = [n for n in names if n not in PERTURBATIONS]
+    if unknown:
+        ap.error(f"--perturb {','.join(unknown)}: choose from {', '.join(PERTURBATIONS)}")
     root = args.manifest.parent
     methods: dict[str, Callable[..., dict[str, Any]]] = {
         "now": lambda f, m, p: _ours(register.register, f, m, p)
@@ -206,7 +247,7 @@ def main() -> None:
             methods["old"] = lambda f, m, p: _ours(old, f, m, p)
         if not args.no_sift:
             methods["sift"] = _sift
-        rows = []
+        rows: list[dict[str, Any]] = []
         for p in json.loads(args.manifest.read_text()):
             if not p["name"].startswith(args.only):
                 continue
@@ -214,11 +255,16 @@ def main() -> None:
             pts = (read_points(root / p["points_fixed"]), read_points(root / p["points_moving"]))
             res = run_pair(methods, fixed, moving, pts, args.repeat)
             _print_row(p["name"], p["kind"], res)
-            rows.append({"name": p["name"], "kind": p["kind"], **res})
+            row: dict[str, Any] = {"name": p["name"], "kind": p["kind"], **res}
+            if names:
+                row["perturbed"] = _perturbed(names, fixed, moving, pts, seed=len(rows))
+            rows.append(row)
     _table(rows, "now", "now")
     if args.against:
         _table(rows, "old", args.against)
         _compare(rows, args.against)
+    if names:
+        _stability(rows, names)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

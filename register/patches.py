@@ -21,7 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ahfd.parallel import pmap
+from ahfd.parallel import pmap, single_threaded_blas
 from infra.pyramid import Pyramid
 from infra.timing import Timer
 
@@ -341,6 +341,7 @@ def _local(
             f"the global model explains the patches (held-out {global_px:.2f} px, "
             f"spline {local_px[smoothing]:.2f} px)",
         )
-    warp = LOCAL_MODELS[LOCAL_MODEL].fit(matrix, q, dst - q, smoothing, scale, cell)
+    with single_threaded_blas():  # one dense solve: BLAS threads only spin (register.pipeline)
+        warp = LOCAL_MODELS[LOCAL_MODEL].fit(matrix, q, dst - q, smoothing, scale, cell)
     why = f"held-out residual of the patches {global_px:.2f} -> {local_px[smoothing]:.2f} px with a spline"
     return LocalFit(warp, why, global_px, local_px[smoothing], len(src)), why

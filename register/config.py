@@ -42,6 +42,10 @@ REFINEMENTS = ("auto", "ecc", "none")
 LOCAL_MODES = ("auto", "on", "off")
 
 
+#: The largest ``seed``: OpenCV's RNG takes a C int, NumPy's generators a non-negative one.
+MAX_SEED = 2**31 - 1
+
+
 def _check(ok: bool, name: str, value: object, hint: str) -> None:
     if not ok:
         raise InvalidParameterError(f"{name}={value!r} is invalid: {hint}")
@@ -258,7 +262,12 @@ class RegisterConfig:
             self.confident_inliers,
             f"give at least min_inliers={self.min_inliers}",
         )
-        _check(isinstance(self.seed, int), "seed", self.seed, "give an integer")
+        _check(
+            isinstance(self.seed, int) and 0 <= self.seed <= MAX_SEED,
+            "seed",
+            self.seed,
+            f"give a whole number from 0 to {MAX_SEED}",
+        )
         _check(
             isinstance(self.features, AHFDConfig),
             "features",

@@ -54,3 +54,15 @@ def test_the_model_help_does_not_repeat_the_table():
 def test_a_model_outside_the_table_is_refused_naming_the_choices():
     with pytest.raises(ValueError, match="choose auto or one of translation, rigid"):
         RegisterConfig(model="quadratic")
+
+
+@pytest.mark.parametrize("seed", [-1, 2**31, 10**26])
+def test_a_seed_the_estimators_cannot_take_is_refused(seed: int) -> None:
+    # -1 ended in NumPy's "expected non-negative integer", 2**32 in OpenCV's "won't fit into a
+    # C int", both with a traceback after the images were read
+    with pytest.raises(ValueError, match=r"seed=.* is invalid: give a whole number from 0 to 2147483647"):
+        RegisterConfig(seed=seed)
+
+
+def test_the_largest_seed_is_taken() -> None:
+    assert RegisterConfig(seed=2**31 - 1).seed == 2**31 - 1

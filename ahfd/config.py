@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,6 +39,11 @@ CORNER_METHODS = ("fast", "harris", "none")
 #: Descriptor choices (paper 3.5, plus a binary low-cost path): the names of
 #: :data:`ahfd.descriptors.DESCRIPTOR_TABLE`, which validation reads itself.
 DESCRIPTORS = tuple(DESCRIPTOR_TABLE)
+
+
+#: The largest smoothing ``sigma`` in pixels: the adaptive one is at most 2.5, and a kernel
+#: much wider only blurs the image away (1e308 exhausted the memory building it).
+MAX_SIGMA = 50.0
 
 
 def _check(ok: bool, name: str, value: Any, expect: str) -> None:
@@ -121,7 +127,12 @@ class PreprocessConfig:
 
     def __post_init__(self) -> None:
         _check_types(self)
-        _check(self.sigma is None or self.sigma >= 0, "sigma", self.sigma, "use None or >= 0")
+        _check(
+            self.sigma is None or 0 <= self.sigma <= MAX_SIGMA,
+            "sigma",
+            self.sigma,
+            f"use None or 0..{MAX_SIGMA:g} px (the automatic choice is at most {self.sigma_range[1]:g})",
+        )
         _check(self.sigma_per_noise >= 0, "sigma_per_noise", self.sigma_per_noise, "use >= 0")
         lo, hi = self.sigma_range
         _check(0 <= lo <= hi, "sigma_range", self.sigma_range, "use (lo, hi) with 0 <= lo <= hi")
@@ -172,11 +183,12 @@ class EntropyConfig:
         _check_types(self)
         _check(self.block_size >= 8, "block_size", self.block_size, "use >= 8 px")
         _check(2 <= self.entropy_bins <= 256, "entropy_bins", self.entropy_bins, "use 2..256")
+        most = math.log2(self.entropy_bins)  # no block's entropy exceeds it: none would be kept
         _check(
-            self.entropy_threshold is None or self.entropy_threshold >= 0,
+            self.entropy_threshold is None or 0 <= self.entropy_threshold <= most,
             "entropy_threshold",
             self.entropy_threshold,
-            "use None (adaptive) or >= 0 bits",
+            f"use None (adaptive) or 0..{most:g} bits (the most {self.entropy_bins} bins hold)",
         )
         _check(self.entropy_k >= 0, "entropy_k", self.entropy_k, "use >= 0")
         _check(self.min_entropy >= 0, "min_entropy", self.min_entropy, "use >= 0 bits")
@@ -234,7 +246,12 @@ class DetectConfig:
         _check_types(self)
         _check_choice("corners", self.corners, CORNER_METHODS)
         _check(1 <= self.octaves <= 8, "octaves", self.octaves, "use 1..8")
-        _check(self.hessian_threshold >= 0, "hessian_threshold", self.hessian_threshold, "use >= 0")
+        _check(
+            0 <= self.hessian_threshold <= 1,
+            "hessian_threshold",
+            self.hessian_threshold,
+            "use 0..1 (2e-05 is typical; responses of images in [0, 1] stay far below 1)",
+        )
         _check(1 <= self.fast_threshold <= 254, "fast_threshold", self.fast_threshold, "use 1..254")
         _check(1 <= self.corner_levels <= 12, "corner_levels", self.corner_levels, "use 1..12")
         _check(self.corner_scale_factor > 1, "corner_scale_factor", self.corner_scale_factor, "use > 1")

@@ -168,10 +168,11 @@ class SURF(_Feature2DBase):
         octave_layers: int = 2,
         upright: bool = False,
     ) -> None:
-        if hessian_threshold < 0 or octaves < 1 or octave_layers < 1:
+        if not 0 <= hessian_threshold <= 255.0**2 or octaves < 1 or octave_layers < 1:  # NaN too
             raise InvalidParameterError(
                 f"SURF(hessian_threshold={hessian_threshold}, octaves={octaves}, "
-                f"octave_layers={octave_layers}): use a threshold >= 0 and at least one octave and layer"
+                f"octave_layers={octave_layers}): use a threshold of 0..65025 (on 8-bit intensities) "
+                "and at least one octave and layer"
             )
         self.hessian_threshold = hessian_threshold
         self.octaves = octaves

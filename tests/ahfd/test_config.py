@@ -96,6 +96,15 @@ def test_every_unknown_option_is_reported():
         ({"octaves": 9}, "octaves=9 is invalid"),
         ({"hessian_threshold": -1e-5}, "hessian_threshold=.* is invalid"),
         ({"hessian_threshold": float("nan")}, "hessian_threshold=nan is invalid"),
+        # Values no image can reach: 1e300 overflowed float32 (a RuntimeWarning on stderr, no blobs),
+        # sigma 1e308 exhausted the memory building its kernel, T_H above log2(bins) kept no block.
+        ({"hessian_threshold": 1e300}, r"hessian_threshold=1e\+300 is invalid: use 0\.\.1"),
+        ({"sigma": 1e308}, r"sigma=1e\+308 is invalid: use None or 0\.\.50 px"),
+        ({"sigma": 50.5}, r"sigma=50\.5 is invalid"),
+        (
+            {"entropy_threshold": 5.01},
+            r"entropy_threshold=5\.01 is invalid: use None \(adaptive\) or 0\.\.5 bits",
+        ),
         ({"fast_threshold": 0}, "fast_threshold=0 is invalid"),
         ({"fast_threshold": 255}, "fast_threshold=255 is invalid"),
         ({"corner_levels": 0}, "corner_levels=0 is invalid"),
@@ -195,7 +204,7 @@ VALID = {
     "clahe_tiles": st.integers(1, 64),
     "block_size": st.integers(8, 512),
     "entropy_bins": st.integers(2, 256),
-    "entropy_threshold": st.none() | _floats(0, 8),
+    "entropy_threshold": st.none() | _floats(0, 1),  # at most log2(entropy_bins), and bins >= 2
     "entropy_k": _floats(0, 10),
     "min_entropy": _floats(0, 8),
     "keypoints_per_block": _floats(0, 100, exclude_min=True),

@@ -174,11 +174,17 @@ def test_repr_lists_only_changed_options():
 
 @pytest.mark.parametrize(
     "options",
-    [{"hessian_threshold": -1.0}, {"octaves": 0}, {"octave_layers": 0}],
-    ids=lambda o: next(iter(o)),
+    [
+        {"hessian_threshold": -1.0},
+        {"hessian_threshold": float("nan")},  # was taken, and then kept no blob
+        {"hessian_threshold": 1e300},
+        {"octaves": 0},
+        {"octave_layers": 0},
+    ],
+    ids=["negative", "nan", "huge", "octaves", "layers"],
 )
 def test_surf_rejects_invalid_parameters(options):
-    with pytest.raises(InvalidParameterError, match=r"SURF\(.*\): use a threshold >= 0"):
+    with pytest.raises(InvalidParameterError, match=r"SURF\(.*\): use a threshold of 0\.\.65025"):
         SURF(**options)
 
 

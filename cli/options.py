@@ -149,6 +149,9 @@ class OptionGroup:
 
 # ------------------------------------------------------------------ options of every command
 
+#: The most ``--threads`` a command takes: far more than any machine's cores, far fewer than the
+#: threads a process may start (100,000 made OpenCV print one line per thread it failed to start).
+MAX_THREADS = 1024
 #: Help panel of the options every command has.
 COMMON_PANEL = "Output and threads"
 _COMMON: dict[str, tuple[Any, Any]] = {
@@ -175,8 +178,10 @@ _COMMON: dict[str, tuple[Any, Any]] = {
         typer.Option(
             "--threads",
             min=1,
+            max=MAX_THREADS,
             metavar="N",
-            help="Threads of OpenCV and of AHFD's pool (cv2.setNumThreads). [default: OpenCV's, every core]",
+            help="Threads of OpenCV and of AHFD's pool (cv2.setNumThreads), at most "
+            f"{MAX_THREADS}. [default: OpenCV's, every core]",
             rich_help_panel=COMMON_PANEL,
         ),
     ),

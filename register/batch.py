@@ -74,30 +74,31 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
         When the file is missing or unreadable, an entry lacks a column, names repeat, or a
         name would leave the output folder.
     """
+    typed = Path(path)  # named as the user typed it in messages
     # Absolute paths: workers on a Dask cluster do not share this process's working folder.
-    path = Path(path).resolve()
+    path = typed.resolve()
     if not path.is_file():
-        raise RegisterError(f"{path}: manifest not found; give a JSON list or CSV file of pairs")
-    raw = _read_entries(path)
+        raise RegisterError(f"{typed}: manifest not found; give a JSON list or CSV file of pairs")
+    raw = _read_entries(path, typed)
     if not isinstance(raw, list):
-        raise RegisterError(f"{path}: expected a list of pairs, got {type(raw).__name__}")
+        raise RegisterError(f"{typed}: expected a list of pairs, got {type(raw).__name__}")
     if not raw:
-        raise RegisterError(f"{path}: no pairs; give at least one entry with {', '.join(REQUIRED)}")
+        raise RegisterError(f"{typed}: no pairs; give at least one entry with {', '.join(REQUIRED)}")
     specs, seen = [], set()
     for i, entry in enumerate(raw):
         if not isinstance(entry, dict) or any(not entry.get(k) for k in REQUIRED):
-            raise RegisterError(f"{path}: entry {i} needs the columns {', '.join(REQUIRED)}; got {entry!r}")
+            raise RegisterError(f"{typed}: entry {i} needs the columns {', '.join(REQUIRED)}; got {entry!r}")
         raw_name = str(entry["name"])
-        name = _folder_name(raw_name, f"{path}: entry {i}")
+        name = _folder_name(raw_name, f"{typed}: entry {i}")
         if name in seen:
             raise RegisterError(
-                f"{path}: entry {i}: the name {raw_name!r} is used twice (as {name!r}); names must be unique"
+                f"{typed}: entry {i}: the name {raw_name!r} is used twice (as {name!r}); names must be unique"
             )
         seen.add(name)
         pf, pm = entry.get("points_fixed") or None, entry.get("points_moving") or None
         if (pf is None) != (pm is None):
             raise RegisterError(
-                f"{path}: entry {name!r}: give both points_fixed and points_moving, or neither"
+                f"{typed}: entry {name!r}: give both points_fixed and points_moving, or neither"
             )
         root = path.parent
         specs.append(
@@ -113,23 +114,23 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
     return specs
 
 
-def _read_entries(path: Path) -> list[Any]:
+def _read_entries(path: Path, typed: Path) -> list[Any]:
     """The entries of a manifest file: UTF-8 (a BOM accepted) JSON, or CSV with a header."""
     try:
         text = path.read_bytes().decode("utf-8-sig")
     except OSError as exc:
-        raise RegisterError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
+        raise RegisterError(f"{typed}: cannot be read ({exc.strerror}); check its permissions") from None
     except UnicodeDecodeError as exc:
         line = path.read_bytes()[: exc.start].count(b"\n") + 1
-        raise RegisterError(f"{path}, line {line}: not UTF-8 text; save the manifest as UTF-8") from None
+        raise RegisterError(f"{typed}, line {line}: not UTF-8 text; save the manifest as UTF-8") from None
     if path.suffix.lower() == ".csv":
         return list(csv.DictReader(text.splitlines()))
     try:
         raw = json.loads(text)
     except ValueError as exc:
-        raise RegisterError(f"{path}: not JSON ({exc}); give a JSON list or a CSV file of pairs") from None
+        raise RegisterError(f"{typed}: not JSON ({exc}); give a JSON list or a CSV file of pairs") from None
     if not isinstance(raw, list):
-        raise RegisterError(f"{path}: expected a list of pairs, got {type(raw).__name__}")
+        raise RegisterError(f"{typed}: expected a list of pairs, got {type(raw).__name__}")
     return raw
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -226,3 +227,12 @@ def test_manifests_in_utf8_with_a_bom_and_others_refused(tmp_path, camera):
     (tmp_path / "latin.csv").write_bytes("name,fixed,moving\n\xe9,f.png,f.png\n".encode("latin-1"))
     with pytest.raises(register.RegisterError, match=r"latin.csv, line 2: not UTF-8"):
         read_manifest(tmp_path / "latin.csv")
+
+
+def test_manifest_errors_name_the_file_as_typed(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(register.RegisterError, match=r"^none\.json: manifest not found"):
+        read_manifest("none.json")
+    Path("bad.json").write_text("[1]")
+    with pytest.raises(register.RegisterError, match=r"^bad\.json: entry 0 needs the columns"):
+        read_manifest("bad.json")

@@ -73,8 +73,8 @@ def check_outputs(
     ------
     OutputError
         Naming the path: ``-`` for a non-JSON output or for two outputs, an input, a
-        folder, an existing file without ``force``, a path given twice, or a suffix the
-        kind cannot be written as.
+        folder, a path under a file, an existing file without ``force``, a path given
+        twice, or a suffix the kind cannot be written as.
     """
     given = [(Path(path), kind) for path, kind in outputs if path is not None]
     piped = [kind for path, kind in given if to_stdout(path)]
@@ -96,6 +96,9 @@ def _check_one(path: Path, kind: str, earlier: Sequence[Path], inputs: Sequence[
         raise OutputError(f"{path}: is an input of this command; write the output elsewhere")
     if path.is_dir():
         raise OutputError(f"{path}: is a folder; give a file name")
+    under = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if under is not None:  # found before the work, not when the file is written after it
+        raise OutputError(f"{path}: {under} is a file, not a folder; write the output elsewhere")
     if path.exists() and not force:
         raise OutputError(f"{path}: already exists; pass --force to overwrite it or choose another path")
     if kind == IMAGE and not cv2.haveImageWriter(str(path)):

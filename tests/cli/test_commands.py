@@ -248,3 +248,13 @@ def test_bad_input_is_a_one_line_error_naming_the_file(tmp_path: Path, make: Any
 def test_version() -> None:
     result = invoke("--version")
     assert result.exit_code == 0 and ahfd.__version__ in result.stdout
+
+
+def test_an_output_under_a_file_is_refused_before_any_work(tmp_path: Path, spy_extract: list) -> None:
+    out = tmp_path / "k.json"
+    out.write_text("{}")
+    result = invoke("detect", IMAGE1, "--draw", out / "d.png")
+    assert result.exit_code == 2, result.output
+    said = f"ahfd: error: {out / 'd.png'}: {out} is a file, not a folder; write the output elsewhere\n"
+    assert result.stderr == said
+    assert not spy_extract  # refused before detection, not when the drawing was written

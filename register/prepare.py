@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import ahfd
-from ahfd.image import validate_mask
+from ahfd.image import check_image, validate_mask
 from ahfd.types import Features, Matches
 
 from .config import RegisterConfig
@@ -66,26 +66,27 @@ class View:
 
 
 def check_pair(fixed: object, moving: object) -> tuple[np.ndarray, np.ndarray]:
-    """The two inputs, when both are arrays of 2 or 3 dimensions (or one of each).
+    """The two inputs, checked as every entry point checks an image (:func:`ahfd.image.check_image`:
+    an array, its layout, dtype, size and finite values, with the same messages).
+
+    An image of more channels than grey, BGR or BGRA is checked on its first channel: ``channel``
+    picks the one registered, which is checked again when it is taken.
 
     Raises
     ------
-    RegisterError
+    ahfd.InvalidImageError
+        Naming the image ``fixed`` or ``moving``.
     """
-    arrays = []
-    for name, im in (("fixed", fixed), ("moving", moving)):
-        if not isinstance(im, np.ndarray):
-            raise RegisterError(
-                f"{name}: expected a numpy array, got {type(im).__name__}; load it with infra.io.read_image"
-            )
-        arrays.append(im)
-    a, b = arrays
-    if a.ndim != b.ndim and not (min(a.ndim, b.ndim) == 2 and max(a.ndim, b.ndim) == 3):
-        raise RegisterError(
-            f"fixed has {a.ndim} dimensions and moving {b.ndim}; both must be 2-D images "
-            "(H, W) or (H, W, C): volumes are not supported"
-        )
-    return a, b
+    return _checked(fixed, "fixed"), _checked(moving, "moving")
+
+
+def _checked(image: object, name: str) -> np.ndarray:
+    """``image`` as given (a single channel axis kept), once :func:`check_image` took it."""
+    if isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] not in (0, 1, 3, 4):
+        check_image(image[:, :, 0], name)
+        return image
+    checked = check_image(image, name)  # raises unless an array
+    return image if isinstance(image, np.ndarray) else checked
 
 
 def check_points(points: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -122,9 +122,10 @@ def test_colour_uint16_and_channel(astronaut_bgr):
 
 
 def test_bad_inputs_raise_one_family(camera, astronaut_bgr):
-    with pytest.raises(RegisterError, match="numpy array"):
+    # the images are checked as ahfd.extract checks them (ahfd.image.check_image), with its messages
+    with pytest.raises(InvalidImageError, match="fixed: expected a numpy array"):
         register.register("a.png", camera)
-    with pytest.raises(RegisterError, match="dimensions"):
+    with pytest.raises(InvalidImageError, match=r"moving: shape \(4, 4, 4, 4\) is not an image"):
         register.register(camera, np.zeros((4, 4, 4, 4), np.uint8))
     with pytest.raises(RegisterError, match="channel"):
         register.register(astronaut_bgr, astronaut_bgr, RegisterConfig(channel=3))

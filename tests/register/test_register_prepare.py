@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 from register_cases import KNOWN
 
+import ahfd
+import register
+from ahfd.errors import InvalidImageError
 from register.config import RegisterConfig
 from register.errors import RegisterError
 from register.prepare import check_pair, check_points, prepare, to_full, to_match
@@ -34,9 +37,9 @@ def test_to_full_undoes_to_match(camera):
 
 
 def test_inputs_are_refused_with_the_fix(camera):
-    with pytest.raises(RegisterError, match="numpy array"):
+    with pytest.raises(InvalidImageError, match="fixed: expected a numpy array"):
         check_pair([[0]], camera)
-    with pytest.raises(RegisterError, match="volumes"):
+    with pytest.raises(InvalidImageError, match=r"moving: shape \(2, 2, 2, 2\) is not an image"):
         check_pair(camera, np.zeros((2, 2, 2, 2)))
     with pytest.raises(RegisterError, match="row i of both"):
         check_points((np.zeros((3, 2)), np.zeros((2, 2))))
@@ -44,3 +47,33 @@ def test_inputs_are_refused_with_the_fix(camera):
         check_points((np.zeros((3, 3)), np.zeros((3, 3))))
     pf, pm = check_points(([[1, 2]], [[3, 4]]))
     assert pf.dtype == np.float64 and pm.shape == (1, 2)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [[0] * 32] * 32,  # a list
+        np.zeros(100, np.uint8),  # 1-D: was "fixed has 2 dimensions and moving 1"
+        np.zeros((20, 20, 3, 2), np.uint8),  # 4-D: "... volumes are not supported"
+        np.zeros((8, 8), np.uint8),
+        np.zeros((40, 40), np.int32),
+        np.full((40, 40), np.nan, np.float32),
+        np.zeros((0, 40), np.uint8),
+    ],
+    ids=["list", "1-D", "4-D", "tiny", "int32", "nan", "empty"],
+)
+def test_register_refuses_an_image_with_the_detectors_own_message(camera, bad):
+    with pytest.raises(InvalidImageError) as detector:
+        ahfd.extract(bad, name="moving")
+    with pytest.raises(InvalidImageError) as registration:
+        register.register(camera, bad)
+    assert str(registration.value) == str(detector.value)
+
+
+def test_more_channels_than_bgra_are_checked_on_the_channel_taken(camera):
+    five = np.dstack([camera] * 5)
+    assert check_pair(camera, five)[1] is five  # ``channel`` picks one of them
+    five = five.astype(np.float32)
+    five[:, :, 3] = np.nan
+    with pytest.raises(InvalidImageError, match=r"moving: .* NaN or infinite values"):
+        register.register(camera, five, register.RegisterConfig(channel=3))

@@ -7,6 +7,10 @@ formats through OpenCV. :func:`infra.raster.read_raster` adds the metadata.
 
 from __future__ import annotations
 
+import contextlib
+import stat
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -16,7 +20,15 @@ from ahfd.errors import InvalidImageError
 
 from .orientation import ORIENTATIONS, exif_orientation
 
-__all__ = ["check_file", "decode_opencv", "exif_orientation", "is_tiff", "read_head", "read_image"]
+__all__ = [
+    "check_file",
+    "decode_opencv",
+    "exif_orientation",
+    "is_tiff",
+    "opencv_quiet",
+    "read_head",
+    "read_image",
+]
 
 _TIFF_MAGIC = (b"II*\0", b"MM\0*", b"II+\0", b"MM\0+")
 
@@ -26,16 +38,44 @@ def is_tiff(head: bytes) -> bool:
     return head[:4] in _TIFF_MAGIC
 
 
+_QUIET = threading.Lock()
+_quiet_depth = 0
+_quiet_before = 0
+
+
+@contextlib.contextmanager
+def opencv_quiet() -> Iterator[None]:
+    """OpenCV's own log (its ``[ WARN:...]`` lines on stderr) silenced, then restored.
+
+    The level is the process's: images decoded on several threads at once share one silence,
+    and the level of before the first is restored when the last ends.
+    """
+    global _quiet_depth, _quiet_before
+    with _QUIET:
+        if _quiet_depth == 0:
+            _quiet_before = cv2.utils.logging.getLogLevel()
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+        _quiet_depth += 1
+    try:
+        yield
+    finally:
+        with _QUIET:
+            _quiet_depth -= 1
+            if _quiet_depth == 0:
+                cv2.utils.logging.setLogLevel(_quiet_before)
+
+
 def check_file(path: Path) -> None:
     """Raise :class:`InvalidImageError` naming ``path`` unless it is an existing, non-empty file."""
-    if not path.exists():
-        raise InvalidImageError(f"{path}: no such file; check the path")
-    if path.is_dir():
-        raise InvalidImageError(f"{path}: is a folder; give an image file")
     try:
-        size = path.stat().st_size
+        found = path.stat()  # not Path.exists(): it raises on a name too long for the file system
+    except FileNotFoundError:
+        raise InvalidImageError(f"{path}: no such file; check the path") from None
     except OSError as exc:
-        raise InvalidImageError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
+        raise InvalidImageError(f"{path}: cannot be read ({exc.strerror}); check the path") from None
+    if stat.S_ISDIR(found.st_mode):
+        raise InvalidImageError(f"{path}: is a folder; give an image file")
+    size = found.st_size
     if size == 0:
         raise InvalidImageError(f"{path}: the file is empty (0 bytes); re-export or re-download it")
 
@@ -55,7 +95,8 @@ def decode_opencv(path: Path) -> np.ndarray:
         buf = np.fromfile(path, np.uint8)
     except OSError as exc:
         raise InvalidImageError(f"{path}: cannot be read ({exc.strerror}); check its permissions") from None
-    image, kinds, blobs = cv2.imdecodeWithMetadata(buf, cv2.IMREAD_UNCHANGED)
+    with opencv_quiet():  # a truncated file is said once, by the error below, not by OpenCV's log too
+        image, kinds, blobs = cv2.imdecodeWithMetadata(buf, cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
         raise InvalidImageError(
             f"{path}: not an image OpenCV can decode (corrupt or unsupported); convert it to PNG or JPEG"

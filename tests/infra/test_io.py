@@ -62,3 +62,47 @@ def test_accepts_a_string_path(tmp_path: Path) -> None:
     image = np.full((20, 30), 7, np.uint8)
     cv2.imwrite(str(tmp_path / "a.png"), image)
     np.testing.assert_array_equal(read_image(str(tmp_path / "a.png")), image)
+
+
+def test_a_name_too_long_for_the_file_system_is_named_not_a_traceback(tmp_path: Path) -> None:
+    path = tmp_path / ("y" * 300 + ".png")  # Path.exists() raised "File name too long"
+    with pytest.raises(InvalidImageError, match=r"yyyy\.png: cannot be read \(File name too long\)"):
+        read_image(path)
+
+
+def test_a_truncated_png_is_said_once_by_our_error_not_by_opencvs_log_too(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "cut.png"
+    path.write_bytes(cv2.imencode(".png", np.zeros((32, 32), np.uint8))[1].tobytes()[:40])
+    with pytest.raises(InvalidImageError, match="cut.png: not an image OpenCV can decode"):
+        read_image(path)
+    assert "WARN" not in capfd.readouterr().err  # was "[ WARN:0@...] ... PNG input buffer is incomplete"
+
+
+def test_opencv_quiet_on_two_threads_restores_the_level_of_before() -> None:
+    import threading
+
+    from infra.io import opencv_quiet
+
+    before = cv2.utils.logging.getLogLevel()
+    first_in, second_in, first_out = threading.Event(), threading.Event(), threading.Event()
+
+    def first() -> None:
+        with opencv_quiet():
+            first_in.set()
+            second_in.wait(5)
+        first_out.set()
+
+    def second() -> None:
+        first_in.wait(5)
+        with opencv_quiet():  # entered while the first is quiet: it saved ERROR as its "before"
+            second_in.set()
+            first_out.wait(5)
+
+    threads = [threading.Thread(target=first), threading.Thread(target=second)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(10)
+    assert cv2.utils.logging.getLogLevel() == before  # the second restored ERROR for good

@@ -61,10 +61,18 @@ def stamp(payload: Mapping[str, Any], schema: int = SCHEMA_VERSION) -> dict[str,
     return {**versions(schema), **payload}
 
 
+#: The longest file name (bytes) most file systems take.
+NAME_MAX = 255
+
+
 def temporary_prefix(path: Path) -> str:
     """The name start of :func:`write_atomic`'s temporary files for ``path`` in this process:
     ``.NAME.PID.`` (the process id tells a later run whether the writer is gone)."""
-    return f".{path.name}.{os.getpid()}."
+    # A file system's names hold at most NAME_MAX bytes: a name near it keeps a shorter start
+    # (the stale-temporary glob below matches the full name only, so those are not swept).
+    room = NAME_MAX - len(f"..{os.getpid()}.XXXXXXXX.tmp")
+    name = path.name if len(path.name.encode()) <= room else path.name.encode()[:room].decode(errors="ignore")
+    return f".{name}.{os.getpid()}."
 
 
 def remove_stale_temporaries(path: Path) -> list[Path]:

@@ -80,3 +80,10 @@ def test_sigterm_ends_a_command_with_143_one_line_and_no_temporary(tmp_path: Pat
     assert done.stderr.strip() == "ahfd: error: terminated"
     assert _leftovers(tmp_path) == [] and not out.exists()
     assert signal.getsignal(signal.SIGTERM) is not None
+
+
+def test_a_name_near_the_file_systems_limit_is_written(tmp_path: Path) -> None:
+    # The temporary ".NAME.PID.XXXXXXXX.tmp" passed 255 bytes: "cannot be written (File name too long)"
+    path = tmp_path / ("x" * 250 + ".json")
+    write_atomic(path, b"{}")
+    assert path.read_bytes() == b"{}" and [p.name for p in tmp_path.iterdir()] == [path.name]

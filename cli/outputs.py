@@ -17,7 +17,7 @@ import cv2
 
 from cli import prestart
 from cli.console import take_stdout, warn
-from infra.output import OutputError, json_text, stamp, write_json
+from infra.output import NAME_MAX, OutputError, json_text, stamp, write_json
 from infra.rerun_observer import RerunSink, adopt_process, open_observer
 
 __all__ = [
@@ -90,6 +90,11 @@ def check_outputs(
 
 
 def _check_one(path: Path, kind: str, earlier: Sequence[Path], inputs: Sequence[Path], force: bool) -> None:
+    long = next((part for part in path.parts if len(part.encode()) > NAME_MAX), None)
+    if long is not None:
+        raise OutputError(
+            f"{path}: a name of {len(long.encode())} bytes; file systems take at most {NAME_MAX}: shorten it"
+        )
     if any(_same_file(path, other) for other in earlier):
         raise OutputError(f"{path}: given for two outputs; give each output its own file")
     if any(_same_file(path, i) for i in inputs):
@@ -101,6 +106,8 @@ def _check_one(path: Path, kind: str, earlier: Sequence[Path], inputs: Sequence[
         raise OutputError(f"{path}: {under} is a file, not a folder; write the output elsewhere")
     if path.exists() and not force:
         raise OutputError(f"{path}: already exists; pass --force to overwrite it or choose another path")
+    if path.exists() and not path.is_file():  # written by replacing it: a device would be replaced
+        raise OutputError(f"{path}: is not a regular file (a device or a pipe); give a file name")
     if kind == IMAGE and not cv2.haveImageWriter(str(path)):
         raise OutputError(f"{path}: OpenCV cannot write {path.suffix or 'files without a suffix'}; use .png")
     if kind == JSON and path.suffix and cv2.haveImageWriter(str(path)):

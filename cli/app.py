@@ -11,6 +11,7 @@ imported only when that command runs or shows its own help, so the app starts at
 from __future__ import annotations
 
 import importlib
+import os
 import re
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -26,7 +27,7 @@ from typer.main import get_command_from_info
 from typer.models import CommandInfo
 
 from cli.coerce import PlainParams
-from cli.console import EXIT_CODES_HELP, EXIT_INTERRUPTED, EXIT_USAGE, error
+from cli.console import EXIT_CODES_HELP, EXIT_INTERRUPTED, EXIT_TERMINATED, EXIT_USAGE, Terminated, error
 
 __all__ = ["COMMANDS", "CommandGroup", "Entry", "app", "load"]
 
@@ -129,10 +130,36 @@ class SubcommandGroup(PlainParams, TyperGroup):
     """A command with subcommands (``ahfd transform apply``); its errors go through the app's."""
 
 
+class Interrupted(click.ClickException):
+    """Ctrl-C or SIGTERM outside a command's body (parsing its flags, importing its module):
+    typer would end it with exit 130 and no word, SIGTERM's too."""
+
+    def __init__(self, terminated: bool) -> None:
+        super().__init__("terminated" if terminated else "interrupted")
+        self.exit_code = EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
+
+
+@contextmanager
+def interruptions() -> Iterator[None]:
+    """Ctrl-C and SIGTERM as :class:`Interrupted`, which the app prints as one line."""
+    try:
+        yield
+    except KeyboardInterrupt as exc:
+        raise Interrupted(isinstance(exc, Terminated)) from None
+
+
 class CommandGroup(PlainParams, TyperGroup):
     """The ``ahfd`` group: commands from :data:`COMMANDS`, errors as ``ahfd: error: ...``."""
 
     _listing = False
+
+    def make_context(self, *args: Any, **kwargs: Any) -> click.Context:
+        with interruptions():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx: click.Context) -> Any:
+        with interruptions():
+            return super().invoke(ctx)
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return list(COMMANDS)
@@ -192,7 +219,7 @@ class CommandGroup(PlainParams, TyperGroup):
             exc.show()
             return EXIT_USAGE
         except click_errors.UsageError as exc:
-            error(usage_message(exc))
+            error(usage_message(exc, sys.argv[1:] if args is None else args))
             return exc.exit_code
         except click.ClickException as exc:
             error(exc.format_message())
@@ -203,8 +230,17 @@ class CommandGroup(PlainParams, TyperGroup):
         return result if isinstance(result, int) else 0
 
 
-def usage_message(exc: click_errors.UsageError) -> str:
-    """Click's or typer's usage error as one line naming the flag as typed, and where to read more."""
+def usage_message(exc: click_errors.UsageError, args: Sequence[str] = ()) -> str:
+    """Click's or typer's usage error as one line naming the flag as typed, and where to read more.
+
+    An unknown option that is a file of the command line (``-scan.png``) is named as the file.
+    """
+    dashed = [a for a in args if a.startswith("-") and a != "-" and os.path.isfile(a)]
+    if isinstance(exc, click_errors.NoSuchOption) and dashed:
+        return (
+            f"{dashed[0]}: a name starting with '-' reads as an option; give the file as ./{dashed[0]} "
+            "or after --"
+        )
     message = exc.format_message().replace("Value error, ", "").strip().rstrip(".")
     message = message[:1].lower() + message[1:]
     message = _QUOTED_FLAG.sub(r"\1", message)

@@ -258,6 +258,13 @@ def command(*groups: OptionGroup) -> Callable[[Callable[..., None]], Callable[..
                     raise fail("terminated", EXIT_TERMINATED) from None
                 except KeyboardInterrupt:
                     raise fail("interrupted", EXIT_INTERRUPTED) from None
+                except SystemError as exc:  # Ctrl-C inside a compiled call ("returned ... exception set")
+                    cause = exc.__cause__ or exc.__context__
+                    if not isinstance(cause, KeyboardInterrupt):
+                        raise
+                    terminated = isinstance(cause, Terminated)
+                    code = EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
+                    raise fail("terminated" if terminated else "interrupted", code) from None
 
         run.__signature__ = signature.replace(parameters=params)  # type: ignore[attr-defined]
         run.__annotations__ = {p.name: p.annotation for p in params}

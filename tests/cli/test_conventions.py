@@ -158,6 +158,48 @@ def test_ctrl_c_exits_130(monkeypatch: pytest.MonkeyPatch) -> None:
     assert one_error_line(result) == "ahfd: error: interrupted\n"
 
 
+def test_ctrl_c_inside_a_compiled_call_exits_130(monkeypatch: pytest.MonkeyPatch) -> None:
+    def interrupted(*args: Any, **kwargs: Any) -> None:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:  # what a C function returning with the interrupt set raises
+            raise SystemError("<built-in function integral> returned a result with an exception set") from exc
+
+    monkeypatch.setattr(ahfd, "extract", interrupted)
+    result = invoke("detect", IMAGE1)
+    assert result.exit_code == 130 and one_error_line(result) == "ahfd: error: interrupted\n"
+
+
+@pytest.mark.parametrize(
+    ("signal", "code", "said"),
+    [(KeyboardInterrupt, 130, "interrupted"), (console.Terminated, 143, "terminated")],
+)
+def test_an_interruption_before_the_command_runs_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, signal: type, code: int, said: str
+) -> None:
+    # While the command's module is imported or its flags converted: typer ended it with exit
+    # 130 and no word, SIGTERM's too
+    def loading(name: str) -> None:
+        raise signal
+
+    monkeypatch.setattr(sys.modules["cli.app"], "load", loading)
+    result = invoke("detect", IMAGE1)
+    assert result.exit_code == code and one_error_line(result) == f"ahfd: error: {said}\n"
+
+
+def test_a_file_named_like_an_option_is_named_as_the_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "-scan.png").write_bytes(IMAGE1.read_bytes())
+    result = invoke("detect", "-scan.png")  # was "no such option: -s"
+    assert result.exit_code == 2
+    assert one_error_line(result).startswith(
+        "ahfd: error: -scan.png: a name starting with '-' reads as an option"
+    )
+    assert invoke("detect", "./-scan.png").exit_code == 0
+
+
 def test_a_warning_status_exits_1_and_still_writes(tmp_path: Path) -> None:
     report = tmp_path / "r.json"
     result = invoke("match", PANORAMA / "panorama_1.png", PANORAMA / "panorama_3.png", "-o", report)

@@ -38,12 +38,15 @@ from .errors import RegisterError
 from .io import read_points, write_registration
 from .observe import log_batch_row, log_batch_summary
 from .pipeline import register
+from .prepare import check_pair
 from .transform import Transform
 
 __all__ = ["PairSpec", "fingerprint", "read_manifest", "run_batch", "run_pair"]
 
 #: Columns of a manifest entry; the ``points_*`` pair is optional, ``kind`` defaults to "pairs".
 REQUIRED = ("name", "fixed", "moving")
+#: The columns that name files (relative to the manifest's folder).
+PATHS = ("fixed", "moving", "points_fixed", "points_moving")
 #: Names a pair folder may not take: the batch's own files.
 RESERVED = ("summary.json", "summary.md")
 OPTIONAL = ("kind", "points_fixed", "points_moving")
@@ -88,6 +91,11 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
     for i, entry in enumerate(raw):
         if not isinstance(entry, dict) or any(not entry.get(k) for k in REQUIRED):
             raise RegisterError(f"{typed}: entry {i} needs the columns {', '.join(REQUIRED)}; got {entry!r}")
+        odd = [k for k in (*PATHS, "kind") if entry.get(k) and not isinstance(entry[k], str)]
+        if odd:
+            raise RegisterError(
+                f"{typed}: entry {i}: {odd[0]} is {entry[odd[0]]!r}; give it as a path in a string"
+            )
         raw_name = str(entry["name"])
         name = _folder_name(raw_name, f"{typed}: entry {i}")
         if name in seen:
@@ -192,7 +200,8 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
     row: dict[str, Any] = {"name": spec.name, "kind": spec.kind}
     try:
         fixed_raster, moving_raster = read_raster(spec.fixed), read_raster(spec.moving)
-        fixed, moving = fixed_raster.pixels, moving_raster.pixels
+        names = (str(spec.fixed), str(spec.moving))
+        fixed, moving = check_pair(fixed_raster.pixels, moving_raster.pixels, names)
         points = None
         if spec.points_fixed is not None and spec.points_moving is not None:
             points = (read_points(spec.points_fixed), read_points(spec.points_moving))

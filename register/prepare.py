@@ -65,19 +65,27 @@ class View:
         return self.moving.xy[self.matches.query], self.fixed.xy[self.matches.train]
 
 
-def check_pair(fixed: object, moving: object) -> tuple[np.ndarray, np.ndarray]:
+def check_pair(
+    fixed: object, moving: object, names: tuple[str, str] = ("fixed", "moving")
+) -> tuple[np.ndarray, np.ndarray]:
     """The two inputs, checked as every entry point checks an image (:func:`ahfd.image.check_image`:
     an array, its layout, dtype, size and finite values, with the same messages).
 
     An image of more channels than grey, BGR or BGRA is checked on its first channel: ``channel``
     picks the one registered, which is checked again when it is taken.
 
+    Parameters
+    ----------
+    fixed, moving : ndarray
+    names : (str, str)
+        How the messages call them (their files, for the command line).
+
     Raises
     ------
     ahfd.InvalidImageError
-        Naming the image ``fixed`` or ``moving``.
+        Naming the image as ``names`` do.
     """
-    return _checked(fixed, "fixed"), _checked(moving, "moving")
+    return _checked(fixed, names[0]), _checked(moving, names[1])
 
 
 def _checked(image: object, name: str) -> np.ndarray:

@@ -21,6 +21,7 @@ from register.batch import read_manifest, run_batch
 from register.config import OPTIONS
 from register.io import check_suffix, read_points, report_payload, transform_of, write_registration
 from register.observe import batch_blueprint, register_blueprint
+from register.prepare import check_pair
 from register.shift import centre_shift
 
 from .register_tiled import TILED_ABOVE, needs_tiles, register_tiled
@@ -145,7 +146,9 @@ def register(
         register_tiled(fixed, moving, reg_config, out=out, transform=transform, report=report, points=pair)
         return
     fixed_raster, moving_raster = read_raster(fixed, level=level), read_raster(moving, level=level)
-    fixed_image, moving_image = fixed_raster.pixels, moving_raster.pixels
+    # The images checked now, named by their files (register() would call them fixed and moving).
+    names = (str(fixed), str(moving))
+    fixed_image, moving_image = check_pair(fixed_raster.pixels, moving_raster.pixels, names)
     metas = (fixed_raster.meta, moving_raster.meta)
     warn_unread({fixed: fixed_raster.meta, moving: moving_raster.meta})
     if out is not None:
@@ -203,6 +206,9 @@ def register_batch(
     """Register every pair of MANIFEST into OUT (resumes: finished pairs are not redone without --force)."""
     if out.exists() and not out.is_dir():
         raise fail(f"{out}: exists and is not a folder; give a folder for --out")
+    under = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if under is not None:  # before the work: every pair would fail to write its folder
+        raise fail(f"{out}: {under} is a file, not a folder; give a folder for --out")
     recording = rerun.path if rerun is not None else None
     check_outputs([(recording, RRD)], [manifest], force)
     specs = read_manifest(manifest)

@@ -219,10 +219,17 @@ class GeoJsonPoints:
                 f"{path}: not JSON ({exc.msg}, line {exc.lineno} column {exc.colno}); "
                 "give GeoJSON (as QuPath's Export objects as GeoJSON writes)"
             ) from None
+        except RecursionError:  # thousands of nested brackets: Python's parser gives up
+            raise RegisterError(
+                f"{path}: nested too deeply to be read; give GeoJSON (as QuPath's Export objects as "
+                "GeoJSON writes)"
+            ) from None
         try:
             return cls.from_document(document)
         except RegisterError as exc:
             raise RegisterError(f"{path}: {exc}") from None
+        except RecursionError:
+            raise RegisterError(f"{path}: nested too deeply to be read; give GeoJSON") from None
 
     @classmethod
     def from_document(cls, document: Any) -> GeoJsonPoints:

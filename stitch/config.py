@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -40,6 +41,8 @@ def _flag(name: str) -> str:
 
 
 def _check(ok: bool, name: str, value: object, hint: str) -> None:
+    if isinstance(value, float) and not math.isfinite(value):  # inf passed "> 0" and ran as a size
+        ok, hint = False, f"give a finite number; {hint}"
     if not ok:
         raise InvalidParameterError(f"{_flag(name)} {value!r} is invalid: {hint}")
 

@@ -88,6 +88,12 @@ def bench(
     Exit 1 when no method gave a result.
     """
     sink = parse_rerun_spec(rerun)
+    # Given on the command line, a missing source is a mistake (the library skips it: the
+    # default manifest, ../shared/data, may be absent).
+    if images is not None and not images.is_dir():
+        raise fail(f"--images {images}: no such folder; give a folder of images, or leave --images out")
+    if manifest is not None and manifest != _DEFAULT["manifest"] and not manifest.is_file():
+        raise fail(f"--manifest {manifest}: no such file; give a pairs.json, or leave --manifest out")
     try:
         check_out(out, force)
         check_recording(sink, out, force)

@@ -258,3 +258,49 @@ def test_an_output_under_a_file_is_refused_before_any_work(tmp_path: Path, spy_e
     said = f"ahfd: error: {out / 'd.png'}: {out} is a file, not a folder; write the output elsewhere\n"
     assert result.stderr == said
     assert not spy_extract  # refused before detection, not when the drawing was written
+
+
+@pytest.mark.parametrize(
+    ("make", "says"),
+    [
+        (lambda d: os.mkfifo(d / "out.json"), "is not a regular file"),  # was replaced by a file
+        (lambda d: None, "file systems take at most 255"),
+    ],
+    ids=["pipe", "long name"],
+)
+def test_an_output_that_is_not_a_regular_file_or_too_long_is_refused(
+    tmp_path: Path, make: Any, says: str, spy_extract: list
+) -> None:
+    make(tmp_path)
+    out = tmp_path / "out.json" if "regular" in says else tmp_path / ("n" * 300 + ".json")
+    result = invoke("detect", IMAGE1, "-o", out, "--force")
+    assert (
+        result.exit_code == 2 and result.stderr.startswith(f"ahfd: error: {out}: ") and says in result.stderr
+    )
+    left = [(p.name, p.is_file()) for p in tmp_path.iterdir()]
+    assert not spy_extract and left == ([("out.json", False)] if "regular" in says else [])
+
+
+def test_register_names_an_unusable_image_by_its_file(tmp_path: Path) -> None:
+    import tifffile
+
+    odd = tmp_path / "int16.tif"
+    tifffile.imwrite(odd, np.zeros((64, 64), np.int16))
+    result = invoke("register", IMAGE1, odd)
+    assert result.exit_code == 2  # was "moving: dtype int16 is not supported"
+    assert result.stderr.startswith(f"ahfd: error: {odd}: dtype int16 is not supported")
+
+
+def test_register_batch_refuses_an_out_folder_under_a_file(tmp_path: Path) -> None:
+    manifest = tmp_path / "m.json"
+    manifest.write_text(json.dumps([{"name": "p", "fixed": str(IMAGE1), "moving": str(IMAGE2)}]))
+    result = invoke("register-batch", manifest, "-o", IMAGE1.parent / "image1.png" / "out")
+    assert result.exit_code == 2 and "image1.png is a file, not a folder" in result.stderr
+    assert result.stderr.count("\n") == 1  # the workers' "Compute Failed" lines came after the work
+
+
+@pytest.mark.parametrize("flag", ["--images", "--manifest"])
+def test_bench_refuses_a_source_given_that_does_not_exist(tmp_path: Path, flag: str) -> None:
+    result = invoke("bench", "--quick", flag, tmp_path / "nothing", "-o", tmp_path / "bench")
+    assert result.exit_code == 2 and result.stderr.startswith(f"ahfd: error: {flag} {tmp_path / 'nothing'}: ")
+    assert not (tmp_path / "bench").exists()  # it ran, skipped the source and wrote a report

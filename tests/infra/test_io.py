@@ -75,7 +75,7 @@ def test_a_truncated_png_is_said_once_by_our_error_not_by_opencvs_log_too(
 ) -> None:
     path = tmp_path / "cut.png"
     path.write_bytes(cv2.imencode(".png", np.zeros((32, 32), np.uint8))[1].tobytes()[:40])
-    with pytest.raises(InvalidImageError, match="cut.png: not an image OpenCV can decode"):
+    with pytest.raises(InvalidImageError, match=r"cut\.png: not an image OpenCV can decode"):
         read_image(path)
     assert "WARN" not in capfd.readouterr().err  # was "[ WARN:0@...] ... PNG input buffer is incomplete"
 

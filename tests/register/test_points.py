@@ -207,3 +207,11 @@ def test_formats_by_suffix(tmp_path):
         points.write(tmp_path / "p.csv")
     with pytest.raises(RegisterError, match="not found"):
         read_point_file(tmp_path / "missing.geojson")
+
+
+def test_geojson_nested_too_deeply_is_one_error_naming_the_file(tmp_path):
+    path = tmp_path / "deep.geojson"
+    coordinates = "[" * 5000 + "]" * 5000  # Python's parser raised RecursionError, a traceback
+    path.write_text('{"type": "Feature", "geometry": {"type": "Point", "coordinates": ' + coordinates + "}}")
+    with pytest.raises(RegisterError, match=r"deep\.geojson: nested too deeply to be read"):
+        read_point_file(path)

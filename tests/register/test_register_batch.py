@@ -236,3 +236,22 @@ def test_manifest_errors_name_the_file_as_typed(tmp_path, monkeypatch):
     Path("bad.json").write_text("[1]")
     with pytest.raises(register.RegisterError, match=r"^bad\.json: entry 0 needs the columns"):
         read_manifest("bad.json")
+
+
+@pytest.mark.parametrize("value", [3, ["a.png"], {"path": "a.png"}])
+def test_a_path_that_is_not_a_string_is_refused_naming_the_entry(tmp_path, value):
+    path = tmp_path / "m.json"  # was "unsupported operand type(s) for /: 'PosixPath' and 'int'"
+    path.write_text(json.dumps([{"name": "p", "fixed": value, "moving": "b.png"}]))
+    with pytest.raises(
+        register.RegisterError, match=r"m\.json: entry 0: fixed is .*; give it as a path in a string"
+    ):
+        read_manifest(path)
+
+
+def test_a_pair_whose_image_is_unusable_names_its_file(tmp_path, camera):
+    cv2.imwrite(str(tmp_path / "a.png"), camera)
+    cv2.imwrite(str(tmp_path / "tiny.png"), camera[:8, :8])
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps([{"name": "p", "fixed": "a.png", "moving": "tiny.png"}]))
+    (row,) = run_batch(read_manifest(path), tmp_path / "out", workers=1)
+    assert row["status"] == "error" and row["reasons"][0].startswith(f"{tmp_path / 'tiny.png'}: 8x8 px")

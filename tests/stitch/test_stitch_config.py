@@ -94,3 +94,10 @@ def test_the_docstring_lists_every_choice() -> None:
         line = next(x for x in doc.splitlines() if x.strip().startswith(f"{field} : "))
         assert all(f'"{name}"' in line for name in table), field
     assert "%(" not in doc
+
+
+@pytest.mark.parametrize("field", ["work_megapix", "compose_megapix", "seam_megapix", "blend_strength"])
+def test_an_infinite_number_is_refused_naming_the_flag(field: str) -> None:
+    # --work-megapix inf passed "> 0" and the stitch ran at full size, exit 0
+    with pytest.raises(InvalidParameterError, match=r"inf is invalid: give a finite number"):
+        StitchConfig(**{field: float("inf")})

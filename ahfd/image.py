@@ -183,4 +183,6 @@ def validate_mask(mask: object, shape: tuple[int, int], name: str = "mask") -> n
         )
     if mask.dtype.kind not in "biuf":
         raise InvalidMaskError(f"{name}: dtype {mask.dtype} is not a mask; use uint8 or bool")
+    if mask.dtype.kind == "f" and not np.isfinite(mask).all():  # NaN != 0 would count as "use"
+        raise InvalidMaskError(f"{name}: NaN or infinite values; use 0 (ignore) and non-zero (use)")
     return np.asarray(mask != 0)

@@ -191,3 +191,10 @@ def test_mask_with_single_channel_axis_is_accepted():
 def test_bad_masks_raise_invalid_mask_error(mask, message):
     with pytest.raises(InvalidMaskError, match=message):
         validate_mask(mask, (20, 30))
+
+
+def test_a_mask_with_nan_is_refused_not_taken_as_use_everywhere():
+    mask = np.ones((20, 30), np.float32)
+    mask[0, 0] = np.nan  # NaN != 0 counted as "detect here"
+    with pytest.raises(InvalidMaskError, match="mask: NaN or infinite values"):
+        validate_mask(mask, (20, 30))

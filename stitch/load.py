@@ -17,8 +17,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ahfd.errors import InvalidImageError
-from ahfd.image import bit_depth, check_image, unit_float
+from ahfd.errors import InvalidImageError, InvalidMaskError
+from ahfd.image import bit_depth, check_image, unit_float, validate_mask
 from infra.io import read_image
 from infra.meta import ImageMeta
 from infra.raster import read_raster
@@ -221,18 +221,14 @@ def read_mask(source: ImageInput, name: str, size: tuple[int, int]) -> np.ndarra
     """
     try:
         mask = read_image(source) if isinstance(source, (str, Path)) else np.asarray(source)
-    except InvalidImageError as exc:
+        if mask.ndim == 3 and mask.shape[2] in (3, 4) and mask.dtype.kind in "biuf":
+            # non-zero where any colour channel is (alpha ignored)
+            channels = cv2.split(mask.view(np.uint8) if mask.dtype == bool else mask)[:3]
+            mask = functools.reduce(cv2.max, channels[1:], channels[0])
+        # The shared check (ahfd.image.validate_mask): the messages the detector gives
+        mask = np.asarray(validate_mask(mask, size, "its mask"), np.uint8)
+    except (InvalidImageError, InvalidMaskError) as exc:
         raise StitchError(f"{name}: cannot use its mask: {exc}") from None
-    if mask.ndim == 3:  # non-zero where any colour channel is (alpha ignored)
-        channels = cv2.split(mask)[:3]
-        mask = functools.reduce(cv2.max, channels[1:], channels[0])
-    if mask.shape != size:
-        raise StitchError(
-            f"{name}: mask is {mask.shape[1]} x {mask.shape[0]} px, "
-            f"image {size[1]} x {size[0]}; give a mask of the image's size"
-        )
-    if mask.dtype != np.uint8:
-        mask = (mask > 0).view(np.uint8)
     if not mask.any():
         raise StitchError(
             f"{name}: its mask covers nothing (all zero); give a mask that is non-zero where features "

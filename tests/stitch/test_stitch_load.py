@@ -35,8 +35,22 @@ def test_read_mask_takes_the_maximum_channel_and_checks_the_size() -> None:
     assert mask.dtype == np.uint8 and sorted(zip(*np.nonzero(mask), strict=True)) == [(0, 0), (2, 3)]
     assert mask.max() == 255
     assert read_mask(np.eye(3, 4, dtype=bool), "m", (3, 4)).sum() == 3 * 255
-    with pytest.raises(StitchError, match=r"m: mask is 4 x 3 px, image 5 x 3"):
+    with pytest.raises(StitchError, match=r"m: cannot use its mask: its mask: shape \(3, 4\) does not match"):
         read_mask(colour, "m", (3, 5))
+
+
+@pytest.mark.parametrize(
+    ("mask", "says"),
+    [
+        (np.full((3, 4), "x"), "dtype <U1 is not a mask"),  # was numpy's UFuncTypeError
+        (np.full((3, 4), np.nan), "NaN or infinite values"),  # was "covers nothing"
+        (np.zeros((3, 4, 2), np.uint8), r"shape \(3, 4, 2\) does not match"),
+    ],
+    ids=["text", "nan", "2 channels"],
+)
+def test_read_mask_refuses_what_the_detector_refuses_with_its_message(mask: np.ndarray, says: str) -> None:
+    with pytest.raises(StitchError, match=rf"m: cannot use its mask: its mask: {says}"):
+        read_mask(mask, "m", (3, 4))
 
 
 def test_scales_come_from_the_first_image() -> None:

@@ -201,7 +201,7 @@ def run_pair(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
     try:
         fixed_raster, moving_raster = read_raster(spec.fixed), read_raster(spec.moving)
         names = (str(spec.fixed), str(spec.moving))
-        fixed, moving = check_pair(fixed_raster.pixels, moving_raster.pixels, names)
+        fixed, moving = check_pair(fixed_raster.pixels, moving_raster.pixels, names, config.channel)
         points = None
         if spec.points_fixed is not None and spec.points_moving is not None:
             points = (read_points(spec.points_fixed), read_points(spec.points_moving))

@@ -65,32 +65,43 @@ class View:
         return self.moving.xy[self.matches.query], self.fixed.xy[self.matches.train]
 
 
+#: ``check_pair``'s ``channel`` when it is not known yet: any channel count is taken.
+ANY_CHANNEL = -1
+
+
 def check_pair(
-    fixed: object, moving: object, names: tuple[str, str] = ("fixed", "moving")
+    fixed: object,
+    moving: object,
+    names: tuple[str, str] = ("fixed", "moving"),
+    channel: int | None = ANY_CHANNEL,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The two inputs, checked as every entry point checks an image (:func:`ahfd.image.check_image`:
     an array, its layout, dtype, size and finite values, with the same messages).
 
-    An image of more channels than grey, BGR or BGRA is checked on its first channel: ``channel``
-    picks the one registered, which is checked again when it is taken.
+    An image of more channels than grey, BGR or BGRA is refused when ``channel`` is None (the
+    luminance is registered), else checked on its first channel: ``channel`` picks the one
+    registered, which is checked again when it is taken.
 
     Parameters
     ----------
     fixed, moving : ndarray
     names : (str, str)
         How the messages call them (their files, for the command line).
+    channel : int or None
+        ``RegisterConfig.channel``; :data:`ANY_CHANNEL` when not known yet.
 
     Raises
     ------
     ahfd.InvalidImageError
         Naming the image as ``names`` do.
     """
-    return _checked(fixed, names[0]), _checked(moving, names[1])
+    return _checked(fixed, names[0], channel), _checked(moving, names[1], channel)
 
 
-def _checked(image: object, name: str) -> np.ndarray:
+def _checked(image: object, name: str, channel: int | None) -> np.ndarray:
     """``image`` as given (a single channel axis kept), once :func:`check_image` took it."""
-    if isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] not in (0, 1, 3, 4):
+    many = isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] not in (0, 1, 3, 4)
+    if many and channel is not None and isinstance(image, np.ndarray):
         check_image(image[:, :, 0], name)
         return image
     checked = check_image(image, name)  # raises unless an array

@@ -148,7 +148,9 @@ def register(
     fixed_raster, moving_raster = read_raster(fixed, level=level), read_raster(moving, level=level)
     # The images checked now, named by their files (register() would call them fixed and moving).
     names = (str(fixed), str(moving))
-    fixed_image, moving_image = check_pair(fixed_raster.pixels, moving_raster.pixels, names)
+    fixed_image, moving_image = check_pair(
+        fixed_raster.pixels, moving_raster.pixels, names, reg_config.channel
+    )
     metas = (fixed_raster.meta, moving_raster.meta)
     warn_unread({fixed: fixed_raster.meta, moving: moving_raster.meta})
     if out is not None:

@@ -281,14 +281,21 @@ def test_an_output_that_is_not_a_regular_file_or_too_long_is_refused(
     assert not spy_extract and left == ([("out.json", False)] if "regular" in says else [])
 
 
-def test_register_names_an_unusable_image_by_its_file(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("pixels", "says"),
+    [
+        (np.zeros((64, 64), np.int16), "dtype int16 is not supported"),  # was "moving: dtype int16 ..."
+        (np.zeros((64, 64, 5), np.uint8), r"shape (64, 64, 5) is not an image"),  # without --channel
+    ],
+    ids=["int16", "5 channels"],
+)
+def test_register_names_an_unusable_image_by_its_file(tmp_path: Path, pixels: np.ndarray, says: str) -> None:
     import tifffile
 
-    odd = tmp_path / "int16.tif"
-    tifffile.imwrite(odd, np.zeros((64, 64), np.int16))
+    odd = tmp_path / "odd.tif"
+    tifffile.imwrite(odd, pixels, photometric="minisblack", planarconfig="contig")
     result = invoke("register", IMAGE1, odd)
-    assert result.exit_code == 2  # was "moving: dtype int16 is not supported"
-    assert result.stderr.startswith(f"ahfd: error: {odd}: dtype int16 is not supported")
+    assert result.exit_code == 2 and result.stderr.startswith(f"ahfd: error: {odd}: {says}"), result.stderr
 
 
 def test_register_batch_refuses_an_out_folder_under_a_file(tmp_path: Path) -> None:

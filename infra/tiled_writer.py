@@ -8,8 +8,8 @@ executor when given one), writes the tiles as they come and streams each row ban
 By suffix, as :func:`infra.raster.write_raster`: ``.ome.tif``/``.ome.tiff``: OME-TIFF with the
 levels as sub-IFDs and ``PhysicalSizeX/Y``; ``.tif``/``.tiff`` with a georeference (and rasterio):
 a Cloud Optimized GeoTIFF (:mod:`infra.tiled_geotiff`; overviews by GDAL's average); other
-``.tif``/``.tiff``: a tiled BigTIFF with sub-IFD levels and the resolution tags. Deflate (level 1, horizontal predictor
-for integers) throughout; 3/4 channels are BGR(A) in and stored as RGB(A).
+``.tif``/``.tiff``: a tiled BigTIFF with sub-IFD levels and the resolution tags. Deflate (level 1,
+horizontal predictor for integers) throughout; 3/4 channels are BGR(A) in and stored as RGB(A).
 """
 
 from __future__ import annotations

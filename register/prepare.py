@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import ahfd
-from ahfd.image import validate_mask
+from ahfd.image import check_image, validate_mask
 from ahfd.types import Features, Matches
 
 from .config import RegisterConfig
@@ -65,27 +65,47 @@ class View:
         return self.moving.xy[self.matches.query], self.fixed.xy[self.matches.train]
 
 
-def check_pair(fixed: object, moving: object) -> tuple[np.ndarray, np.ndarray]:
-    """The two inputs, when both are arrays of 2 or 3 dimensions (or one of each).
+#: ``check_pair``'s ``channel`` when it is not known yet: any channel count is taken.
+ANY_CHANNEL = -1
+
+
+def check_pair(
+    fixed: object,
+    moving: object,
+    names: tuple[str, str] = ("fixed", "moving"),
+    channel: int | None = ANY_CHANNEL,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The two inputs, checked as every entry point checks an image (:func:`ahfd.image.check_image`:
+    an array, its layout, dtype, size and finite values, with the same messages).
+
+    An image of more channels than grey, BGR or BGRA is refused when ``channel`` is None (the
+    luminance is registered), else checked on its first channel: ``channel`` picks the one
+    registered, which is checked again when it is taken.
+
+    Parameters
+    ----------
+    fixed, moving : ndarray
+    names : (str, str)
+        How the messages call them (their files, for the command line).
+    channel : int or None
+        ``RegisterConfig.channel``; :data:`ANY_CHANNEL` when not known yet.
 
     Raises
     ------
-    RegisterError
+    ahfd.InvalidImageError
+        Naming the image as ``names`` do.
     """
-    arrays = []
-    for name, im in (("fixed", fixed), ("moving", moving)):
-        if not isinstance(im, np.ndarray):
-            raise RegisterError(
-                f"{name}: expected a numpy array, got {type(im).__name__}; load it with infra.io.read_image"
-            )
-        arrays.append(im)
-    a, b = arrays
-    if a.ndim != b.ndim and not (min(a.ndim, b.ndim) == 2 and max(a.ndim, b.ndim) == 3):
-        raise RegisterError(
-            f"fixed has {a.ndim} dimensions and moving {b.ndim}; both must be 2-D images "
-            "(H, W) or (H, W, C): volumes are not supported"
-        )
-    return a, b
+    return _checked(fixed, names[0], channel), _checked(moving, names[1], channel)
+
+
+def _checked(image: object, name: str, channel: int | None) -> np.ndarray:
+    """``image`` as given (a single channel axis kept), once :func:`check_image` took it."""
+    many = isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] not in (0, 1, 3, 4)
+    if many and channel is not None and isinstance(image, np.ndarray):
+        check_image(image[:, :, 0], name)
+        return image
+    checked = check_image(image, name)  # raises unless an array
+    return image if isinstance(image, np.ndarray) else checked
 
 
 def check_points(points: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -29,7 +29,7 @@ import numpy as np
 
 from .config import AHFDConfig, MatchConfig
 from .errors import InvalidParameterError
-from .image import to_gray_float, validate_mask
+from .image import MIN_IMAGE_SIDE, to_gray_float, validate_mask
 from .match import match
 from .pipeline import extract
 from .types import Features, Matches
@@ -522,11 +522,18 @@ def match_views(
             )
         return cache[side][view]
 
+    def fits(side: int, view: View) -> bool:
+        """Whether the view is large enough for the detector's filters (a small image tilted by 4
+        is squeezed below them)."""
+        return min(view.affine(np.asarray(images[side]).shape[:2])[1]) >= MIN_IMAGE_SIDE
+
     tried, ran = 0, []
     found: ViewMatch[T] | None = None
     for name in config.steps:
         ran.append(name)
         for v1, v2 in view_pairs(VIEW_STEPS[name], views, config.max_pairs):
+            if not (fits(0, v1) and fits(1, v2)):
+                continue
             fa, fb = view_features(0, v1), view_features(1, v2)
             m = match(fa, fb, match_config)
             fit, ok = verify(fa, fb, m)

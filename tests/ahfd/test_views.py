@@ -271,3 +271,19 @@ def test_search_reports_when_nothing_verifies(astronaut: np.ndarray) -> None:
     search = match_views((astronaut, astronaut), features, lambda *_: (None, False), config)
     assert search.found is None and search.steps == ("image1", "image2", "both")
     assert search.tried == 2 + 2 + 3 and search.synthesized == (2, 2)
+
+
+def test_views_too_small_for_the_filters_are_skipped(astronaut: np.ndarray) -> None:
+    """A 48 px image tilted by 4 would be 12 px wide, below the detector's 16 px: that view is left
+    out of the schedule instead of failing the whole match (found by the CLI's property suite)."""
+    small = cv2.resize(astronaut, (48, 48), interpolation=cv2.INTER_AREA)
+    features = (ahfd.extract(small), ahfd.extract(small))
+    seen = []
+
+    def verify(fa: ahfd.Features, fb: ahfd.Features, m: ahfd.Matches):
+        seen.append(1)
+        return None, False
+
+    search = match_views((small, small), features, verify, ViewConfig(tilts=(2.0, 4.0)))
+    assert search.found is None and len(seen) == search.tried > 0
+    assert 0 < search.synthesized[0] < len(view_list(ViewConfig(tilts=(2.0, 4.0))))  # some left out

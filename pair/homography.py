@@ -8,6 +8,7 @@ OpenCV's stitcher uses (:meth:`HomographyConfig.verified`).
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,9 +71,10 @@ class HomographyConfig:
             raise InvalidParameterError(
                 f"estimator={self.estimator!r} is invalid: choose one of {', '.join(ESTIMATORS)}"
             )
-        if not self.reproj_threshold > 0:
+        if not 0 < self.reproj_threshold < math.inf:
             raise InvalidParameterError(
-                f"reproj_threshold={self.reproj_threshold!r} is invalid: use > 0 px (3 is typical)"
+                f"reproj_threshold={self.reproj_threshold!r} is invalid: use a finite number > 0 px "
+                "(3 is typical)"
             )
         if self.max_iters < 1 or not 0 < self.confidence < 1:
             raise InvalidParameterError("max_iters must be >= 1 and confidence in (0, 1)")

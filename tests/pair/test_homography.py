@@ -20,6 +20,8 @@ from pair import ESTIMATORS, HomographyConfig, estimate_homography, load_homogra
     [
         ("estimator", "lmeds"),
         ("reproj_threshold", 0.0),
+        ("reproj_threshold", float("inf")),
+        ("reproj_threshold", float("nan")),
         ("max_iters", 0),
         ("confidence", 1.0),
         ("min_inliers", -1),

@@ -1,8 +1,8 @@
 """A registration holds under changes below the noise (issue 16, item 4): +-1 grey level of noise, or
 the moving image shifted by 0.25 px, gives the same status and a TRE within 1 px.
 
-Synthetic pairs with exact transforms always; three public pairs (one per kind) when
-../shared/data is there. ``benchmarks/registration_pairs.py --perturb`` runs every shared pair.
+Synthetic pairs with exact transforms always; two public pairs when ../shared/data is there.
+``benchmarks/registration_pairs.py --perturb`` runs every shared pair.
 """
 
 from __future__ import annotations
@@ -73,15 +73,11 @@ def test_a_synthetic_registration_holds_under_the_perturbation(name: str) -> Non
     assert abs(again.tre.median - base.tre.median) <= 1.0 and again.tre.median < 1.0
 
 
-#: Not yet stable (issue 16, item 4, open): +-1 grey level of noise takes rat-kidney's median TRE
-#: from 11.3 to 18.5 px (rTRE 0.81 % -> 1.31 %, both still within the 1.5 % of success).
-UNSTABLE = pytest.mark.xfail(strict=True, reason="issue 16 item 4: the stain-change pair moves by 7 px")
-
-
 @pytest.mark.skipif(not MANIFEST.is_file(), reason="../shared/data is absent")
-@pytest.mark.parametrize(
-    "name", ["remote_sensing/41", "retina/33", pytest.param("histology/rat-kidney", marks=UNSTABLE)]
-)
+# histology/rat-kidney is not stable yet (issue 16, item 4): +-1 grey level takes its median TRE
+# from 11.3 px to 4.1-18.5 px by the noise's seed, so whether it holds is chance, on any machine;
+# benchmarks/registration_pairs.py --perturb reports it.
+@pytest.mark.parametrize("name", ["remote_sensing/41", "retina/33"])
 def test_a_public_registration_holds_under_the_perturbations(name: str) -> None:
     entry = next(p for p in json.loads(MANIFEST.read_text()) if p["name"] == name)
     root = MANIFEST.parent

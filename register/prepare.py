@@ -25,6 +25,10 @@ from .represent import REPRESENTATIONS, content_mask, luminance
 __all__ = ["Prepared", "View", "check_pair", "check_points", "find_views", "prepare", "to_full", "to_match"]
 
 
+#: Representations whose fixed image is the fixed grey levels themselves (``REPRESENTATIONS``).
+_KEEPS_FIXED = ("gray", "inverted")
+
+
 @dataclass(frozen=True)
 class Prepared:
     """One image at matching resolution.
@@ -151,12 +155,24 @@ def prepare(image: np.ndarray, mask: np.ndarray | None, config: RegisterConfig, 
     return Prepared(gray, auto, scale, size)
 
 
-def find_views(fixed: Prepared, moving: Prepared, names: Sequence[str], config: RegisterConfig) -> list[View]:
-    """AHFD features and ratio-test matches in each named representation (:data:`REPRESENTATIONS`)."""
-    views = []
+def find_views(
+    fixed: Prepared,
+    moving: Prepared,
+    names: Sequence[str],
+    config: RegisterConfig,
+    found: Sequence[View] = (),
+) -> list[View]:
+    """AHFD features and ratio-test matches in each named representation (:data:`REPRESENTATIONS`).
+
+    A representation that leaves the fixed image's grey levels as they are (``gray``,
+    ``inverted``) shares its fixed features with one already ``found`` or made here: the same
+    pixels give the same features, extracted once.
+    """
+    views: list[View] = []
     for name in names:
         a, b = REPRESENTATIONS[name](fixed.gray, moving.gray, fixed.mask, moving.mask)
-        ff = ahfd.extract(a, config.features, fixed.mask)
+        same = next((v.fixed for v in (*found, *views) if v.name in _KEEPS_FIXED), None)
+        ff = same if a is fixed.gray and same is not None else ahfd.extract(a, config.features, fixed.mask)
         fm = ahfd.extract(b, config.features, moving.mask)
         views.append(View(name, ff, fm, ahfd.match(fm, ff, config.match)))
     return views

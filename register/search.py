@@ -295,5 +295,5 @@ def search_views(
         if config.modality != "auto" or (found.best is not None and found.best.agreeing >= strong):
             return views, found
     with timer("features"):
-        views += find_views(pf, pm, names[1:], config)
+        views += find_views(pf, pm, names[1:], config, found=views)
     return views, search(views, pf, pm, working, config, timer)

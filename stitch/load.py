@@ -21,6 +21,7 @@ import numpy as np
 from ahfd.errors import InvalidImageError, InvalidMaskError
 from ahfd.image import bit_depth, check_image, unit_float, validate_mask
 from infra.io import is_tiff, read_head, read_image
+from infra.levels import FilePyramid
 from infra.meta import ImageMeta
 from infra.pyramid import Pyramid, open_pyramid
 from infra.raster import read_raster
@@ -249,6 +250,9 @@ def _open_input(source: ImageInput, name: str, need: Callable[[tuple[int, int]],
                 level = max(k for k, (_, w) in enumerate(levels) if k == 0 or w >= scale * size[1] - 0.5)
                 image, meta, note = _read_input(source, name, pyramid, level)
                 return _Input(image, size, levels[level][1] / size[1], meta, note)
+            if not isinstance(pyramid, FilePyramid):  # decoded whole already (an oriented TIFF...)
+                image, meta, note = _read_input(source, name, pyramid, 0)
+                return _Input(image, size, 1.0, meta, note)
     image, meta, note = _read_input(source, name)
     return _Input(image, (int(image.shape[0]), int(image.shape[1])), 1.0, meta, note)
 

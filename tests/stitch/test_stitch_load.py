@@ -114,3 +114,33 @@ def test_arrays_get_the_detectors_checks_before_any_work(
 def test_an_all_zero_mask_is_named_not_blamed_on_the_overlap(crops: list[np.ndarray]) -> None:
     with pytest.raises(StitchError, match=r"image2: its mask covers nothing"):
         Stitcher().stitch(crops, masks=[None, np.zeros(crops[1].shape[:2], np.uint8), None])
+
+
+def test_a_tiff_the_windowed_reader_decodes_whole_is_decoded_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An oriented TIFF is decoded whole by infra.pyramid (to learn its size); load uses those pixels
+    rather than decoding the file a second time."""
+    import tifffile
+
+    import infra.raster
+
+    rng = np.random.default_rng(4)
+    image = rng.integers(0, 255, (60, 80, 3), dtype=np.uint8)
+    paths = [tmp_path / f"o{k}.tif" for k in range(2)]
+    for p in paths:
+        tifffile.imwrite(p, image[..., ::-1], photometric="rgb", extratags=[(274, 3, 1, 6, True)])
+    expected = infra.raster.read_raster(paths[0]).pixels
+    calls = []
+    real = infra.raster.read_raster
+
+    def counted(*args: object, **kwargs: object) -> object:
+        calls.append(args[0])
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(infra.raster, "read_raster", counted)
+    monkeypatch.setattr("stitch.load.read_raster", counted)
+    loaded = load(paths, None, None, (0.6, 0.1, None), keep_megapix=100.0)
+    assert sorted(map(str, calls)) == sorted(map(str, paths))  # once each
+    assert loaded.full[0] is not None and loaded.full[0].shape == expected.shape == (80, 60, 3)
+    np.testing.assert_array_equal(loaded.full[0], expected)

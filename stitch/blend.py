@@ -5,6 +5,10 @@
 multi-band blender gets ``log2(width) - 1`` bands, the feather blender a sharpness of
 ``1 / width``; under one pixel every blender is the plain one (no blending).
 
+OpenCV's multi-band blender runs on one core; on a canvas of a megapixel or more it runs as
+strips blended side by side on OpenCV's threads (:class:`StripBlender`), which give the
+same pixels.
+
 The blenders work in int16: 8-bit warps go in as they are where a blender takes them
 (multi-band), else as int16; 16-bit warps go in as int16 halves (see
 :func:`stitch.exposure.apply_gains`) on disjoint masks (:class:`Claims`), and
@@ -13,8 +17,10 @@ The blenders work in int16: 8-bit warps go in as they are where a blender takes 
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -22,13 +28,17 @@ import numpy as np
 
 __all__ = [
     "BLENDERS",
+    "MIN_STRIP_PIXELS",
+    "STRIP_MARGIN_CELLS",
     "Blender",
     "Claims",
+    "StripBlender",
     "bands_for",
     "blender_for",
     "feedable",
     "from_blender",
     "make_blender",
+    "strip_count",
     "transition_width",
 ]
 
@@ -87,17 +97,119 @@ def make_blender(kind: str, width: float) -> cv2.detail.Blender:
     return _plain(width) if width < 1 else BLENDERS[kind].make(width)
 
 
-def blender_for(roi: tuple[int, int, int, int], kind: str, strength: float) -> cv2.detail.Blender:
+def blender_for(
+    roi: tuple[int, int, int, int], kind: str, strength: float, threads: int = 1
+) -> cv2.detail.Blender | StripBlender:
     """The blender ``BLENDERS[kind]`` for a transition of ``strength`` percent of the canvas
-    ``roi`` (x, y, w, h), or the plain one when that is under a pixel, prepared for ``roi``."""
-    blender = make_blender(kind, transition_width(roi, strength))
+    ``roi`` (x, y, w, h), or the plain one when that is under a pixel, prepared for ``roi``;
+    the multi-band blender as a :class:`StripBlender` of up to ``threads`` strips when the
+    canvas is long enough for more than one."""
+    width = transition_width(roi, strength)
+    blender = make_blender(kind, width)
+    if isinstance(blender, cv2.detail.MultiBandBlender):
+        count = strip_count(roi, width, threads)
+        if count > 1:
+            return StripBlender(roi, width, count)
     blender.prepare(roi)
     return blender
 
 
-def feedable(blender: cv2.detail.Blender, image: np.ndarray) -> np.ndarray:
+#: Cells of the multi-band blender's coarsest level (2^bands px) that a strip's blender sees
+#: beyond its strip on each side. With 3, the strips' pixels were those of one blender for the
+#: whole canvas on the four public sets; with 2, about 0.03 % of boat's differed by a grey
+#: level near the cut (the coarsest Gaussian reaches 2 cells).
+STRIP_MARGIN_CELLS = 3
+
+
+#: Canvases under this many pixels are blended whole: their feeds take milliseconds.
+MIN_STRIP_PIXELS = 2**20
+
+
+def strip_count(roi: tuple[int, int, int, int], width: float, threads: int) -> int:
+    """Strips of the multi-band blend of canvas ``roi``: up to ``threads``, each strip at
+    least twice as long as the margins its blender adds (else the margins cost more than the
+    threads save); one under :data:`MIN_STRIP_PIXELS`."""
+    if roi[2] * roi[3] < MIN_STRIP_PIXELS:
+        return 1
+    margin = STRIP_MARGIN_CELLS * 2 ** bands_for(width)
+    return max(1, min(threads, max(roi[2], roi[3]) // (4 * margin)))
+
+
+class StripBlender:
+    """The multi-band blender of a canvas, as strips blended side by side on threads.
+
+    OpenCV's multi-band blender feeds and blends on one core. Here the canvas is cut across
+    its longer side into ``count`` strips on the blender's 2^bands grid; each strip has a
+    blender of its own, prepared for the strip and :data:`STRIP_MARGIN_CELLS` cells beyond it
+    (clipped to the canvas), with the whole canvas's bands. Each image is fed, cropped to
+    each strip's region, to every strip's blender at once (OpenCV releases the GIL), and the
+    panorama is the strips' results without their margins. The regions' pyramids lie on the
+    canvas's grid, so they are the whole canvas's but within a few 2^k px of a region's
+    border at level k, which the margin keeps off the strip.
+
+    Parameters
+    ----------
+    roi : (int, int, int, int)
+        The canvas (x, y, w, h).
+    width : float
+        The transition width of the whole canvas, px (:func:`transition_width`).
+    count : int
+        Strips (at least 2).
+    """
+
+    def __init__(self, roi: tuple[int, int, int, int], width: float, count: int) -> None:
+        self.roi = roi
+        self.axis = 0 if roi[2] >= roi[3] else 1  # cut across x (0) or y (1)
+        start, length = roi[self.axis], roi[2 + self.axis]
+        grid = 2 ** bands_for(width)
+        margin = STRIP_MARGIN_CELLS * grid
+        cuts = [start + (length * k // count) // grid * grid for k in range(count)] + [start + length]
+        self.strips = list(itertools.pairwise(cuts))
+        self.regions = [(max(start, a - margin), min(start + length, b + margin)) for a, b in self.strips]
+        self.blenders = []
+        for lo, hi in self.regions:
+            blender = _multiband(width)
+            blender.prepare(self._rect(lo, hi))
+            self.blenders.append(blender)
+        self.pool = ThreadPoolExecutor(count)
+
+    def _rect(self, lo: int, hi: int) -> tuple[int, int, int, int]:
+        x, y, w, h = self.roi
+        return (lo, y, hi - lo, h) if self.axis == 0 else (x, lo, w, hi - lo)
+
+    def _cut(self, lo: int, hi: int) -> tuple[slice, ...]:
+        """The index of an array's ``lo:hi`` along the cut axis (columns or rows)."""
+        return (slice(None), slice(lo, hi)) if self.axis == 0 else (slice(lo, hi),)
+
+    def feed(self, img: np.ndarray, mask: np.ndarray, tl: tuple[int, int]) -> None:
+        """Feed ``img`` and its ``mask`` at canvas corner ``tl`` to every strip it meets."""
+        first, size = tl[self.axis], img.shape[1 - self.axis]
+
+        def one(k: int) -> None:
+            lo, hi = max(self.regions[k][0], first), min(self.regions[k][1], first + size)
+            if lo < hi:
+                cut = self._cut(lo - first, hi - first)
+                corner = (lo, tl[1]) if self.axis == 0 else (tl[0], lo)
+                self.blenders[k].feed(img[cut], mask[cut], corner)
+
+        list(self.pool.map(one, range(len(self.blenders))))
+
+    def blend(self, dst: None = None, dst_mask: None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The blended canvas (int16, zero outside the mask) and its mask, as ``cv2.detail.Blender.blend``."""
+        done = list(self.pool.map(lambda b: b.blend(None, None), self.blenders))
+        self.pool.shutdown()
+        w, h = self.roi[2:]
+        result, result_mask = np.zeros((h, w, 3), np.int16), np.zeros((h, w), np.uint8)
+        origin = self.roi[self.axis]
+        for (a, b), (lo, _), (part, part_mask) in zip(self.strips, self.regions, done, strict=True):
+            into, out = self._cut(a - origin, b - origin), self._cut(a - lo, b - lo)
+            result[into], result_mask[into] = part[out], part_mask[out]
+        return result, result_mask
+
+
+def feedable(blender: cv2.detail.Blender | StripBlender, image: np.ndarray) -> np.ndarray:
     """``image`` (uint8 or int16) as ``blender`` takes it: only the multi-band blender takes uint8."""
-    if isinstance(blender, cv2.detail.MultiBandBlender):
+    if isinstance(blender, (cv2.detail.MultiBandBlender, StripBlender)):
         return image
     return image.astype(np.int16, copy=False)
 

@@ -14,7 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 import numpy as np
 
-from .blend import Claims, blender_for, feedable, from_blender
+from .blend import Claims, StripBlender, blender_for, feedable, from_blender
 from .exposure import apply_gains
 from .load import Loaded, full_image, resize
 from .warp import MAP_STEP, project, scaled_k, warp_scale
@@ -40,7 +40,7 @@ def _canvas(bounds: Sequence[Sequence[int]]) -> tuple[int, int, int, int]:
 
 
 def _blend(
-    blender: cv2.detail.Blender,
+    blender: cv2.detail.Blender | StripBlender,
     prepare: Callable[[int], Prepared],
     count: int,
     claims: Claims | None,
@@ -110,7 +110,7 @@ def compose(
 
     claims = Claims(canvas) if loaded.depth == np.uint16 else None
     result, result_mask, (x, y, w, h) = _blend(
-        blender_for(canvas, blender, strength), prepare, len(keep), claims
+        blender_for(canvas, blender, strength, cv2.getNumThreads()), prepare, len(keep), claims
     )
     inner = np.s_[y - canvas[1] : y - canvas[1] + h, x - canvas[0] : x - canvas[0] + w]
     return from_blender(result[inner], loaded.depth), np.ascontiguousarray(result_mask[inner])

@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from stitch import StitchConfig, Stitcher
-from stitch.blend import BLENDERS, Claims, blender_for, feedable, from_blender
+from stitch.blend import (
+    BLENDERS,
+    Claims,
+    StripBlender,
+    blender_for,
+    feedable,
+    from_blender,
+    strip_count,
+    transition_width,
+)
 from stitch.exposure import apply_gains
 
 #: Two flat images (BGR), A on x 0..119 and B on x 80..199 of a 200 x 60 canvas, full masks.
@@ -100,3 +109,52 @@ def test_every_blender_through_the_stitcher(crops: list[np.ndarray], kind: str) 
     """Two translated crops: the known 410 px wide scan, whatever the blender."""
     pano, report = Stitcher(StitchConfig(mode="scans", blender=kind)).stitch(crops[:2])
     assert report.status == "ok" and abs(pano.shape[1] - 410) <= 3
+
+
+def _strip_canvas(axis: int, seed: int) -> list[tuple[np.ndarray, np.ndarray, tuple[int, int]]]:
+    """Textured images (with ragged masks, 8 or 16 bits' int16 halves aside) overlapping on a
+    long canvas: (image, mask, corner) each."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(4):
+        h, w = 700 + 17 * k, 900 - 13 * k
+        image = cv2.GaussianBlur((rng.random((h, w, 3)) * 255).astype(np.uint8), (0, 0), 2.0)
+        mask = np.zeros((h, w), np.uint8)
+        cv2.ellipse(mask, (w // 2, h // 2), (w // 2 - 3 * k, h // 2 - 5), 7.0 * k, 0, 360, 255, -1)
+        corner = (3 + 690 * k, 11 + 9 * k) if axis == 0 else (11 + 9 * k, 3 + 690 * k)
+        if axis == 1:
+            image, mask = np.ascontiguousarray(image.transpose(1, 0, 2)), np.ascontiguousarray(mask.T)
+        out.append((image, mask, corner))
+    return out
+
+
+@pytest.mark.parametrize(("axis", "strength"), [(0, 5.0), (1, 5.0), (0, 2.0)])
+def test_strips_blend_as_one_blender(axis: int, strength: float) -> None:
+    """The multi-band blend in strips (:class:`StripBlender`, on threads) gives the pixels and the
+    mask of one blender for the whole canvas, cut across x or y; one thread keeps one blender."""
+    fed = _strip_canvas(axis, 3)
+    corners, sizes = [c for _, _, c in fed], [(m.shape[1], m.shape[0]) for _, m, _ in fed]
+    canvas = tuple(cv2.detail.resultRoi(corners=corners, sizes=sizes))
+    one, strips = blender_for(canvas, "multiband", strength, 1), blender_for(canvas, "multiband", strength, 3)
+    assert isinstance(one, cv2.detail.MultiBandBlender) and isinstance(strips, StripBlender)
+    assert len(strips.strips) > 1 and all(b - a >= 4 * 2**1 for a, b in strips.strips)
+    for image, mask, corner in fed:
+        for blender in (one, strips):
+            blender.feed(feedable(blender, image), mask, corner)
+    (a, a_mask), (b, b_mask) = one.blend(None, None), strips.blend()
+    assert a.shape == b.shape and np.array_equal(a_mask, b_mask) and (a_mask > 0).mean() > 0.5
+    diff = np.abs(a.astype(int) - b)
+    # OpenCV's arithmetic on the same pixels: the same values (a vector unit's tail could round
+    # a weight's last bit otherwise, hence one grey level on a few pixels at most).
+    assert diff.max() <= 1 and (diff > 0).mean() < 1e-4
+
+
+def test_short_canvases_are_not_cut() -> None:
+    """A canvas under MIN_STRIP_PIXELS, or shorter than four margins (STRIP_MARGIN_CELLS cells
+    each), keeps one blender; so does the feather blender."""
+    assert isinstance(blender_for((0, 0, 600, 400), "multiband", 5.0, 2), cv2.detail.MultiBandBlender)
+    assert strip_count((0, 0, 600, 400), transition_width((0, 0, 600, 400), 5.0), 8) == 1
+    assert strip_count((0, 0, 12000, 400), transition_width((0, 0, 12000, 400), 5.0), 2) == 2
+    # 2,000 x 1,100 px: 5 bands, margins of 3 x 2^5 px; 2,000 px hold 5 strips of 4 margins.
+    assert strip_count((0, 0, 2000, 1100), transition_width((0, 0, 2000, 1100), 5.0), 8) == 5
+    assert not isinstance(blender_for((0, 0, 12000, 400), "feather", 5.0, 2), StripBlender)

@@ -20,12 +20,25 @@ from .search import Candidate, Method
 from .types import Overlap
 from .warp import grid_step, remap_maps
 
-__all__ = ["MI_FLOOR", "Inliers", "evaluate", "full_resolution", "overlaps", "plausible", "similarity"]
+__all__ = [
+    "MIN_COVERAGE",
+    "MI_FLOOR",
+    "Inliers",
+    "coverage",
+    "evaluate",
+    "full_resolution",
+    "overlaps",
+    "plausible",
+    "similarity",
+]
 
 #: Below this mutual information (nats) the overlap carries no shared structure.
 MI_FLOOR = 0.02
 #: Least overlap (share of the fixed image's content) of a transform that is not ``failed``.
 MIN_FRACTION = 0.02
+#: Least share of the overlap that the inliers' convex hull covers in an ``ok`` result: outside the
+#: hull the transform is extrapolated, and an error in its linear part grows with the distance.
+MIN_COVERAGE = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +119,17 @@ def plausible(matrix: np.ndarray, moving_shape: tuple[int, int]) -> bool:
     return 1 / 64 <= ratio <= 64
 
 
+def coverage(fixed: Prepared, best: Candidate, after: Overlap) -> float:
+    """Share of the overlap (``after.fraction`` of the fixed content) within the convex hull of
+    ``best``'s inliers (fixed points, matching resolution), in [0, 1]; 0 with fewer than 3."""
+    pts = best.dst[best.inliers]
+    area = after.fraction * float(np.count_nonzero(fixed.mask))
+    if len(pts) < 3 or area <= 0:
+        return 0.0
+    hull = float(cv2.contourArea(cv2.convexHull(np.ascontiguousarray(pts, np.float32))))
+    return min(1.0, hull / area)
+
+
 def evaluate(
     fixed: Prepared,
     moving: Prepared,
@@ -129,6 +153,12 @@ def evaluate(
     if after.fraction < MIN_FRACTION:
         return "failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",)
     reasons = _doubts(best, runner_up, n, after, before, config)
+    cover = coverage(fixed, best, after)
+    if cover < MIN_COVERAGE:
+        reasons += (
+            f"the inliers cover {cover:.0%} of the overlap (fewer than {MIN_COVERAGE:.0%}): "
+            "the transform is extrapolated over the rest",
+        )
     return ("low_confidence" if reasons else "ok"), reasons
 
 

@@ -20,9 +20,20 @@ from ahfd.types import Features, Matches
 from .config import RegisterConfig
 from .errors import RegisterError
 from .geometry import resize_matrix
-from .represent import REPRESENTATIONS, content_mask, luminance
+from .represent import FROM_COLOUR, REPRESENTATIONS, colour, content_mask, luminance
 
-__all__ = ["Prepared", "View", "check_pair", "check_points", "find_views", "prepare", "to_full", "to_match"]
+__all__ = [
+    "Prepared",
+    "View",
+    "available",
+    "check_pair",
+    "check_points",
+    "colour_layout",
+    "find_views",
+    "prepare",
+    "to_full",
+    "to_match",
+]
 
 
 #: Representations whose fixed image is the fixed grey levels themselves (``REPRESENTATIONS``).
@@ -42,12 +53,37 @@ class Prepared:
         Matching resolution over full resolution.
     size : (int, int)
         Full-resolution (height, width).
+    source : ndarray or None
+        The input image at full resolution when it has colour and no ``channel`` was asked for
+        (the colour representations, :data:`register.represent.FROM_COLOUR`, are made from it
+        when tried); None otherwise.
     """
 
     gray: np.ndarray
     mask: np.ndarray
     scale: float
     size: tuple[int, int]
+    source: np.ndarray | None = None
+
+    @property
+    def has_colour(self) -> bool:
+        """Whether the colour representations can be made."""
+        return self.source is not None
+
+    def colour(self) -> np.ndarray:
+        """The colour at matching resolution, BGR float32 in [0, 1] ((h, w, 3)).
+
+        Raises
+        ------
+        RegisterError
+            When the image has no colour (:attr:`has_colour`).
+        """
+        bgr = None if self.source is None else colour(self.source)
+        if bgr is None:
+            raise RegisterError("the image has no colour; colour representations need a BGR image")
+        if bgr.shape[:2] != self.gray.shape:
+            bgr = cv2.resize(bgr, self.gray.shape[::-1], interpolation=cv2.INTER_AREA)
+        return bgr
 
 
 @dataclass(eq=False)
@@ -152,7 +188,24 @@ def prepare(image: np.ndarray, mask: np.ndarray | None, config: RegisterConfig, 
     if user is not None:
         user = cv2.resize(user.astype(np.uint8), gray.shape[::-1], interpolation=cv2.INTER_NEAREST)
         auto = np.where(user > 0, auto, 0).astype(np.uint8)
-    return Prepared(gray, auto, scale, size)
+    source = image if config.channel is None and colour_layout(image) else None
+    return Prepared(gray, auto, scale, size, source)
+
+
+#: Least chroma (largest minus smallest channel, in [0, 1]) that a tenth of an image's pixels
+#: reach when it has colour: a grey image saved as colour (a JPEG's chroma noise) stays grey, and
+#: a slide's white background does not hide its stained tissue.
+MIN_CHROMA = 0.02
+
+
+def colour_layout(image: np.ndarray) -> bool:
+    """Whether ``image`` is BGR or BGRA whose channels differ by :data:`MIN_CHROMA` at a tenth of
+    its pixels (of a sample of about 4096)."""
+    if image.ndim != 3 or image.shape[2] not in (3, 4):
+        return False
+    step = max(1, int(math.sqrt(image.shape[0] * image.shape[1] / 4096)))
+    sample = colour(np.ascontiguousarray(image[::step, ::step]))
+    return sample is not None and float(np.percentile(np.ptp(sample, axis=2), 90)) >= MIN_CHROMA
 
 
 def find_views(
@@ -164,18 +217,33 @@ def find_views(
 ) -> list[View]:
     """AHFD features and ratio-test matches in each named representation (:data:`REPRESENTATIONS`).
 
-    A representation that leaves the fixed image's grey levels as they are (``gray``,
-    ``inverted``) shares its fixed features with one already ``found`` or made here: the same
-    pixels give the same features, extracted once.
+    A representation made from colour (:data:`FROM_COLOUR`) is made so when both images have
+    colour, and skipped otherwise (:func:`available`). A representation that leaves the fixed
+    image's grey levels as they are (``gray``, ``inverted``) shares its fixed features with one
+    already ``found`` or made here: the same pixels give the same features, extracted once.
     """
     views: list[View] = []
-    for name in names:
-        a, b = REPRESENTATIONS[name](fixed.gray, moving.gray, fixed.mask, moving.mask)
+    for name in available(names, fixed, moving):
+        a, b = _represent(name, fixed, moving)
         same = next((v.fixed for v in (*found, *views) if v.name in _KEEPS_FIXED), None)
         ff = same if a is fixed.gray and same is not None else ahfd.extract(a, config.features, fixed.mask)
         fm = ahfd.extract(b, config.features, moving.mask)
         views.append(View(name, ff, fm, ahfd.match(fm, ff, config.match)))
     return views
+
+
+def available(names: Sequence[str], fixed: Prepared, moving: Prepared) -> list[str]:
+    """The ``names`` that can be made for this pair: the colour ones need colour in both images."""
+    both = fixed.has_colour and moving.has_colour
+    return [n for n in names if both or n not in FROM_COLOUR]
+
+
+def _represent(name: str, fixed: Prepared, moving: Prepared) -> tuple[np.ndarray, np.ndarray]:
+    """(fixed, moving) in representation ``name``, from colour when it is made from colour."""
+    if name in FROM_COLOUR:
+        make = FROM_COLOUR[name]
+        return make(fixed.colour(), fixed.mask), make(moving.colour(), moving.mask)
+    return REPRESENTATIONS[name](fixed.gray, moving.gray, fixed.mask, moving.mask)
 
 
 def to_match(matrix: np.ndarray, fixed: Prepared, moving: Prepared) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""What the matcher sees: grey levels, their inverse, a ridge map, and where the content is.
+"""What the matcher sees: grey levels, their inverse, a ridge map, a stain density, and where the
+content is.
 
 Multi-modal pairs (colour fundus against fluorescein angiography, two stains, two
 sensors) do not share grey levels: vessels are dark in one image and bright in the
@@ -7,20 +8,42 @@ other. Three representations cover the cases measured in ``docs/register.md``:
 - ``gray``: the image as it is (same modality);
 - ``inverted``: the moving image's grey levels inverted (contrast inversion);
 - ``ridge``: the largest absolute Hessian eigenvalue over two scales, which marks
-  vessels, ducts and edges whatever their polarity.
+  vessels, ducts and edges whatever their polarity;
+- ``stain``: the hematoxylin density of colour deconvolution (Ruifrok & Johnston 2001,
+  :func:`skimage.color.rgb2hed`). Consecutive sections in two stains (H&E against an
+  immunostain with a hematoxylin counterstain) share the nuclei's hematoxylin, not their colour
+  or grey levels. It needs colour in both images (:data:`FROM_COLOUR`); on grey levels it is
+  their optical density.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+from skimage.color import rgb2hed
 
-from ahfd.image import to_gray_float
+from ahfd.image import bit_depth, to_gray_float, unit_float
 
-__all__ = ["BY_MODALITY", "REPRESENTATIONS", "SHARP", "content_mask", "luminance", "ridge_map"]
+__all__ = [
+    "BY_MODALITY",
+    "FROM_COLOUR",
+    "REPRESENTATIONS",
+    "SHARP",
+    "colour",
+    "content_mask",
+    "grey_density",
+    "luminance",
+    "ridge_map",
+    "stain_density",
+]
 
 #: Ridge-map scales (Gaussian sigma, px at matching resolution): thin and wide vessels.
 RIDGE_SIGMAS = (1.5, 3.0)
+#: Percentiles of the content's values that a density image is stretched between (0 and 255):
+#: a few saturated pixels (dust, pigment) do not set the range.
+STRETCH_PERCENTILES = (0.5, 99.5)
+#: Least transmitted light of the optical density (1/255: the darkest non-black uint8 level).
+_LEAST_LIGHT = 1.0 / 255.0
 
 
 def luminance(image: np.ndarray, channel: int | None = None, name: str = "image") -> np.ndarray:
@@ -41,6 +64,66 @@ def luminance(image: np.ndarray, channel: int | None = None, name: str = "image"
         image = image[:, :, channel]
     gray = to_gray_float(image, name)
     return np.round(gray * 255.0).astype(np.uint8)
+
+
+def colour(image: np.ndarray) -> np.ndarray | None:
+    """The image's colour as BGR float32 in [0, 1] (alpha dropped), None for a grey image.
+
+    Integers are scaled by their bit depth, floats as :func:`ahfd.image.to_gray_float` takes them.
+
+    Returns
+    -------
+    (H, W, 3) float32 or None
+    """
+    if image.ndim != 3 or image.shape[2] < 3:
+        return None
+    bgr = image[:, :, :3]
+    if bgr.dtype.kind in "ui":
+        return np.multiply(bgr, np.float32(1.0 / ((1 << bit_depth(bgr)) - 1)), dtype=np.float32)
+    return np.asarray(unit_float(bgr), np.float32)
+
+
+def _stretch(values: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """``values`` stretched to 0-255 between :data:`STRETCH_PERCENTILES` of the content."""
+    inside = values[mask > 0] if mask is not None and np.any(mask) else values.ravel()
+    lo, hi = np.percentile(inside, STRETCH_PERCENTILES)
+    out = (values - lo) * np.float32(255.0 / max(float(hi - lo), 1e-6))
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def stain_density(bgr: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Hematoxylin density by colour deconvolution (:func:`skimage.color.rgb2hed`), stretched.
+
+    Parameters
+    ----------
+    bgr : (H, W, 3) float32
+        Colour in [0, 1] (:func:`colour`).
+    mask : (H, W) uint8, optional
+        The content, whose values set the stretch.
+
+    Returns
+    -------
+    (H, W) uint8
+        Bright where there is much hematoxylin (nuclei), whatever the other stain.
+    """
+    hed = rgb2hed(np.ascontiguousarray(bgr[:, :, ::-1]))
+    return _stretch(hed[:, :, 0].astype(np.float32), mask)
+
+
+def grey_density(gray: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Optical density of grey levels, stretched: :func:`stain_density` of a neutral image.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+    mask : (H, W) uint8, optional
+
+    Returns
+    -------
+    (H, W) uint8
+    """
+    light = np.maximum(gray.astype(np.float32) * np.float32(1 / 255), np.float32(_LEAST_LIGHT))
+    return _stretch(-np.log(light), mask)
 
 
 def content_mask(gray: np.ndarray, margin: float = 0.02) -> np.ndarray:
@@ -132,14 +215,25 @@ def _ridge(
     return ridge_map(fixed, fm), ridge_map(moving, mm)
 
 
+def _stain(
+    fixed: np.ndarray, moving: np.ndarray, fm: np.ndarray, mm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    return grey_density(fixed, fm), grey_density(moving, mm)
+
+
 #: Representations by name: (fixed grey, moving grey, fixed mask, moving mask) -> (fixed, moving).
-REPRESENTATIONS = {"gray": _gray, "inverted": _inverted, "ridge": _ridge}
-#: Which representations each modality tries (``auto``: the first, then the others when its
-#: evidence is weak); the keys are the choices of ``RegisterConfig.modality``.
+REPRESENTATIONS = {"gray": _gray, "inverted": _inverted, "ridge": _ridge, "stain": _stain}
+#: Representations made from colour: (BGR float32 in [0, 1], mask) -> (H, W) uint8, each image on
+#: its own. They are tried only when both images have colour (their ``REPRESENTATIONS`` entry is
+#: what they become on grey levels, for a caller that has those only).
+FROM_COLOUR = {"stain": stain_density}
+#: Which representations each modality tries, in stages: ``auto`` tries the first, then the
+#: others when its evidence is weak, the colour ones (:data:`FROM_COLOUR`) last, when the others'
+#: is weak too; the keys are the choices of ``RegisterConfig.modality``.
 BY_MODALITY = {
-    "auto": ("gray", "ridge", "inverted"),
+    "auto": ("gray", "ridge", "inverted", "stain"),
     "same": ("gray",),
-    "multi": ("ridge", "inverted", "gray"),
+    "multi": ("ridge", "inverted", "gray", "stain"),
 }
 #: Representations that keep the image's sharpness (the ridge map is smoothed).
 SHARP = ("gray", "inverted")

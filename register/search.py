@@ -21,8 +21,8 @@ from .config import RegisterConfig
 from .geometry import corners, transform_points
 from .guided import guided_pairs
 from .models import GENERAL, WORKING, fit_robust, residuals
-from .prepare import Prepared, View, find_views
-from .represent import BY_MODALITY, REPRESENTATIONS
+from .prepare import Prepared, View, available, find_views
+from .represent import BY_MODALITY, FROM_COLOUR, REPRESENTATIONS
 
 __all__ = [
     "HYPOTHESIS_MODELS",
@@ -40,6 +40,7 @@ __all__ = [
     "refine_guided",
     "search",
     "search_views",
+    "stages",
     "working_model",
 ]
 
@@ -275,25 +276,45 @@ def search(
     return Found(best, runner_up, hyps)
 
 
+def stages(names: Sequence[str], modality: str) -> list[tuple[str, ...]]:
+    """The order in which ``modality`` adds its representations ``names``.
+
+    ``auto``: the first alone, then the other grey-level ones, then those made from colour
+    (:data:`register.represent.FROM_COLOUR`: stain separation, worth its cost only when the
+    grey levels failed). The others: all at once.
+    """
+    if modality != "auto":
+        return [tuple(names)]
+    rest = tuple(n for n in names[1:] if n not in FROM_COLOUR)
+    colour = tuple(n for n in names[1:] if n in FROM_COLOUR)
+    return [s for s in (tuple(names[:1]), rest, colour) if s]
+
+
 def search_views(
     pf: Prepared, pm: Prepared, config: RegisterConfig, timer: Timer
 ) -> tuple[list[View], Found]:
     """Features of the modality's representations and the search on them.
 
-    ``auto`` searches the grey levels first and adds the multi-modal representations only
-    when the grey-level result is weak (fewer than ``3 x confident_inliers`` agreeing matches).
-    A candidate agrees with at most every ratio-test match, so when the grey levels have
-    fewer matches than that, their search cannot be strong and is not run.
+    ``auto`` searches the grey levels first and adds the next stage's representations
+    (:func:`stages`) only while the result is weak (fewer than ``3 x confident_inliers``
+    agreeing matches). A candidate agrees with at most every ratio-test match, so when the
+    views so far have fewer matches than that and a later stage follows, their search cannot be
+    strong and is not run. Stages that this pair cannot make (colour ones for a grey image) are
+    left out.
     """
     names = BY_MODALITY[config.modality]
     working = working_model(config)
     strong = _STRONG_SAME * config.confident_inliers
-    with timer("features"):
-        views = find_views(pf, pm, names[:1] if config.modality == "auto" else names, config)
-    if config.modality != "auto" or sum(len(v.matches.query) for v in views) >= strong:
+    todo = [s for s in (available(st, pf, pm) for st in stages(names, config.modality)) if s]
+    views: list[View] = []
+    found = Found(None, None, [])
+    for i, stage in enumerate(todo):
+        with timer("features"):
+            views += find_views(pf, pm, stage, config, found=views)
+        last = i == len(todo) - 1
+        if not last and sum(len(v.matches.query) for v in views) < strong:
+            continue
         found = search(views, pf, pm, working, config, timer)
-        if config.modality != "auto" or (found.best is not None and found.best.agreeing >= strong):
-            return views, found
-    with timer("features"):
-        views += find_views(pf, pm, names[1:], config, found=views)
-    return views, search(views, pf, pm, working, config, timer)
+        if last or (found.best is not None and found.best.agreeing >= strong):
+            break
+    return views, found

@@ -295,26 +295,37 @@ def search_views(
 ) -> tuple[list[View], Found]:
     """Features of the modality's representations and the search on them.
 
-    ``auto`` searches the grey levels first and adds the next stage's representations
-    (:func:`stages`) only while the result is weak (fewer than ``3 x confident_inliers``
-    agreeing matches). A candidate agrees with at most every ratio-test match, so when the
-    views so far have fewer matches than that and a later stage follows, their search cannot be
-    strong and is not run. Stages that this pair cannot make (colour ones for a grey image) are
-    left out.
+    ``auto`` searches the grey levels first and adds the other grey-level representations
+    only when the grey-level result is weak (fewer than ``3 x confident_inliers`` agreeing
+    matches). A candidate agrees with at most every ratio-test match, so when the grey levels
+    have fewer matches than that, their search cannot be strong and is not run. When the result
+    is still weak and both images have colour, the colour representations (:func:`stages`) are
+    added; their result is kept only when their own matches support it (:func:`_own_evidence`):
+    a colour image that is no stained section (a fundus photograph) keeps the grey-level result.
     """
     names = BY_MODALITY[config.modality]
     working = working_model(config)
     strong = _STRONG_SAME * config.confident_inliers
-    todo = [s for s in (available(st, pf, pm) for st in stages(names, config.modality)) if s]
-    views: list[View] = []
+    first, *rest = [s for s in (available(st, pf, pm) for st in stages(names, config.modality)) if s]
+    with timer("features"):
+        views = find_views(pf, pm, first, config)
     found = Found(None, None, [])
-    for i, stage in enumerate(todo):
-        with timer("features"):
-            views += find_views(pf, pm, stage, config, found=views)
-        last = i == len(todo) - 1
-        if not last and sum(len(v.matches.query) for v in views) < strong:
-            continue
+    if not rest or sum(len(v.matches.query) for v in views) >= strong:
         found = search(views, pf, pm, working, config, timer)
-        if last or (found.best is not None and found.best.agreeing >= strong):
+    for i, stage in enumerate(rest):
+        if found.best is not None and found.best.agreeing >= strong:
             break
+        with timer("features"):
+            more = find_views(pf, pm, stage, config, found=views)
+        trial = search([*views, *more], pf, pm, working, config, timer)
+        if i == 0 or _own_evidence(more, trial, config):
+            views, found = [*views, *more], trial
     return views, found
+
+
+def _own_evidence(views: Sequence[View], found: Found, config: RegisterConfig) -> bool:
+    """Whether at least ``min_inliers`` of ``views``' own ratio-test matches agree with the best."""
+    best = found.best
+    return (
+        best is not None and agreeing(views, best.matrix, 2 * config.ransac_threshold) >= config.min_inliers
+    )

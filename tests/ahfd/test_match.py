@@ -1,3 +1,5 @@
+import sys
+
 import cv2
 import numpy as np
 import pytest
@@ -5,6 +7,8 @@ import pytest
 import ahfd
 from ahfd import InvalidParameterError, MatchConfig, match, match_descriptors
 from ahfd.match import adaptive_ratio, knn2, row_distances
+
+ahfd_match = sys.modules["ahfd.match"]
 
 
 @pytest.fixture
@@ -202,3 +206,56 @@ def test_row_distances_equal_opencvs_norm_of_each_row(rng, norm):
 def test_row_distances_reject_other_norms():
     with pytest.raises(InvalidParameterError, match=r"norm=\d+ is not supported"):
         row_distances(np.zeros((1, 4), np.float32), np.zeros((1, 4), np.float32), cv2.NORM_INF)
+
+
+def _opencv_knn2(query, train):
+    """OpenCV's brute force without the screen: the reference the screened search must equal."""
+    dist, idx = cv2.batchDistance(query, train, cv2.CV_32F, normType=cv2.NORM_L2, K=2)
+    return dist, idx
+
+
+def _unit(rng, n):
+    d = rng.normal(size=(n, 64)).astype(np.float32)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("kind", ["unit", "duplicates", "quantised"])
+def test_screened_knn2_is_opencvs_brute_force_exactly(rng, kind):
+    # The screen only removes train rows that cannot be among the two nearest: the distances,
+    # the neighbours and the order of exact ties (lower train index first) are OpenCV's own.
+    if kind == "unit":
+        query, train = _unit(rng, 700), _unit(rng, 800)
+    elif kind == "duplicates":
+        query = _unit(rng, 700)
+        train = np.repeat(query[:400], 2, axis=0)
+        train[::3] += np.float32(1e-7)
+    else:
+        query = (rng.integers(0, 3, (700, 64)) / 4).astype(np.float32)
+        train = np.concatenate([query[rng.integers(0, 700, 300)], (rng.integers(0, 3, (500, 64)) / 4)])
+        train = train.astype(np.float32)
+    assert len(query) * len(train) >= ahfd_match.SCREEN_PAIRS
+    dist, idx = knn2(query, train, cv2.NORM_L2)
+    ref_dist, ref_idx = _opencv_knn2(query, train)
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_array_equal(dist, ref_dist)
+    if kind != "unit":
+        assert np.any(dist[:, 0] == dist[:, 1])  # exact ties were there to be ordered
+
+
+def test_screen_keeps_every_true_nearest_pair(rng):
+    query, train = _unit(rng, 600), _unit(rng, 500)
+    keep = ahfd_match._screen(query, train).astype(bool)
+    d = np.linalg.norm(query[:, None, :].astype(np.float64) - train[None], axis=2)
+    two = np.argsort(d, axis=1, kind="stable")[:, :2]
+    assert np.all(np.take_along_axis(keep, two, axis=1))
+    assert keep.sum(1).mean() < 4  # and little else
+
+
+def test_knn2_without_a_finite_bound_is_not_screened(rng):
+    query, train = _unit(rng, 600), _unit(rng, 500)
+    train[7, 3] = np.inf
+    assert ahfd_match._screen(query, train) is None
+    dist, idx = knn2(query, train, cv2.NORM_L2)
+    ref_dist, ref_idx = _opencv_knn2(query, train)
+    np.testing.assert_array_equal(idx, ref_idx)
+    np.testing.assert_array_equal(dist, ref_dist)

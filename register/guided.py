@@ -7,11 +7,7 @@ re-matching around the global model).
 from __future__ import annotations
 
 import math
-import threading
-import weakref
-from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -27,59 +23,6 @@ __all__ = ["GUIDED_CANDIDATES", "guided_pairs", "pairs_near"]
 GUIDED_CANDIDATES = 32
 #: Candidate pairs whose descriptor distances are computed at once (2048 x 64 float32: 512 kB).
 _BLOCK = 2048
-#: Most (moving x fixed) descriptor pairs whose products a view keeps for the screen (64 MB).
-SCREEN_PAIRS = 1 << 24
-#: Bound on |screened - exact| squared descriptor distance relative to ``|m|^2 + max |f|^2``
-#: (float32 sums of 64 terms err by at most ``64 u`` of that, u = 2^-24; 1e-4 is several times
-#: the bound of the screen and of the exact distance together).
-_SCREEN_SLACK = 1e-4
-
-
-@dataclass(frozen=True, eq=False)
-class Screen:
-    """Every moving-fixed descriptor product of a view, to screen guided candidates.
-
-    Attributes
-    ----------
-    products : (N, M) float32
-        ``moving.descriptors @ fixed.descriptors.T``.
-    fixed_sq : (M,) float32
-        Squared norms of the fixed descriptors.
-    slack : (N,) float32
-        Twice the error bound of a screened squared distance, per moving keypoint.
-    """
-
-    products: np.ndarray
-    fixed_sq: np.ndarray
-    slack: np.ndarray
-
-    @classmethod
-    def of(cls, moving: Features, fixed: Features) -> Screen | None:
-        """The screen of two feature sets; None for binary descriptors, non-finite ones, or more
-        than :data:`SCREEN_PAIRS` pairs."""
-        dm, df = moving.descriptors, fixed.descriptors
-        if moving.norm != cv2.NORM_L2 or dm.dtype != np.float32 or df.dtype != np.float32:
-            return None
-        if not len(dm) or not len(df) or len(dm) * len(df) > SCREEN_PAIRS:
-            return None
-        sq_m, sq_f = np.einsum("ij,ij->i", dm, dm), np.einsum("ij,ij->i", df, df)
-        if not (np.all(np.isfinite(sq_m)) and np.all(np.isfinite(sq_f))) or sq_m.max() + sq_f.max() > 1e30:
-            return None
-        slack = (2.0 * _SCREEN_SLACK * (sq_m + sq_f.max())).astype(np.float32)
-        return cls(dm @ df.T, sq_f, slack)
-
-
-_screens: weakref.WeakKeyDictionary[View, Screen | None] = weakref.WeakKeyDictionary()
-_screens_lock = threading.Lock()
-
-
-def view_screen(view: View) -> Screen | None:
-    """:meth:`Screen.of` the view's features, computed once per view (hypotheses are refined on
-    several threads at once: one computes it, the others wait)."""
-    with _screens_lock:
-        if view not in _screens:
-            _screens[view] = Screen.of(view.moving, view.fixed)
-        return _screens[view]
 
 
 def _best_per(key: np.ndarray, *columns: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -116,21 +59,6 @@ def _best_per_row(
     return keep, idx[keep, best], table[keep, best]
 
 
-def _screened(screen: Screen, idx: np.ndarray, found: np.ndarray) -> np.ndarray:
-    """The candidates of ``found`` that may be their row's nearest by descriptor distance.
-
-    ``|f|^2 - 2 m.f`` (the squared distance less the row's ``|m|^2``) from the screen's
-    products; a candidate within ``slack`` of its row's smallest is kept. Exact ties stay
-    together, so the nearest (first slot of equal distance) is the same as without the screen.
-    """
-    rows, slots = np.nonzero(found)
-    cols = idx[rows, slots]
-    approx = np.full(idx.shape, np.inf, np.float32)
-    approx[rows, slots] = screen.fixed_sq[cols] - 2.0 * screen.products[rows, cols]
-    bound = approx.min(axis=1) + screen.slack
-    return found & (approx <= bound[:, None])
-
-
 def guided_pairs(view: View, matrix: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Mutually best descriptor matches among keypoints that ``matrix`` brings within ``radius``.
 
@@ -140,24 +68,17 @@ def guided_pairs(view: View, matrix: np.ndarray, radius: float) -> tuple[np.ndar
         Moving and fixed points (see :func:`pairs_near`).
     """
     q = transform_points(matrix, view.moving.xy)
-    return pairs_near(view.moving, view.fixed, view.fixed_tree, q, radius, view_screen(view))
+    return pairs_near(view.moving, view.fixed, view.fixed_tree, q, radius)
 
 
 def pairs_near(
-    moving: Features,
-    fixed: Features,
-    fixed_tree: cKDTree,
-    predicted: np.ndarray,
-    radius: float,
-    screen: Screen | None = None,
+    moving: Features, fixed: Features, fixed_tree: cKDTree, predicted: np.ndarray, radius: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mutually best descriptor matches among fixed keypoints within ``radius`` of where each
     moving keypoint is predicted to land.
 
     Each moving keypoint is compared with its :data:`GUIDED_CANDIDATES` nearest fixed
-    keypoints inside ``radius`` of ``predicted`` (its position in the fixed image). With a
-    ``screen`` (:class:`Screen`) the exact distances are computed only for the candidates
-    that can be a moving keypoint's nearest: the same pairs.
+    keypoints inside ``radius`` of ``predicted`` (its position in the fixed image).
 
     Returns
     -------
@@ -175,8 +96,6 @@ def pairs_near(
     _, idx = fixed_tree.query(predicted, k=k, distance_upper_bound=radius)
     idx = idx.reshape(len(fm), k)
     found = idx < len(ff)
-    if screen is not None:
-        found = _screened(screen, idx, found)
     im, slot = np.nonzero(found)
     if im.size == 0:
         return empty, empty

@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
-
-import cv2
 import numpy as np
 import pytest
 from register_cases import KNOWN, make_moving
-from scipy.spatial import cKDTree
 
 from register.config import RegisterConfig
-from register.geometry import transform_points
-from register.guided import Screen, _best_per, _best_per_row, guided_pairs, pairs_near, view_screen
+from register.guided import _best_per, _best_per_row, guided_pairs
 from register.models import residuals
 from register.prepare import find_views, prepare
 
@@ -55,39 +50,3 @@ def test_best_per_row_is_the_sorted_choice_ties_to_the_first_slot():
     got = _best_per_row(idx, found, rows, slots, dist)
     for e, g in zip(expected, got, strict=True):
         np.testing.assert_array_equal(e, g)
-
-
-def _with_duplicates(features, rng):
-    """The features with a third of their descriptors copied onto other keypoints (exact ties)."""
-    d = features.descriptors.copy()
-    n = len(d)
-    d[rng.integers(0, n, n // 3)] = d[rng.integers(0, n, n // 3)]
-    return dataclasses.replace(features, descriptors=d)
-
-
-@pytest.mark.parametrize("radius", [30.0, 10.0, 6.0])
-@pytest.mark.parametrize("jitter", [0.0, 3.0])
-def test_screened_pairs_are_the_unscreened_pairs(view, radius, jitter):
-    # The screen only drops candidates that cannot be a row's nearest: the same pairs, in the
-    # same order, exact descriptor ties (duplicated descriptors) included.
-    rng = np.random.default_rng(5)
-    moving, fixed = _with_duplicates(view.moving, rng), _with_duplicates(view.fixed, rng)
-    matrix = KNOWN.copy()
-    matrix[:2, 2] += rng.normal(size=2) * jitter
-    predicted = transform_points(matrix, moving.xy)
-    tree = cKDTree(fixed.xy)
-    screen = Screen.of(moving, fixed)
-    assert screen is not None
-    plain = pairs_near(moving, fixed, tree, predicted, radius)
-    screened = pairs_near(moving, fixed, tree, predicted, radius, screen)
-    assert len(plain[0]) > 50
-    for a, b in zip(plain, screened, strict=True):
-        np.testing.assert_array_equal(a, b)
-
-
-def test_a_view_screen_is_computed_once_and_not_for_binary_descriptors(view):
-    assert view_screen(view) is view_screen(view)
-    binary = dataclasses.replace(
-        view.moving, descriptors=np.zeros((len(view.moving), 32), np.uint8), norm=cv2.NORM_HAMMING
-    )
-    assert Screen.of(binary, view.fixed) is None

@@ -28,8 +28,9 @@ __all__ = [
     "solve_field",
 ]
 
-#: The inverse of a local model is iterated until it moves less than this (pixels).
-INVERSE_TOLERANCE = 0.01
+#: Each point of a local model's inverse grid is iterated until its step is below this (pixels):
+#: measured on the benchmark's local models, the inverse is then within 0.0006 px of exact.
+INVERSE_TOLERANCE = 0.002
 #: Points are inverted through a local model until ``q + f(q)`` is this close to them (pixels).
 POINTS_TOLERANCE = 1e-5
 #: Fixed-point steps before :func:`solve_field` switches to Newton's method, and steps in all.
@@ -143,8 +144,9 @@ def invert_on_grid(
     last pixel on the right and at the bottom. An output pixel ``p`` is the fixed-frame
     point ``x = out_to_fixed @ p`` (identity: the output is the fixed image at full
     resolution); ``q + f(q) = x`` is solved by the fixed point ``q <- x - f(q)`` (``f`` is
-    smooth and small; until a step moves less than :data:`INVERSE_TOLERANCE`), and the
-    moving point ``moving_to_out @ matrix^-1 @ q`` is returned.
+    smooth and small), each point until its own step is below :data:`INVERSE_TOLERANCE`
+    (``f`` is evaluated only where the points still move), and the moving point
+    ``moving_to_out @ matrix^-1 @ q`` is returned.
 
     Parameters
     ----------
@@ -163,11 +165,13 @@ def invert_on_grid(
     p = np.stack([gx.ravel(), gy.ravel()], 1)
     x = p if out_to_fixed is None else transform_points(out_to_fixed, p)
     q = x.copy()
+    active = np.arange(len(q))
     for _ in range(iterations):  # converges while |grad f| < 1 (a field that does not fold)
-        move = x - displacement(q) - q
-        q += move
-        if not len(q) or np.abs(move).max() < INVERSE_TOLERANCE:
+        if not len(active):
             break
+        move = x[active] - displacement(q[active]) - q[active]
+        q[active] += move
+        active = active[~(np.abs(move).max(1) < INVERSE_TOLERANCE)]  # NaN stays active
     back = np.linalg.inv(matrix)
     if moving_to_out is not None:
         back = np.asarray(moving_to_out, np.float64) @ back

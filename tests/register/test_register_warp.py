@@ -63,6 +63,15 @@ def test_mapping_then_the_inverse_grid_returns_the_points(fitted):
     assert np.max(np.linalg.norm(back - fixed_px, axis=1)) < 0.1
 
 
+def test_every_inverse_grid_point_maps_back_far_within_a_hundredth_of_a_pixel(fitted):
+    # Each point is iterated until its own step is small: the slowest point does not decide.
+    step = grid_step(SIZE)
+    grid = fitted.inverse_grid(SIZE, step)
+    gy, gx = np.mgrid[0 : grid.shape[0], 0 : grid.shape[1]] * float(step)
+    back = fitted.map_points(grid.reshape(-1, 2).astype(np.float64))
+    assert np.max(np.abs(back - np.c_[gx.ravel(), gy.ravel()])) < 1e-3
+
+
 def test_the_inverse_grid_of_a_pure_matrix_is_its_inverse():
     """With f = 0 the grid is matrix^-1 at the grid points, scaled into another output frame."""
     grid = invert_on_grid(np.zeros_like, KNOWN, (100, 120), 10, out_to_fixed=np.diag([2.0, 2.0, 1.0]))

@@ -22,7 +22,7 @@ import ahfd
 from ahfd.config import AHFDConfig, MatchConfig
 from ahfd.entropy import entropy_coverage
 from ahfd.observe import Observer
-from ahfd.types import Features
+from ahfd.types import Features, Matches
 
 from .errors import StitchError
 from .threads import map2
@@ -34,6 +34,7 @@ __all__ = [
     "candidate_pairs",
     "coverages",
     "find_features",
+    "fit_matches",
     "fit_pair",
     "largest_component",
     "match_pairs",
@@ -142,7 +143,11 @@ def _motion(p: np.ndarray, q: np.ndarray, fitting: Fitting) -> tuple[np.ndarray 
 
 def fit_pair(i: int, j: int, fi: Features, fj: Features, fitting: Fitting) -> PairFit:
     """Match two images with AHFD and fit the mode's motion robustly."""
-    m = ahfd.match(fi, fj, fitting.matching)
+    return fit_matches(i, j, fi, fj, ahfd.match(fi, fj, fitting.matching), fitting)
+
+
+def fit_matches(i: int, j: int, fi: Features, fj: Features, m: Matches, fitting: Fitting) -> PairFit:
+    """Fit the mode's motion robustly to the matches ``m`` from ``fi`` (query) to ``fj`` (train)."""
     empty = np.zeros(0, np.int32)
     if len(m) < MIN_FIT_MATCHES:
         return PairFit(i, j, None, empty, empty, len(m), 0.0)

@@ -4,14 +4,15 @@ Success (issue 5): median TRE <= 5 px for retina and remote sensing, median rTRE
 for histology. Prints one row per pair and a table per kind; ``--json`` keeps every row.
 
     python benchmarks/registration_pairs.py [--manifest PATH] [--only retina] [--json out.json]
-        [--repeat N] [--against REV] [--perturb noise,shift]
+        [--repeat N] [--against REV [--with-detector]] [--perturb noise,shift]
 
 The machine's load moves absolute times between runs, so speed is compared as ratios within
 one run: ``--repeat N`` registers each pair N times (alternating the order of the methods)
 and keeps the median time per pair; ``--against REV`` also registers each pair with the
 ``register`` package of an earlier commit (``git archive``, imported under another name)
 and reports the median per-pair time ratio now / REV and every pair whose status changed or
-whose TRE moved by more than 0.5 px.
+whose TRE moved by more than 0.5 px. The old ``register`` runs on this checkout's ``ahfd``
+unless ``--with-detector`` also takes the ``ahfd`` of REV (its imports rewritten to it).
 
 ``--perturb noise,shift`` (issue 16, item 4) registers each pair again with its moving image
 perturbed below the noise (``bench.perturb``: +-1 grey level, or shifted by 0.25 px with its
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -77,16 +79,40 @@ def sift_ransac(fixed: np.ndarray, moving: np.ndarray) -> np.ndarray | None:
     return h
 
 
-def old_register(rev: str, into: Path) -> Callable[..., Any]:
-    """``register.register`` as it was at ``rev`` (the package imports itself only relatively)."""
+#: ``import ahfd`` / ``from ahfd...`` at the start of a line (the package's absolute imports of the detector).
+_AHFD_IMPORT = re.compile(r"^(\s*)(import ahfd\b|from ahfd(?=[. ]))", re.MULTILINE)
+
+
+def old_register(rev: str, into: Path, detector: bool = False) -> Callable[..., Any]:
+    """``register.register`` as it was at ``rev`` (the package imports itself only relatively).
+
+    With ``detector``, on the ``ahfd`` package of ``rev`` too (imported as ``ahfd_<rev>``: the old
+    register's imports of ``ahfd`` are rewritten to it), so that a change of the detector is
+    measured in the same process; else on this checkout's ``ahfd``.
+    """
+    packages = ["register", "ahfd"] if detector else ["register"]
     archive = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", rev, "register"], check=True, capture_output=True
+        ["git", "-C", str(ROOT), "archive", rev, *packages], check=True, capture_output=True
     ).stdout
     subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
-    name = "register_" + "".join(c if c.isalnum() else "_" for c in rev)
-    (into / "register").rename(into / name)
+    suffix = "_" + "".join(c if c.isalnum() else "_" for c in rev)
+    if detector:
+        for module in (into / "register").rglob("*.py"):
+            text = module.read_text()
+            module.write_text(
+                _AHFD_IMPORT.sub(
+                    lambda m: (
+                        f"{m[1]}import ahfd{suffix} as ahfd"
+                        if m[2].startswith("import")
+                        else f"{m[1]}from ahfd{suffix}"
+                    ),
+                    text,
+                )
+            )
+        (into / "ahfd").rename(into / f"ahfd{suffix}")
+    (into / "register").rename(into / f"register{suffix}")
     sys.path.insert(0, str(into))
-    return importlib.import_module(name).register
+    return importlib.import_module(f"register{suffix}").register
 
 
 def _ours(fn: Callable[..., Any], fixed: np.ndarray, moving: np.ndarray, pts: Any) -> dict[str, Any]:
@@ -231,8 +257,15 @@ def main() -> None:
     ap.add_argument("--no-sift", action="store_true")
     ap.add_argument("--repeat", type=int, default=1, help="Runs per pair and method (median time).")
     ap.add_argument("--against", metavar="REV", help="Also run the register package of this git revision.")
+    ap.add_argument(
+        "--with-detector",
+        action="store_true",
+        help="With --against: the ahfd package of REV too (to measure a change of the detector).",
+    )
     ap.add_argument("--perturb", default="", help=f"Also register under these: {', '.join(PERTURBATIONS)}.")
     args = ap.parse_args()
+    if args.with_detector and not args.against:
+        ap.error("--with-detector needs --against REV")
     names = [n for n in args.perturb.split(",") if n]
     unknown = [n for n in names if n not in PERTURBATIONS]
     if unknown:
@@ -243,7 +276,7 @@ def main() -> None:
     }
     with tempfile.TemporaryDirectory() as tmp:
         if args.against:
-            old = old_register(args.against, Path(tmp))
+            old = old_register(args.against, Path(tmp), args.with_detector)
             methods["old"] = lambda f, m, p: _ours(old, f, m, p)
         if not args.no_sift:
             methods["sift"] = _sift

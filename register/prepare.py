@@ -7,6 +7,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -221,13 +222,20 @@ def find_views(
     colour, and skipped otherwise (:func:`available`). A representation that leaves the fixed
     image's grey levels as they are (``gray``, ``inverted``) shares its fixed features with one
     already ``found`` or made here: the same pixels give the same features, extracted once.
+    Otherwise the two images' features are extracted side by side (AHFD alone keeps about 1.3
+    of 2 cores busy; each image's features are the same either way).
     """
     views: list[View] = []
     for name in available(names, fixed, moving):
         a, b = _represent(name, fixed, moving)
         same = next((v.fixed for v in (*found, *views) if v.name in _KEEPS_FIXED), None)
-        ff = same if a is fixed.gray and same is not None else ahfd.extract(a, config.features, fixed.mask)
-        fm = ahfd.extract(b, config.features, moving.mask)
+        if a is fixed.gray and same is not None:
+            ff, fm = same, ahfd.extract(b, config.features, moving.mask)
+        else:
+            with ThreadPoolExecutor(2) as pool:
+                later = pool.submit(ahfd.extract, b, config.features, moving.mask)
+                ff = ahfd.extract(a, config.features, fixed.mask)
+                fm = later.result()
         views.append(View(name, ff, fm, ahfd.match(fm, ff, config.match)))
     return views
 

@@ -4,6 +4,7 @@ and the features of both images in each representation.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Sequence
@@ -15,7 +16,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import ahfd
+from ahfd.config import AHFDConfig
 from ahfd.image import check_image, validate_mask
+from ahfd.pipeline import extract_at
 from ahfd.types import Features, Matches
 
 from .config import RegisterConfig
@@ -89,12 +92,16 @@ class Prepared:
 
 @dataclass(eq=False)
 class View:
-    """Features of both images in one representation and their ratio-test matches."""
+    """Features of both images in one representation and their ratio-test matches.
+
+    ``upright``: the descriptors were computed without orientation (:func:`find_views`).
+    """
 
     name: str
     fixed: Features
     moving: Features
     matches: Matches
+    upright: bool = False
 
     @functools.cached_property
     def fixed_tree(self) -> cKDTree:
@@ -215,29 +222,56 @@ def find_views(
     names: Sequence[str],
     config: RegisterConfig,
     found: Sequence[View] = (),
+    upright: bool = False,
 ) -> list[View]:
     """AHFD features and ratio-test matches in each named representation (:data:`REPRESENTATIONS`).
 
     A representation made from colour (:data:`FROM_COLOUR`) is made so when both images have
-    colour, and skipped otherwise (:func:`available`). A representation that leaves the fixed
-    image's grey levels as they are (``gray``, ``inverted``) shares its fixed features with one
-    already ``found`` or made here: the same pixels give the same features, extracted once.
+    colour, and skipped otherwise (:func:`available`). A representation that leaves the
+    fixed image's grey levels as they are (``gray``, ``inverted``) shares its fixed features with
+    one already ``found`` or made here: the same pixels give the same features, extracted once.
     Otherwise the two images' features are extracted side by side (AHFD alone keeps about 1.3
-    of 2 cores busy; each image's features are the same either way).
+    of 2 cores busy; each image's features are the same either way). ``upright`` describes the
+    keypoints without their orientation (``DescribeConfig.upright``).
     """
+    features = config.features
+    if upright:
+        describe = dataclasses.replace(features.describe, upright=True)
+        features = dataclasses.replace(features, describe=describe)
     views: list[View] = []
     for name in available(names, fixed, moving):
         a, b = _represent(name, fixed, moving)
-        same = next((v.fixed for v in (*found, *views) if v.name in _KEEPS_FIXED), None)
+        same = next(
+            (v.fixed for v in (*found, *views) if v.name in _KEEPS_FIXED and v.upright == upright), None
+        )
+        moving_job = (b, features, moving.mask, _detected(found, name, "moving", upright))
         if a is fixed.gray and same is not None:
-            ff, fm = same, ahfd.extract(b, config.features, moving.mask)
+            ff, fm = same, _features(*moving_job)
         else:
             with ThreadPoolExecutor(2) as pool:
-                later = pool.submit(ahfd.extract, b, config.features, moving.mask)
-                ff = ahfd.extract(a, config.features, fixed.mask)
+                later = pool.submit(_features, *moving_job)
+                ff = _features(a, features, fixed.mask, _detected(found, name, "fixed", upright))
                 fm = later.result()
-        views.append(View(name, ff, fm, ahfd.match(fm, ff, config.match)))
+        views.append(View(name, ff, fm, ahfd.match(fm, ff, config.match), upright))
     return views
+
+
+def _detected(found: Sequence[View], name: str, side: str, upright: bool) -> Features | None:
+    """Keypoints already detected on representation ``name`` (``side`` of a view ``found``) when
+    only their description changes (upright): detection does not depend on it."""
+    if not upright:
+        return None
+    view = next((v for v in found if v.name == name and not v.upright), None)
+    return None if view is None else getattr(view, side)
+
+
+def _features(
+    image: np.ndarray, config: AHFDConfig, mask: np.ndarray, keypoints: Features | None
+) -> Features:
+    """AHFD features of ``image``, or ``keypoints`` described again under ``config``."""
+    if keypoints is None:
+        return ahfd.extract(image, config, mask)
+    return extract_at(image, keypoints.xy, keypoints.scale, config)
 
 
 def available(names: Sequence[str], fixed: Prepared, moving: Prepared) -> list[str]:

@@ -26,11 +26,13 @@ from .represent import BY_MODALITY, FROM_COLOUR, REPRESENTATIONS
 
 __all__ = [
     "HYPOTHESIS_MODELS",
+    "UPRIGHT",
     "Candidate",
     "Found",
     "Hypothesis",
     "Method",
     "Origin",
+    "Stage",
     "agreeing",
     "choose",
     "distinct",
@@ -46,6 +48,9 @@ __all__ = [
 
 #: Models fitted robustly to each representation's ratio-test matches to seed the search.
 HYPOTHESIS_MODELS = (GENERAL, WORKING)
+#: Representations that ``auto`` tries again with upright descriptors when the rotation-invariant
+#: ones leave the result weak (:func:`stages`): the multi-modal grey-level ones.
+UPRIGHT = ("ridge", "inverted")
 #: Hypotheses whose inliers reach this many, from the grey levels alone, end an ``auto`` search early.
 _STRONG_SAME = 3
 
@@ -87,16 +92,22 @@ class Hypothesis:
     representation : str or None
         The representation (:data:`register.represent.REPRESENTATIONS`) whose matches gave it,
         for :attr:`Origin.FEATURES`.
+    upright : bool
+        Whether those matches were of upright descriptors (:class:`Stage`).
     """
 
     origin: Origin
     matrix: np.ndarray
     representation: str | None = None
+    upright: bool = False
 
     @property
     def name(self) -> str:
-        """``gray``, ``inverted``, ``ridge``, ``phase``, ``moments`` or ``identity``."""
-        return self.representation if self.representation is not None else self.origin.value
+        """``gray``, ``inverted``, ``ridge`` (``ridge/upright`` for upright descriptors), ...,
+        ``phase``, ``moments`` or ``identity``."""
+        if self.representation is None:
+            return self.origin.value
+        return self.representation + ("/upright" if self.upright else "")
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,7 +217,7 @@ def hypotheses(
         for model in HYPOTHESIS_MODELS:
             m, inl = fit_robust(src, dst, model, 2 * config.ransac_threshold)
             if m is not None and np.count_nonzero(inl) >= 4:
-                out.append(Hypothesis(Origin.FEATURES, m, v.name))
+                out.append(Hypothesis(Origin.FEATURES, m, v.name, v.upright))
     if any(v.name == "ridge" for v in views):
         a, b = REPRESENTATIONS["ridge"](fixed.gray, moving.gray, fixed.mask, moving.mask)
         out.append(Hypothesis(Origin.PHASE, phase_hypothesis(a, b)))
@@ -276,18 +287,40 @@ def search(
     return Found(best, runner_up, hyps)
 
 
-def stages(names: Sequence[str], modality: str) -> list[tuple[str, ...]]:
+@dataclass(frozen=True)
+class Stage:
+    """Representations that ``auto`` adds together, and how their keypoints are described.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Names of :data:`register.represent.REPRESENTATIONS`.
+    upright : bool
+        Descriptors without orientation (``ahfd.DescribeConfig.upright``): more distinctive
+        when the images share their orientation within about 15 degrees (a fundus camera, a
+        north-up scene), as the orientation assigned to a keypoint is itself unstable across
+        modalities.
+    """
+
+    names: tuple[str, ...]
+    upright: bool = False
+
+
+def stages(names: Sequence[str], modality: str) -> list[Stage]:
     """The order in which ``modality`` adds its representations ``names``.
 
-    ``auto``: the first alone, then the other grey-level ones, then those made from colour
-    (:data:`register.represent.FROM_COLOUR`: stain separation, worth its cost only when the
-    grey levels failed). The others: all at once.
+    ``auto``: the first alone, then the other grey-level ones, then those grey-level ones with
+    upright descriptors (:data:`UPRIGHT`), then those made from colour
+    (:data:`register.represent.FROM_COLOUR`: worth their cost only when the grey levels failed).
+    The others: all at once.
     """
     if modality != "auto":
-        return [tuple(names)]
+        return [Stage(tuple(names))]
     rest = tuple(n for n in names[1:] if n not in FROM_COLOUR)
     colour = tuple(n for n in names[1:] if n in FROM_COLOUR)
-    return [s for s in (tuple(names[:1]), rest, colour) if s]
+    upright = tuple(n for n in rest if n in UPRIGHT)
+    order = (Stage(tuple(names[:1])), Stage(rest), Stage(upright, upright=True), Stage(colour))
+    return [s for s in order if s.names]
 
 
 def search_views(
@@ -298,25 +331,27 @@ def search_views(
     ``auto`` searches the grey levels first and adds the other grey-level representations
     only when the grey-level result is weak (fewer than ``3 x confident_inliers`` agreeing
     matches). A candidate agrees with at most every ratio-test match, so when the grey levels
-    have fewer matches than that, their search cannot be strong and is not run. When the result
-    is still weak and both images have colour, the colour representations (:func:`stages`) are
-    added; their result is kept only when their own matches support it (:func:`_own_evidence`):
-    a colour image that is no stained section (a fundus photograph) keeps the grey-level result.
+    have fewer matches than that, their search cannot be strong and is not run. While the
+    result is still weak, the later stages (:func:`stages`: upright descriptors, then the colour
+    representations the pair can make) are added one by one; each one's result is kept only
+    when its own matches support it (:func:`_own_evidence`): a colour image that is no stained
+    section (a fundus photograph) keeps the grey-level result.
     """
     names = BY_MODALITY[config.modality]
     working = working_model(config)
     strong = _STRONG_SAME * config.confident_inliers
-    first, *rest = [s for s in (available(st, pf, pm) for st in stages(names, config.modality)) if s]
+    todo = [(st, available(st.names, pf, pm)) for st in stages(names, config.modality)]
+    (first, first_names), *rest = [(st, n) for st, n in todo if n]
     with timer("features"):
-        views = find_views(pf, pm, first, config)
+        views = find_views(pf, pm, first_names, config, upright=first.upright)
     found = Found(None, None, [])
     if not rest or sum(len(v.matches.query) for v in views) >= strong:
         found = search(views, pf, pm, working, config, timer)
-    for i, stage in enumerate(rest):
+    for i, (stage, stage_names) in enumerate(rest):
         if found.best is not None and found.best.agreeing >= strong:
             break
         with timer("features"):
-            more = find_views(pf, pm, stage, config, found=views)
+            more = find_views(pf, pm, stage_names, config, found=views, upright=stage.upright)
         trial = search([*views, *more], pf, pm, working, config, timer)
         if i == 0 or _own_evidence(more, trial, config):
             views, found = [*views, *more], trial

@@ -93,7 +93,11 @@ def test_colour_stage_only_when_both_images_have_colour(stain_pair):
     )
     assert pf.has_colour and pm.has_colour and not grey.has_colour  # a grey image saved as BGR is grey
     assert not colour_layout(np.zeros((8, 8), np.uint8))
-    assert stages(BY_MODALITY["auto"], "auto") == [("gray",), ("ridge", "inverted"), ("stain",)]
+    assert [s.names for s in stages(BY_MODALITY["auto"], "auto") if not s.upright] == [
+        ("gray",),
+        ("ridge", "inverted"),
+        ("stain",),
+    ]
     assert available(("gray", "stain"), pf, pm) == ["gray", "stain"]
     assert available(("gray", "stain"), pf, grey) == ["gray"]
     assert pf.colour().shape == (*pf.gray.shape, 3)

@@ -139,8 +139,13 @@ def evaluate(
     after: Overlap,
     before: Overlap,
     config: RegisterConfig,
+    upright: bool = False,
 ) -> tuple[str, tuple[str, ...]]:
-    """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`)."""
+    """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`).
+
+    ``upright``: the evidence includes upright descriptors (the search's fallback when the
+    rotation-invariant ones found none); such a transform is at best ``low_confidence``.
+    """
     if best is None:
         return "failed", ("no hypothesis survived guided matching: the images share too little content",)
     if best.method is Method.MUTUAL_INFORMATION:
@@ -153,6 +158,11 @@ def evaluate(
     if after.fraction < MIN_FRACTION:
         return "failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",)
     reasons = _doubts(best, runner_up, n, after, before, config)
+    if upright:
+        reasons += (
+            "the evidence comes from upright descriptors, tried because the rotation-invariant ones "
+            "found too few agreeing matches: it assumes that the images share their orientation",
+        )
     cover = coverage(fixed, best, after)
     if cover < MIN_COVERAGE:
         reasons += (

@@ -104,7 +104,10 @@ def _stages(
     with timer("evaluate"):
         before, after = overlaps(pf, pm, current.matrix)
     current, after = polish_ecc(pf, pm, current, after, config, timer)
-    status, reasons = evaluate(pf, pm, current.best, current.runner_up, current.matrix, after, before, config)
+    upright = any(v.upright for v in views)
+    status, reasons = evaluate(
+        pf, pm, current.best, current.runner_up, current.matrix, after, before, config, upright
+    )
     inliers = full_resolution(pf, pm, current.best, current.matrix, status)
     local = local_stage(pf, pm, current.best, inliers, status, config, timer)
     after = after_local(pf, pm, local, after)

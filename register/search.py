@@ -335,7 +335,10 @@ def search_views(
     result is still weak, the later stages (:func:`stages`: upright descriptors, then the colour
     representations the pair can make) are added one by one; each one's result is kept only
     when its own matches support it (:func:`_own_evidence`): a colour image that is no stained
-    section (a fundus photograph) keeps the grey-level result.
+    section (a fundus photograph) keeps the grey-level result. Upright descriptors are tried only
+    when fewer than ``min_inliers`` matches agree with the rotation-invariant result (there is no
+    feature evidence); a result they support is never ``ok`` (:func:`register.evaluate.evaluate`):
+    it rests on the images sharing their orientation.
     """
     names = BY_MODALITY[config.modality]
     working = working_model(config)
@@ -350,6 +353,8 @@ def search_views(
     for i, (stage, stage_names) in enumerate(rest):
         if found.best is not None and found.best.agreeing >= strong:
             break
+        if stage.upright and found.best is not None and found.best.agreeing >= config.min_inliers:
+            continue  # there is rotation-invariant feature evidence: no need to assume the orientation
         with timer("features"):
             more = find_views(pf, pm, stage_names, config, found=views, upright=stage.upright)
         trial = search([*views, *more], pf, pm, working, config, timer)

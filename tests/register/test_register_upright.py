@@ -4,8 +4,10 @@ against a fluorescein angiogram.
 The known-answer pair: one random vessel tree rendered once as a colour fundus photograph
 (orange background with its own texture, vessels dark in green and weak in red) and once as a
 grey angiogram (vessels bright, another texture), warped by ``KNOWN`` (a 6 degree rotation with
-shear). The package before the upright stage (632e1ba) found the transform but with 11
-ratio-test matches agreeing, one short of ``min_inliers``: low_confidence.
+shear). The package before the upright stage (632e1ba) found it with 11 ratio-test matches
+agreeing, one short of ``min_inliers`` (no feature evidence); the upright views have at least
+``min_inliers`` agreeing matches of their own. Resting on the shared orientation, the result
+is still low_confidence, with that reason.
 """
 
 from __future__ import annotations
@@ -63,10 +65,12 @@ def fundus_pair() -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_fundus_against_angiogram_is_decided_by_agreeing_matches(fundus_pair):
+    """Feature matches locate the transform, not mutual information; resting on upright
+    descriptors (the images' shared orientation), it is low_confidence with that reason."""
     fixed, moving = fundus_pair
     r = register.register(fixed, moving)
-    assert r.status == "ok", r.reasons
-    assert not r.hypothesis.startswith("mi:")
+    assert not r.hypothesis.startswith("mi:"), r.hypothesis
+    assert r.status == "low_confidence" and any("upright descriptors" in why for why in r.reasons)
     assert corner_error(r.matrix, KNOWN, moving.shape[:2]) < 1.5
 
 

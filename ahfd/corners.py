@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ._kernels.compiled import kernel
 from .parallel import scratch
 
 __all__ = ["Corners", "detect_corners"]
@@ -47,7 +48,7 @@ def _harris(level: np.ndarray) -> np.ndarray:
     A compiled one-pass kernel (:func:`ahfd._kernels.corners.harris_response`), 4x
     faster than OpenCV's four passes; a fresh buffer would cost more than the filter.
     """
-    from ._kernels.corners import harris_response  # loaded on first use
+    harris_response = kernel("harris_response")  # loaded on first use
 
     out = scratch("corners.harris", level.shape)
     harris_response(np.ascontiguousarray(level), 0.04, out)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ._kernels.compiled import kernel
 from .parallel import pmap, threads
 from .types import SIZE_PER_SCALE
 
@@ -183,7 +184,7 @@ def _run(
     angle : (N,) float32
     descriptors : (N, SURF_LENGTH) float32, or (0, SURF_LENGTH) without a layout
     """
-    from ._kernels.describe import describe_keypoints  # loaded on first use
+    describe_keypoints = kernel("describe_keypoints")  # loaded on first use
 
     xy = np.ascontiguousarray(xy, np.float32).reshape(-1, 2)
     scale = np.ascontiguousarray(scale, np.float32).reshape(-1)

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._kernels.compiled import kernel
 from .config import DetectConfig, EntropyConfig
 from .corners import detect_corners
 from .entropy import (
@@ -89,7 +90,7 @@ def dedupe(
         raise InvalidParameterError(
             "dedupe: keypoint positions and scales must be finite; drop the NaN or infinite ones first"
         )
-    from ._kernels.detect import duplicate_losers  # loaded on first use
+    duplicate_losers = kernel("duplicate_losers")  # loaded on first use
 
     band = np.floor(np.log2(np.maximum(scale, 1e-6))).astype(np.int64)
     reach = max(1, int(np.ceil(np.log2(scale_ratio))))  # bands a similar pair can span

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ._kernels.compiled import kernel
 from .parallel import pmap, scratch
 
 __all__ = [
@@ -79,7 +80,7 @@ def integral_image(image: np.ndarray, reuse: str | None = None) -> np.ndarray:
     uint32 sums (overwritten by the next call with that name).
     """
     if image.dtype in (np.uint8, np.uint16):
-        from ._kernels.hessian import integral_u32  # loaded on first use
+        integral_u32 = kernel("integral_u32")  # loaded on first use
 
         shape = (image.shape[0] + 1, image.shape[1] + 1)
         out = scratch(reuse, shape, np.uint32) if reuse else np.empty(shape, np.uint32)
@@ -121,7 +122,7 @@ def hessian_response(
     vectorises: 4.3x faster than one ``cv2.sepFilter2D`` per derivative for
     AHFD's four filters. On integer images the box sums are exact integers.
     """
-    from ._kernels.hessian import hessian_layer  # loaded on first use
+    hessian_layer = kernel("hessian_layer")  # loaded on first use
 
     h, w = image.shape
     if out is None:
@@ -185,7 +186,7 @@ def _layer_extrema(
     pixel is tested against its own layer first, and the few that pass against
     the layers below and above.
     """
-    from ._kernels.hessian import layer_extrema  # loaded on first use
+    layer_extrema = kernel("layer_extrema")  # loaded on first use
 
     # The layer above has the widest filter: stay where it is valid (and >= 1 px from the edge).
     border = max(1, -(-((sizes[m + 1] - 1) // 2 + 1) // step))

@@ -196,16 +196,19 @@ def layer_extrema(below, layer, above, threshold, border, step, factor, size, ne
     n = 0
     for t in range(k):
         y, x = ys[t], xs[t]
-        c, lo, hi = layer, below, above
-        v = c[y, x]
+        # (named apart from the row view ``c`` above: pycc types each name once)
+        cl, lo, hi = layer, below, above
+        v = cl[y, x]
         # Derivatives in float32 as the samples are; the 3x3 solve (Cramer's rule) in float64.
-        gx = (c[y, x + 1] - c[y, x - 1]) * _HALF
-        gy = (c[y + 1, x] - c[y - 1, x]) * _HALF
+        gx = (cl[y, x + 1] - cl[y, x - 1]) * _HALF
+        gy = (cl[y + 1, x] - cl[y - 1, x]) * _HALF
         gs = (hi[y, x] - lo[y, x]) * _HALF
-        hxx = np.float64(c[y, x + 1] + c[y, x - 1] - _F2 * v)
-        hyy = np.float64(c[y + 1, x] + c[y - 1, x] - _F2 * v)
+        hxx = np.float64(cl[y, x + 1] + cl[y, x - 1] - _F2 * v)
+        hyy = np.float64(cl[y + 1, x] + cl[y - 1, x] - _F2 * v)
         hss = np.float64(hi[y, x] + lo[y, x] - _F2 * v)
-        hxy = np.float64((c[y + 1, x + 1] - c[y + 1, x - 1] - c[y - 1, x + 1] + c[y - 1, x - 1]) * _QUARTER)
+        hxy = np.float64(
+            (cl[y + 1, x + 1] - cl[y + 1, x - 1] - cl[y - 1, x + 1] + cl[y - 1, x - 1]) * _QUARTER
+        )
         hxs = np.float64((hi[y, x + 1] - hi[y, x - 1] - lo[y, x + 1] + lo[y, x - 1]) * _QUARTER)
         hys = np.float64((hi[y + 1, x] - hi[y - 1, x] - lo[y + 1, x] + lo[y - 1, x]) * _QUARTER)
         c00 = hyy * hss - hys * hys

@@ -91,8 +91,8 @@ def test_harris_equals_cv2_corner_harris(rng, shape):
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-5 * np.abs(expected).max())
 
 
-# In a fresh process: the kernels load by stage and without scipy.linalg, and numba's
-# linear algebra still works after them.
+# In a fresh process: the just-in-time kernels load by stage and without scipy.linalg, and
+# numba's linear algebra still works after them.
 _FRESH_PROCESS = """
 import sys
 import numpy as np
@@ -102,7 +102,7 @@ from ahfd._kernels.corners import harris_response
 out = np.empty((20, 20), np.float32)
 harris_response(np.zeros((20, 20), np.uint8), 0.04, out)
 loaded = sorted(m for m in sys.modules if m.startswith("ahfd._kernels."))
-assert loaded == ["ahfd._kernels.corners", "ahfd._kernels.jit"], loaded
+assert loaded == ["ahfd._kernels.compiled", "ahfd._kernels.corners", "ahfd._kernels.jit"], loaded
 assert "scipy.linalg" not in sys.modules
 assert not [f for f in sys.meta_path if type(f).__name__ == "_HideScipyLinalg"]
 import numba

@@ -16,6 +16,7 @@ from typing import Any, Literal
 from ahfd.config import AHFDConfig, EntropyConfig, MatchConfig
 from ahfd.errors import InvalidParameterError
 
+from .local_models import LOCAL_MODELS
 from .models import MODELS
 from .represent import BY_MODALITY
 
@@ -168,9 +169,12 @@ class RegisterConfig:
         ECC intensity refinement: auto (when the winning representation is the grey levels
         or the inverted moving image, kept when it raises |NCC|), ecc (always tried) or none.
     local : str
-        Local thin-plate-spline refinement for scenes no 3x3 model fits: auto (with
-        ``model="auto"``, when cross-validation on the inliers shows a smooth residual
-        field), on (with any model) or off.
+        Local refinement for scenes no 3x3 model fits: auto (with ``model="auto"``, when
+        cross-validation on the inliers shows a smooth residual field), on (with any model)
+        or off.
+    local_model : str
+        The local model of that refinement (one module each in ``register/local_models``):
+        thin_plate_spline, a smoothed thin-plate spline.
     seed : int
         Seed of the robust estimators (OpenCV's RNG), so results repeat.
     features : AHFDConfig
@@ -191,6 +195,7 @@ class RegisterConfig:
     confident_inliers: int = 40
     refine: str = "auto"
     local: str = "auto"
+    local_model: str = "thin_plate_spline"
     seed: int = 0
     features: AHFDConfig = field(default_factory=_registration_features)
     match: MatchConfig = field(default_factory=MatchConfig)
@@ -213,6 +218,12 @@ class RegisterConfig:
         )
         _check(self.refine in REFINEMENTS, "refine", self.refine, f"choose one of {', '.join(REFINEMENTS)}")
         _check(self.local in LOCAL_MODES, "local", self.local, f"choose one of {', '.join(LOCAL_MODES)}")
+        _check(
+            self.local_model in LOCAL_MODELS,
+            "local_model",
+            self.local_model,
+            f"choose one of {', '.join(LOCAL_MODELS)}",
+        )
 
     def _check_matching(self) -> None:
         _check(
@@ -307,6 +318,7 @@ OPTIONS: dict[str, Any] = {
     "confident_inliers": int,
     "refine": Literal[REFINEMENTS],
     "local": Literal[LOCAL_MODES],
+    "local_model": Literal[tuple(LOCAL_MODELS)],
     "seed": int,
 }
 

@@ -1,13 +1,14 @@
-"""The local refinement's choices: the table of local models, cross-validation, consistency.
+"""The local refinement's choices: the local models, cross-validation, consistency.
 
 Scenes that are not planar (terrain and buildings seen from two viewpoints, curved
 tissue) leave a smooth residual field that no 3x3 model removes. A local model
-(:class:`register.warp.LocalWarp`) adds a displacement field on top of the global model;
-:data:`LOCAL_MODELS` lists them. The pure functions here choose it by cross-validation
-(:func:`cross_validate`, :func:`local_wins`) and filter correspondences by their
-neighbours (:func:`consistent`); the pipeline stage that re-matches densely around the
-global model is :func:`register.refine.refine_local`. ``docs/register.md`` gives the
-reasons and the measured numbers.
+(:class:`register.warp.LocalWarp`) adds a displacement field on top of the global
+model; :data:`register.local_models.LOCAL_MODELS` lists them, one module each. The
+pure functions here choose it by cross-validation (:func:`cross_validate`,
+:func:`local_wins`) and filter correspondences by their neighbours
+(:func:`consistent`); the pipeline stage that re-matches densely around the global
+model is :func:`register.refine.refine_local`. ``docs/register.md`` gives the reasons
+and the measured numbers.
 """
 
 from __future__ import annotations
@@ -23,11 +24,10 @@ from scipy.spatial import cKDTree
 from ahfd.parallel import single_threaded_blas
 
 from .errors import RegisterError
-from .tps import ThinPlateSpline
+from .local_models import LOCAL_MODELS
 from .warp import LocalWarp
 
 __all__ = [
-    "LOCAL_MODEL",
     "LOCAL_MODELS",
     "LocalFit",
     "best_smoothing",
@@ -36,11 +36,6 @@ __all__ = [
     "local_from_dict",
     "local_wins",
 ]
-
-#: The local models by ``kind`` (:class:`register.warp.LocalWarp`), the default first.
-LOCAL_MODELS: dict[str, type[LocalWarp]] = {ThinPlateSpline.kind: ThinPlateSpline}
-#: The local model the registration fits.
-LOCAL_MODEL = next(iter(LOCAL_MODELS))
 
 
 def local_from_dict(payload: Mapping[str, Any], matrix: np.ndarray) -> LocalWarp:
@@ -64,13 +59,13 @@ def cross_validate(
     folds: int,
     scale: float,
     cell: float | None,
+    model: str,
     seed: int = 0,
-    model: str = LOCAL_MODEL,
 ) -> tuple[float, dict[float, float]]:
     """Held-out median residual of the global model alone and of the local model per smoothing.
 
     The correspondences are split into ``folds`` random folds (seeded); each fold is
-    predicted by the local model (an entry of :data:`LOCAL_MODELS`) fitted to the others.
+    predicted by the local model ``model`` (a kind of :data:`LOCAL_MODELS`) fitted to the others.
 
     Parameters
     ----------

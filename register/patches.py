@@ -27,7 +27,7 @@ from infra.timing import Timer
 
 from .config import PyramidOptions, RegisterConfig
 from .geometry import transform_points
-from .local import LOCAL_MODEL, LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
+from .local import LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
 from .models import MODELS, fit_lsq
 from .represent import REPRESENTATIONS, luminance
 from .tiled import Window, warp_window
@@ -333,7 +333,9 @@ def _local(
     scale = math.hypot(*fixed_size) / 100.0
     cell = 100.0 / opts.cells
     q = transform_points(matrix, src)
-    global_px, local_px = cross_validate(q, dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
+    global_px, local_px = cross_validate(
+        q, dst - q, opts.smoothings, opts.folds, scale, cell, config.local_model, config.seed
+    )
     smoothing = best_smoothing(local_px)
     if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
         return (
@@ -342,6 +344,6 @@ def _local(
             f"spline {local_px[smoothing]:.2f} px)",
         )
     with single_threaded_blas():  # one dense solve: BLAS threads only spin (register.pipeline)
-        warp = LOCAL_MODELS[LOCAL_MODEL].fit(matrix, q, dst - q, smoothing, scale, cell)
+        warp = LOCAL_MODELS[config.local_model].fit(matrix, q, dst - q, smoothing, scale, cell)
     why = f"held-out residual of the patches {global_px:.2f} -> {local_px[smoothing]:.2f} px with a spline"
     return LocalFit(warp, why, global_px, local_px[smoothing], len(src)), why

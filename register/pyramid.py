@@ -8,7 +8,7 @@ and the moving image reaches) -> rounds of refinement at level 0 (both in
 the current transform (only the patch's source window is read), their residual shift by phase
 correlation (sub-pixel; weak peaks and shifts unlike their neighbours' rejected), giving
 correspondences at level 0 to which the global model is refitted and, when cross-validation asks
-for it, the local model (:data:`register.local.LOCAL_MODEL`).
+for it, the local model (``RegisterConfig.local_model``).
 
 Memory is bounded by the coarse levels and a few patches with their windows: level 0 is never
 read whole. ``docs/register.md`` ("Images bigger than memory") gives the measured numbers.

@@ -25,7 +25,7 @@ from .evaluate import Inliers, similarity
 from .geometry import corners, resize_matrix, transform_points
 from .guided import pairs_near
 from .intensity import MI_GAIN, MI_MODEL, refine_mi
-from .local import LOCAL_MODEL, LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
+from .local import LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
 from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
 from .prepare import Prepared, View
 from .represent import REPRESENTATIONS, SHARP
@@ -290,7 +290,7 @@ def refine_local(
     dst: np.ndarray,
     config: RegisterConfig,
 ) -> LocalFit:
-    """A local model (:data:`register.local.LOCAL_MODEL`) on top of ``matrix`` when
+    """The local model ``config.local_model`` on top of ``matrix`` when
     cross-validation on the inliers asks for one.
 
     1. Gate (``local="auto"``): K-fold cross-validation of the inliers' residuals under
@@ -321,7 +321,9 @@ def refine_local(
     scale = math.hypot(*fixed.size) / 100.0
     cell = 100.0 / opts.cells
     q = transform_points(matrix, src)
-    global_px, local_px = cross_validate(q, dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
+    global_px, local_px = cross_validate(
+        q, dst - q, opts.smoothings, opts.folds, scale, cell, config.local_model, config.seed
+    )
     guide = best_smoothing(local_px)
     best_px = local_px[guide]
     if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
@@ -333,8 +335,10 @@ def refine_local(
     if len(d_src) < 5 * opts.folds:
         return LocalFit(None, f"{len(d_src)} dense matches, too few for a spline", global_px, best_px)
     q = transform_points(matrix, d_src)
-    _, dense_px = cross_validate(q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.seed)
-    warp = LOCAL_MODELS[LOCAL_MODEL].fit(matrix, q, d_dst - q, best_smoothing(dense_px), scale, cell)
+    _, dense_px = cross_validate(
+        q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.local_model, config.seed
+    )
+    warp = LOCAL_MODELS[config.local_model].fit(matrix, q, d_dst - q, best_smoothing(dense_px), scale, cell)
     reason = (
         f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a spline; "
         f"fitted to {len(d_src)} dense matches"
@@ -389,7 +393,7 @@ def dense_matches(
     to_moving = np.linalg.inv(resize_matrix(moving.scale))
     keypoints = transform_points(to_moving, fm.xy)
     mapping: Callable[[np.ndarray], np.ndarray] = functools.partial(transform_points, matrix)
-    fit = LOCAL_MODELS[LOCAL_MODEL].fit
+    fit = LOCAL_MODELS[config.local_model].fit
     for radius in opts.radii:
         predicted = transform_points(resize_matrix(fixed.scale), mapping(keypoints))
         s_m, s_f = pairs_near(fm, ff, tree, predicted, radius)

@@ -10,7 +10,7 @@ from register_cases import KNOWN
 
 from register.errors import RegisterError
 from register.export import EXPORT_FORMATS, ExportOptions, export_transform, field_path
-from register.tps import ThinPlateSpline
+from register.local_models.tps import ThinPlateSpline
 from register.transform import Transform
 from register.warp import remap_maps
 

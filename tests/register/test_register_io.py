@@ -14,7 +14,7 @@ import register
 from register import RegisterConfig
 from register.io import check_suffix, checkerboard, read_points, warp_moving, write_registration
 from register.local import LocalFit
-from register.tps import ThinPlateSpline
+from register.local_models.tps import ThinPlateSpline
 
 
 def test_read_points(tmp_path):

@@ -56,7 +56,7 @@ def test_cross_validation_keeps_the_global_model_for_noise_and_takes_the_spline_
     noise = rng.normal(0, 0.5, q.shape)
     opts = LocalConfig()
     for r, wanted in ((noise, False), (wave(q) + noise, True)):
-        global_px, local_px = cross_validate(q, r, opts.smoothings, opts.folds, 5.0, 2.5)
+        global_px, local_px = cross_validate(q, r, opts.smoothings, opts.folds, 5.0, 2.5, "thin_plate_spline")
         assert local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute) is wanted
     assert not local_wins(1.0, {}, 0.1, 0.25)
 

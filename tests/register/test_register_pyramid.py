@@ -12,8 +12,8 @@ from pyramid_stub import array_pyramid
 
 from ahfd.errors import InvalidParameterError
 from register import RegisterConfig, Transform
+from register.local_models.tps import ThinPlateSpline
 from register.pyramid import PyramidOptions, choose_patches, register_pyramid, to_level0
-from register.tps import ThinPlateSpline
 
 SIZE = (2000, 3000)
 #: Amplitude (px) of the smooth deformation on top of the homography.

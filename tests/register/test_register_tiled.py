@@ -12,8 +12,8 @@ from pyramid_stub import array_pyramid
 from skimage import data
 
 from register import RegisterError, Transform
+from register.local_models.tps import ThinPlateSpline
 from register.tiled import warp_tiled, warp_window, window_transform
-from register.tps import ThinPlateSpline
 
 #: A homography moving -> fixed: a few degrees of rotation, a scale, a perspective tilt.
 H = np.array([[1.02, 0.05, -14.0], [-0.04, 0.99, 9.0], [2e-5, -1e-5, 1.0]])

@@ -7,7 +7,7 @@ from register_cases import KNOWN
 from scipy.interpolate import RBFInterpolator
 
 from register.geometry import transform_points
-from register.tps import ThinPlateSpline, _binned
+from register.local_models.tps import ThinPlateSpline, _binned
 from register.warp import grid_step, remap_maps
 
 #: Amplitude (px) and wavelength (px) of a smooth displacement field.

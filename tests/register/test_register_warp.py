@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from register_cases import KNOWN
 
+from register import RegisterConfig
 from register.errors import RegisterError
 from register.geometry import transform_points
-from register.local import LOCAL_MODEL, LOCAL_MODELS, local_from_dict
-from register.tps import ThinPlateSpline
+from register.local import LOCAL_MODELS, local_from_dict
+from register.local_models.tps import ThinPlateSpline
 from register.warp import grid_step, invert_on_grid, remap_maps
 
 SIZE = (400, 400)
@@ -30,8 +31,8 @@ def fitted(request):
     return LOCAL_MODELS[request.param].fit(KNOWN, q, field(q), 1.0, 4.0, 10.0)
 
 
-def test_the_thin_plate_spline_is_the_first_entry_and_the_default():
-    assert next(iter(LOCAL_MODELS)) == "thin_plate_spline" == LOCAL_MODEL
+def test_the_thin_plate_spline_is_an_entry_and_the_default():
+    assert RegisterConfig().local_model == "thin_plate_spline"
     assert LOCAL_MODELS["thin_plate_spline"] is ThinPlateSpline
     assert all(model.kind == kind for kind, model in LOCAL_MODELS.items())
 

@@ -19,7 +19,7 @@ from register.errors import RegisterError
 from register.geometry import transform_points
 from register.io import warp_moving, write_registration
 from register.local import LocalFit
-from register.tps import ThinPlateSpline
+from register.local_models.tps import ThinPlateSpline
 from register.transform import Transform, resize_matrix_xy
 
 SIZE = (400, 500)

@@ -3,8 +3,9 @@
 ``x_f = q + f(q)``, ``q = H x_m``: the global model ``H`` (moving -> fixed), then a
 displacement ``f`` in the fixed frame, a thin-plate spline (Bookstein 1989) with an
 affine part, smoothed (Wahba 1990) so that it follows the field, not the noise of
-single matches. :class:`ThinPlateSpline` is the first entry of
-:data:`register.local.LOCAL_MODELS` and follows :class:`register.warp.LocalWarp`.
+single matches. :class:`ThinPlateSpline` is :data:`MODEL`, the entry ``thin_plate_spline`` of
+:data:`register.local_models.LOCAL_MODELS` (the default), and follows
+:class:`register.warp.LocalWarp`.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ import numpy as np
 
 from ahfd.parallel import scratch
 
-from .geometry import transform_points
-from .warp import invert_on_grid
+from ..geometry import transform_points
+from ..warp import invert_on_grid
 
-__all__ = ["MIN_SPREAD", "ThinPlateSpline", "fit_tps", "fit_tps_smoothings"]
+__all__ = ["MIN_SPREAD", "MODEL", "ThinPlateSpline", "fit_tps", "fit_tps_smoothings"]
 
 #: Rows of points evaluated at once (bounds the (rows, centres) kernel matrix to ~50 MB).
 _CHUNK = 4096
@@ -299,3 +300,7 @@ def fit_tps_smoothings(
             solution = np.linalg.lstsq(system, rhs, rcond=None)[0]
         out.append((centres, solution[:k], solution[k:]))
     return out
+
+
+#: This module's entry in :data:`register.local_models.LOCAL_MODELS`.
+MODEL = ThinPlateSpline

@@ -41,7 +41,7 @@ from .pipeline import register
 from .prepare import check_pair
 from .transform import Transform
 
-__all__ = ["PairSpec", "fingerprint", "read_manifest", "run_batch", "run_pair"]
+__all__ = ["PairSpec", "fingerprint", "read_manifest", "run_batch", "run_pair", "same_options"]
 
 #: Columns of a manifest entry; the ``points_*`` pair is optional, ``kind`` defaults to "pairs".
 REQUIRED = ("name", "fixed", "moving")
@@ -251,8 +251,34 @@ def _recorded(spec: PairSpec, config: RegisterConfig) -> dict[str, Any]:
     }
     files = {k: None if v is None else str(v) for k, v in paths.items()}
     prints = {k: None if v is None else fingerprint(v) for k, v in paths.items()}
-    options = json.loads(json.dumps(dataclasses.asdict(config)))
-    return {**files, "fingerprints": prints, "options": options}
+    return {**files, "fingerprints": prints, "options": _json(config)}
+
+
+def _json(config: RegisterConfig) -> dict[str, Any]:
+    """The options of ``config`` in JSON types (tuples become lists)."""
+    options: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(config)))
+    return options
+
+
+def same_options(recorded: Any, current: dict[str, Any], defaults: dict[str, Any]) -> bool:
+    """Whether a report's ``recorded`` options are ``current`` ones (both in JSON types).
+
+    An option that the report lacks counts as recorded at its default: it was added
+    after the report was written, and its default does what the code did before.
+    Nested options (``local_options``, ``features``) follow the same rule.
+    """
+    if not isinstance(recorded, dict) or set(recorded) - set(current):
+        return False
+    for key, value in current.items():
+        if key not in recorded:
+            if value != defaults.get(key, object()):
+                return False
+        elif isinstance(value, dict) and isinstance(recorded[key], dict):
+            if not same_options(recorded[key], value, defaults.get(key) or {}):
+                return False
+        elif recorded[key] != value:
+            return False
+    return True
 
 
 def finished(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any] | None:
@@ -273,7 +299,10 @@ def finished(spec: PairSpec, out: Path, config: RegisterConfig) -> dict[str, Any
         return None
     if payload.get("ahfd_version") != ahfd.__version__:
         return None
-    if any(payload.get(k) != v for k, v in _recorded(spec, config).items()):
+    recorded = _recorded(spec, config)
+    if any(payload.get(k) != v for k, v in recorded.items() if k != "options"):
+        return None
+    if not same_options(payload.get("options"), recorded["options"], _json(RegisterConfig())):
         return None
     if not _outputs_read_back(out / spec.name, payload.get("outputs")):
         return None

@@ -14,7 +14,7 @@ from register_cases import KNOWN, make_moving
 import ahfd
 import register
 from infra.output import SCHEMA_VERSION
-from register.batch import read_manifest, run_batch
+from register.batch import read_manifest, run_batch, same_options
 
 
 @pytest.fixture
@@ -255,3 +255,35 @@ def test_a_pair_whose_image_is_unusable_names_its_file(tmp_path, camera):
     path.write_text(json.dumps([{"name": "p", "fixed": "a.png", "moving": "tiny.png"}]))
     (row,) = run_batch(read_manifest(path), tmp_path / "out", workers=1)
     assert row["status"] == "error" and row["reasons"][0].startswith(f"{tmp_path / 'tiny.png'}: 8x8 px")
+
+
+def test_an_option_added_later_at_its_default_does_not_redo_a_report(manifest, tmp_path):
+    out = tmp_path / "out"
+    specs = read_manifest(manifest)[:1]
+    run_batch(specs, out, workers=1)
+    report = out / "good/1/report.json"
+    payload = json.loads(report.read_text())
+    del payload["options"]["local_model"]  # a report written before the option existed
+    del payload["options"]["local_options"]["folds"]
+    report.write_text(json.dumps(payload))
+    (row,) = run_batch(specs, out, workers=1)
+    assert row.get("resumed")
+    other = register.RegisterConfig(local_options=register.config.LocalConfig(folds=4))
+    (row,) = run_batch(specs, out, other, workers=1)
+    assert not row.get("resumed")  # the missing option is not at its default: redone
+
+
+@pytest.mark.parametrize(
+    ("recorded", "same"),
+    [
+        ({"a": 1, "n": {"b": 2}}, True),
+        ({"a": 1}, True),  # "n" added later, at its default
+        ({"n": {"b": 2}}, False),  # "a" added later but not at its default
+        ({"a": 1, "n": {"b": 3}}, False),
+        ({"a": 1, "n": {"b": 2}, "gone": 0}, False),  # an option that no longer exists
+        (None, False),
+    ],
+)
+def test_same_options(recorded, same):
+    current, defaults = {"a": 1, "n": {"b": 2}}, {"a": 0, "n": {"b": 2}}
+    assert same_options(recorded, current, defaults) is same

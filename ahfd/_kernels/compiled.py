@@ -222,7 +222,8 @@ def prepare() -> Path | None:
         return None
     from .build import build  # imports numba, as the just-in-time kernels would
 
-    _LOG.info("ahfd: compiling the kernels for this machine, once (about 20 s)")
+    # A warning, so that it shows without any logging set up (the first run pauses for it).
+    _LOG.warning("ahfd: compiling AHFD's kernels for this machine, once (about 20 s) ...")
     try:
         return build(path, MODULE, _exports())
     except Exception as error:

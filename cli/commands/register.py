@@ -69,7 +69,8 @@ def registration_summary(name: str, result: registration.Registration) -> list[s
         *(f"  doubt: {r}" for r in result.reasons),
     ]
     if result.local_warp is not None and result.local is not None:
-        lines.append(f"  local: thin-plate spline on top of the {result.model}: {result.local.reason}")
+        kind = result.local_warp.kind.replace("_", " ")
+        lines.append(f"  local: {kind} on top of the {result.model}: {result.local.reason}")
     if result.tre is not None:
         lines.append(
             f"  TRE over {result.tre.errors.size} points: median {result.tre.median:.2f} px, "

@@ -104,7 +104,7 @@ def test_a_process_extracts_without_numba_and_as_with_it(aot):
     assert compiled_run[1:] == jit_run[1:] and int(compiled_run[1]) > 0
 
 
-def test_a_failed_build_is_not_retried_and_the_kernels_run_just_in_time(monkeypatch, tmp_path):
+def test_a_failed_build_is_not_retried_and_the_kernels_run_just_in_time(monkeypatch, tmp_path, caplog):
     from ahfd._kernels import build as build_module
 
     calls: list[Path] = []
@@ -122,6 +122,9 @@ def test_a_failed_build_is_not_retried_and_the_kernels_run_just_in_time(monkeypa
         monkeypatch.setattr(compiled, "_kernels", {})
         assert compiled.kernel("harris_response") is corners.harris_response
     assert calls == [target]
+    assert [r.getMessage() for r in caplog.records if r.levelname == "WARNING"] == [
+        "ahfd: compiling AHFD's kernels for this machine, once (about 20 s) ..."
+    ]  # shown once, before the pause
     assert "no C compiler" in (tmp_path / "kernels-test.so.failed").read_text()
 
 

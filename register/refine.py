@@ -28,6 +28,7 @@ from .intensity import MI_GAIN, MI_MODEL, refine_mi
 from .local import LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
 from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
 from .prepare import Prepared, View
+from .regions import region_hypothesis
 from .represent import REPRESENTATIONS, SHARP
 from .search import (
     Candidate,
@@ -36,6 +37,7 @@ from .search import (
     Method,
     Origin,
     agreeing,
+    choose,
     distinct,
     refine_guided,
     working_model,
@@ -88,11 +90,15 @@ class Estimate:
 def estimate(
     views: Sequence[View], pf: Prepared, pm: Prepared, found: Found, config: RegisterConfig, timer: Timer
 ) -> Estimate:
-    """The search's winner made final: mutual information when its feature evidence is thin
-    (and the modality is not ``same``), else refitted with the final model."""
+    """The search's winner made final, else refitted with the final model. When its feature
+    evidence is thin (and the modality is not ``same``), the alignment of the images' regions,
+    refined by guided matching, competes with it, and mutual information with both."""
     best = found.best
     if config.modality != "same" and (best is None or best.agreeing < config.min_inliers):
-        # Thin feature evidence (stain change, sensors without shared texture): mutual information.
+        # Thin feature evidence (stain change, sensors without shared texture): the shapes of the
+        # regions, then mutual information.
+        with timer("hypotheses"):
+            best = choose([best, by_regions(views, pf, pm, config)])[0]
         with timer("intensity"):
             by_mi, mi_runner_up = search_mi(views, pf, pm, found.hypotheses, config)
         if best is None or mi_wins(by_mi, best, pf, pm, config):
@@ -103,6 +109,15 @@ def estimate(
         best, used = prefer_sharp(best, views, working_model(config), config)
         model, matrix, best = fit_model(best, used, config)
     return Estimate(model, matrix, best, found.runner_up)
+
+
+def by_regions(views: Sequence[View], pf: Prepared, pm: Prepared, config: RegisterConfig) -> Candidate | None:
+    """The regions' alignment (:func:`register.regions.region_hypothesis`) refined by guided
+    matching on ``views``; None when there is none."""
+    m = region_hypothesis(pf.gray, pm.gray, pf.mask, pm.mask)
+    if m is None:
+        return None
+    return refine_guided(views, Hypothesis(Origin.REGIONS, m), working_model(config), config)
 
 
 def prefer_sharp(

@@ -64,6 +64,8 @@ class Origin(enum.Enum):
     PHASE = "phase"
     #: The content masks' centroids, principal axes and areas (similarities).
     MOMENTS = "moments"
+    #: ECC alignment of the images' Otsu regions, an affine (:mod:`register.regions`).
+    REGIONS = "regions"
     #: No motion: a start of the mutual-information search.
     IDENTITY = "identity"
 

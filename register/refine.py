@@ -218,13 +218,21 @@ def mi_wins(
     return mi.mi > MI_GAIN * features.mi and mi.fraction >= MI_KEEP_OVERLAP * features.fraction
 
 
-def refine_ecc(fixed: Prepared, moving: np.ndarray, matrix: np.ndarray, model: str) -> np.ndarray | None:
+def refine_ecc(
+    fixed: Prepared,
+    moving: np.ndarray,
+    matrix: np.ndarray,
+    model: str,
+    moving_mask: np.ndarray | None = None,
+) -> np.ndarray | None:
     """ECC (Evangelidis & Psarakis 2008) started from ``matrix``; None if it fails.
 
     ``moving`` is the moving image in the representation that won (grey levels, or
-    inverted: ECC maximises a positive correlation). ECC maps template (fixed)
-    coordinates to input (moving) coordinates, the inverse of ``matrix``. The motion is the
-    model's ``ecc_motion`` (:data:`register.models.MODELS`); None for a model without one.
+    inverted: ECC maximises a positive correlation), ``moving_mask`` where it has content
+    (everywhere when None). ECC maps template (fixed) coordinates to input (moving)
+    coordinates, the inverse of ``matrix``, and compares the pixels valid in both masks. The
+    motion is the model's ``ecc_motion`` (:data:`register.models.MODELS`); None for a model
+    without one.
     """
     motion = MODELS[model].ecc_motion
     if motion is None:
@@ -233,9 +241,18 @@ def refine_ecc(fixed: Prepared, moving: np.ndarray, matrix: np.ndarray, model: s
     warp = warp / warp[2, 2]
     init = warp.astype(np.float32) if motion == cv2.MOTION_HOMOGRAPHY else warp[:2].astype(np.float32)
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-5)
+    if moving_mask is None:
+        moving_mask = np.full(moving.shape[:2], 255, np.uint8)
     try:
-        _, out = cv2.findTransformECC(
-            fixed.gray.astype(np.float32), moving.astype(np.float32), init, motion, criteria, fixed.mask, 5
+        _, out = cv2.findTransformECCWithMask(
+            fixed.gray.astype(np.float32),
+            moving.astype(np.float32),
+            fixed.mask,
+            moving_mask,
+            init,
+            motion,
+            criteria,
+            5,
         )
     except cv2.error:
         return None
@@ -263,7 +280,7 @@ def polish_ecc(
     with timer("intensity"):
         # Inverted contrast: ECC on the inverted moving image, judged by |NCC|.
         sign = -1.0 if best.representation == "inverted" else 1.0
-        m = refine_ecc(pf, 255 - pm.gray if sign < 0 else pm.gray, current.matrix, current.model)
+        m = refine_ecc(pf, 255 - pm.gray if sign < 0 else pm.gray, current.matrix, current.model, pm.mask)
         if m is None:
             return current, after
         src, dst = best.src[best.inliers], best.dst[best.inliers]

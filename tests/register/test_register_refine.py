@@ -46,6 +46,20 @@ def test_ecc_recovers_each_models_exact_transform(camera, model):
     assert corner_error(found, truth, camera.shape) < 0.3
 
 
+def test_ecc_takes_each_images_mask_in_its_own_frame_and_size(camera):
+    # The fixed mask was passed as the moving image's: with images of two sizes ECC raised
+    # (and was skipped), with one size it masked the moving image by the fixed content.
+    truth = ECC_TRUTH["affine"]
+    moving = make_moving(camera, truth, size=(440, 470))
+    moving_mask = np.zeros(moving.shape, np.uint8)
+    moving_mask[10:-10, 10:-10] = 255
+    moving[moving_mask == 0] = 0  # nothing there: a result that used these pixels would be off
+    fixed = prepare(camera, None, CONFIG, "fixed")
+    found = refine_ecc(fixed, moving, _shifted(truth, 1.5), "affine", moving_mask)
+    assert found is not None
+    assert corner_error(found, truth, moving.shape) < 0.6  # from 1.5 px
+
+
 def test_a_model_without_ecc_motion_gets_no_ecc(camera):
     assert MODELS["similarity"].ecc_motion is None
     fixed = prepare(camera, None, CONFIG, "fixed")

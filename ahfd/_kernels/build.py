@@ -67,7 +67,10 @@ def build(path: Path, module: str, exports: Iterable[tuple[str, str, str]]) -> P
         pycc_compiler.Flags = _GilFreeFlags  # type: ignore[misc]
         cc.compile()
         os.replace(work / path.name, path)
-        for old in path.parent.glob("kernels-*"):  # earlier builds of the kernels
+        # Earlier builds for this interpreter (another Python's are left to it).
+        suffix = path.name.split(".", 1)[-1]
+        earlier = [*path.parent.glob(f"kernels-*.{suffix}"), *path.parent.glob(f"kernels-*.{suffix}.failed")]
+        for old in earlier:
             if old.name != path.name:
                 old.unlink(missing_ok=True)
     finally:

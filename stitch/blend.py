@@ -20,11 +20,12 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from ahfd.parallel import pmap
 
 __all__ = [
     "BLENDERS",
@@ -142,7 +143,8 @@ class StripBlender:
     its longer side into ``count`` strips on the blender's 2^bands grid; each strip has a
     blender of its own, prepared for the strip and :data:`STRIP_MARGIN_CELLS` cells beyond it
     (clipped to the canvas), with the whole canvas's bands. Each image is fed, cropped to
-    each strip's region, to every strip's blender at once (OpenCV releases the GIL), and the
+    each strip's region, to every strip's blender at once on the shared pool
+    (:func:`ahfd.parallel.pmap`; OpenCV releases the GIL), and the
     panorama is the strips' results without their margins. The regions' pyramids lie on the
     canvas's grid, so they are the whole canvas's but within a few 2^k px of a region's
     border at level k, which the margin keeps off the strip.
@@ -171,7 +173,6 @@ class StripBlender:
             blender = _multiband(width)
             blender.prepare(self._rect(lo, hi))
             self.blenders.append(blender)
-        self.pool = ThreadPoolExecutor(count)
 
     def _rect(self, lo: int, hi: int) -> tuple[int, int, int, int]:
         x, y, w, h = self.roi
@@ -192,12 +193,11 @@ class StripBlender:
                 corner = (lo, tl[1]) if self.axis == 0 else (tl[0], lo)
                 self.blenders[k].feed(img[cut], mask[cut], corner)
 
-        list(self.pool.map(one, range(len(self.blenders))))
+        pmap(one, range(len(self.blenders)))
 
     def blend(self, dst: None = None, dst_mask: None = None) -> tuple[np.ndarray, np.ndarray]:
         """The blended canvas (int16, zero outside the mask) and its mask, as ``cv2.detail.Blender.blend``."""
-        done = list(self.pool.map(lambda b: b.blend(None, None), self.blenders))
-        self.pool.shutdown()
+        done = pmap(lambda b: b.blend(None, None), self.blenders)  # type: ignore[call-overload]
         w, h = self.roi[2:]
         result, result_mask = np.zeros((h, w, 3), np.int16), np.zeros((h, w), np.uint8)
         origin = self.roi[self.axis]

@@ -93,12 +93,12 @@ def estimate(
     """The search's winner made final, else refitted with the final model. When its feature
     evidence is thin (and the modality is not ``same``), the alignment of the images' regions,
     refined by guided matching, competes with it, and mutual information with both."""
-    best = found.best
+    best, runner_up = found.best, found.runner_up
     if config.modality != "same" and (best is None or best.agreeing < config.min_inliers):
         # Thin feature evidence (stain change, sensors without shared texture): the shapes of the
         # regions, then mutual information.
         with timer("hypotheses"):
-            best = choose([best, by_regions(views, pf, pm, config)])[0]
+            best, runner_up = choose([best, runner_up, by_regions(views, pf, pm, config)])
         with timer("intensity"):
             by_mi, mi_runner_up = search_mi(views, pf, pm, found.hypotheses, config)
         if best is None or mi_wins(by_mi, best, pf, pm, config):
@@ -108,7 +108,7 @@ def estimate(
     with timer("model"):
         best, used = prefer_sharp(best, views, working_model(config), config)
         model, matrix, best = fit_model(best, used, config)
-    return Estimate(model, matrix, best, found.runner_up)
+    return Estimate(model, matrix, best, runner_up)
 
 
 def by_regions(views: Sequence[View], pf: Prepared, pm: Prepared, config: RegisterConfig) -> Candidate | None:

@@ -1,15 +1,19 @@
-"""Paper 3.6: nearest-neighbour ratio matching with an adaptive threshold."""
+"""Paper 3.6: nearest-neighbour ratio matching with an adaptive threshold; and the primitives of
+guided matching (descriptors compared only with keypoints near a predicted position)."""
 
 from __future__ import annotations
+
+import math
 
 import cv2
 import numpy as np
 
+from ._kernels.compiled import kernel
 from .config import MatchConfig
 from .errors import InvalidParameterError
 from .types import Features, Matches
 
-__all__ = ["adaptive_ratio", "knn2", "match", "match_descriptors", "row_distances"]
+__all__ = ["adaptive_ratio", "best_of", "knn2", "match", "match_descriptors", "near", "row_distances"]
 
 
 #: Descriptor pairs from which :func:`knn2` screens float descriptors with a matrix product first
@@ -23,6 +27,8 @@ _SCREEN_ROWS = 1024
 _SCREEN_SLACK = 1e-4
 #: Squared norms beyond which the product could overflow float32: no screen.
 _SCREEN_LARGEST = 1e30
+#: Candidate pairs whose distances :func:`best_of` computes at once (2048 x 64 float32: 512 kB).
+_BLOCK = 2048
 
 
 def knn2(query: np.ndarray, train: np.ndarray, norm: int) -> tuple[np.ndarray, np.ndarray]:
@@ -127,6 +133,74 @@ def row_distances(a: np.ndarray, b: np.ndarray, norm: int) -> np.ndarray:
     raise InvalidParameterError(
         f"norm={norm} is not supported here; use cv2.NORM_L2, cv2.NORM_L1 or cv2.NORM_HAMMING"
     )
+
+
+def near(xy: np.ndarray, queries: np.ndarray, radius: float, k: int) -> np.ndarray:
+    """The ``k`` points of ``xy`` nearest to each query, strictly within ``radius`` (guided matching).
+
+    Parameters
+    ----------
+    xy : (M, 2) float
+        Keypoint positions.
+    queries : (N, 2) float
+        Where each query keypoint is predicted to lie; finite.
+    radius : float
+        Positive.
+    k : int
+        Positive.
+
+    Returns
+    -------
+    (N, k) int64
+        Rows of ``xy``, nearest first (ties: the lower row), padded with -1.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a radius or ``k`` that is not positive, or a query that is not finite.
+    """
+    queries = np.ascontiguousarray(queries, np.float64).reshape(-1, 2)
+    if not (math.isfinite(radius) and radius > 0) or k < 1:
+        raise InvalidParameterError(f"near: radius={radius}, k={k}; give a positive radius and k >= 1")
+    if not np.all(np.isfinite(queries)):
+        raise InvalidParameterError("near: a query position is not finite; drop it before the search")
+    xy = np.ascontiguousarray(xy, np.float64).reshape(-1, 2)
+    return kernel("near_candidates")(xy, queries, float(radius), int(k))
+
+
+def best_of(
+    query: np.ndarray, train: np.ndarray, candidates: np.ndarray, norm: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each query descriptor, the candidate train descriptor at the smallest distance.
+
+    Parameters
+    ----------
+    query : (N, D) float32 or uint8
+    train : (M, D), same dtype
+    candidates : (N, K) int
+        Rows of ``train`` per query row, -1 after the last (:func:`near`).
+    norm : int
+        ``cv2.NORM_L2``, ``cv2.NORM_L1`` or ``cv2.NORM_HAMMING``.
+
+    Returns
+    -------
+    best : (N,) int64
+        Row of ``train``; -1 where a query row has no candidate. Ties: the earlier candidate.
+    distance : (N,) float32
+        Its distance (inf where there is none).
+    """
+    candidates = np.ascontiguousarray(candidates, np.int64)
+    if norm == cv2.NORM_L2 and query.dtype == np.float32 and train.dtype == np.float32:
+        return kernel("best_candidate")(np.ascontiguousarray(query), np.ascontiguousarray(train), candidates)
+    found = candidates >= 0
+    rows, slots = np.nonzero(found)
+    table = np.full(candidates.shape, np.inf, np.float32)
+    for s in range(0, len(rows), _BLOCK):  # gathered blocks stay in cache
+        r, c = rows[s : s + _BLOCK], slots[s : s + _BLOCK]
+        table[r, c] = row_distances(query[r], train[candidates[r, c]], norm)
+    slot = np.argmin(table, axis=1)
+    best = np.where(found.any(axis=1), np.take_along_axis(candidates, slot[:, None], 1)[:, 0], -1)
+    return best.astype(np.int64), np.take_along_axis(table, slot[:, None], 1)[:, 0]
 
 
 def adaptive_ratio(ratios: np.ndarray, config: MatchConfig) -> float:

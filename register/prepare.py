@@ -5,7 +5,6 @@ and the features of both images in each representation.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -13,7 +12,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 import ahfd
 from ahfd.config import AHFDConfig
@@ -102,11 +100,6 @@ class View:
     moving: Features
     matches: Matches
     upright: bool = False
-
-    @functools.cached_property
-    def fixed_tree(self) -> cKDTree:
-        """Search tree of the fixed keypoints, built once for every guided round."""
-        return cKDTree(self.fixed.xy)
 
     def putative(self) -> tuple[np.ndarray, np.ndarray]:
         """(src moving, dst fixed) points of the ratio-test matches."""

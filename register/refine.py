@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 import ahfd
 from ahfd.types import Features
@@ -418,7 +417,6 @@ def dense_matches(
     d_src = d_dst = np.zeros((0, 2))
     if not len(ff):
         return d_src, d_dst
-    tree = cKDTree(ff.xy)
     scale = math.hypot(*fixed.size) / 100.0
     cell = 100.0 / opts.cells
     to_fixed = np.linalg.inv(resize_matrix(fixed.scale))
@@ -428,7 +426,7 @@ def dense_matches(
     fit = LOCAL_MODELS[config.local_model].fit
     for radius in opts.radii:
         predicted = transform_points(resize_matrix(fixed.scale), mapping(keypoints))
-        s_m, s_f = pairs_near(fm, ff, tree, predicted, radius)
+        s_m, s_f = pairs_near(fm, ff, predicted, radius)
         s_m, s_f = transform_points(to_moving, s_m), transform_points(to_fixed, s_f)
         if len(s_m) < 5 * opts.folds:
             break

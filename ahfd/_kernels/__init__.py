@@ -5,6 +5,8 @@
   3x3x3 maxima with their quadratic fit (``layer_extrema``);
 - :mod:`.corners`: the corner branch's Harris response (``harris_response``);
 - :mod:`.detect`: the duplicate pairs, D_t (``duplicate_losers``).
+- :mod:`.match`: guided matching's neighbours of a predicted position and their best
+  descriptor (``near_candidates``, ``best_candidate``).
 
 Each stage imports its kernels when it first runs, so a process loads those it
 calls and no others; importing any of them starts numba (:mod:`.jit`). This

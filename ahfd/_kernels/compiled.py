@@ -78,7 +78,7 @@ class Kernel:
 
 
 #: Every kernel with the argument types its callers pass (``ahfd/corners.py``, ``describe.py``,
-#: ``detect.py``, ``hessian.py``); the loader checks each call's arrays against them.
+#: ``detect.py``, ``hessian.py``, ``match.py``); the loader checks each call's arrays against them.
 KERNELS: dict[str, Kernel] = {
     "harris_response": Kernel("corners", "void", (("u1" + _C2, "f8", "f4" + _C2),)),
     "integral_u32": Kernel(
@@ -101,6 +101,8 @@ KERNELS: dict[str, Kernel] = {
         "b1" + _C1,
         (("f4" + _C2, "f4" + _C1, "f4" + _C1, "f8", "f8", "i8" + _C1, "i8"),),
     ),
+    "near_candidates": Kernel("match", "i8" + _C2, (("f8" + _C2, "f8" + _C2, "f8", "i8"),)),
+    "best_candidate": Kernel("match", f"Tuple((i8{_C1}, f4{_C1}))", (("f4" + _C2, "f4" + _C2, "i8" + _C2),)),
     "describe_keypoints": Kernel(
         "describe",
         "void",

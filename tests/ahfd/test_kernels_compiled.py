@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ahfd._kernels import compiled, corners, detect, hessian
+from ahfd._kernels import compiled, corners, detect, hessian, match
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -65,6 +65,20 @@ def test_harris_extrema_and_duplicates_equal_the_jit_kernels(aot, rng):
     want = detect.duplicate_losers(xy, scale, strength, 2.0, 1.5, band, 1)
     assert want.any()
     np.testing.assert_array_equal(aot.duplicate_losers_0(xy, scale, strength, 2.0, 1.5, band, 1), want)
+
+
+def test_guided_matching_kernels_equal_the_jit_kernels(aot, rng):
+    xy = (rng.random((400, 2)) * 100).astype(np.float64)
+    queries = rng.random((300, 2)) * 120 - 10
+    want = match.near_candidates(xy, queries, 9.0, 8)
+    assert (want >= 0).any()
+    np.testing.assert_array_equal(aot.near_candidates_0(xy, queries, 9.0, 8), want)
+    query = rng.normal(size=(300, 64)).astype(np.float32)
+    train = rng.normal(size=(400, 64)).astype(np.float32)
+    for w, g in zip(
+        match.best_candidate(query, train, want), aot.best_candidate_0(query, train, want), strict=True
+    ):
+        np.testing.assert_array_equal(g, w)
 
 
 def test_a_call_off_the_signatures_runs_the_jit_kernel(aot, rng):

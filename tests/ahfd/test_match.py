@@ -3,6 +3,8 @@ import sys
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import ahfd
 from ahfd import InvalidParameterError, MatchConfig, match, match_descriptors
@@ -259,3 +261,82 @@ def test_knn2_without_a_finite_bound_is_not_screened(rng):
     ref_dist, ref_idx = _opencv_knn2(query, train)
     np.testing.assert_array_equal(idx, ref_idx)
     np.testing.assert_array_equal(dist, ref_dist)
+
+
+def _near_by_brute_force(xy, queries, radius, k):
+    """Reference for ``near``: every distance, strictly inside ``radius``, nearest first (ties: lower row)."""
+    out = np.full((len(queries), k), -1, np.int64)
+    for i, q in enumerate(np.asarray(queries, np.float64)):
+        d2 = ((xy.astype(np.float64) - q) ** 2).sum(1)
+        inside = np.flatnonzero(d2 < radius * radius)
+        inside = inside[np.lexsort((inside, d2[inside]))][:k]
+        out[i, : len(inside)] = inside
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(0, 60),
+    m=st.integers(0, 80),
+    radius=st.floats(0.5, 40.0),
+    k=st.integers(1, 12),
+    spread=st.sampled_from([1.0, 30.0, 400.0]),
+    seed=st.integers(0, 2**16),
+)
+def test_near_is_the_brute_force_neighbour_search(n, m, radius, k, spread, seed):
+    rng = np.random.default_rng(seed)
+    # Points on a coarse lattice give equal distances, so that the tie rule is exercised.
+    xy = (np.round(rng.random((m, 2)) * spread * 2) / 2).astype(np.float32)
+    queries = rng.random((n, 2)) * (spread + 2 * radius) - radius
+    got = ahfd_match.near(xy, queries, radius, k)
+    assert got.shape == (n, k) and got.dtype == np.int64
+    np.testing.assert_array_equal(got, _near_by_brute_force(xy, queries, radius, k))
+
+
+def test_near_leaves_out_a_point_at_exactly_the_radius():
+    xy = np.array([[0.0, 0.0], [3.0, 4.0], [1.0, 1.0]], np.float32)
+    np.testing.assert_array_equal(ahfd_match.near(xy, [[0.0, 0.0]], 5.0, 3), [[0, 2, -1]])
+
+
+@pytest.mark.parametrize("radius, k", [(0.0, 4), (-1.0, 4), (float("nan"), 4), (3.0, 0)])
+def test_near_rejects_a_bad_radius_or_k(radius, k):
+    with pytest.raises(InvalidParameterError, match="radius"):
+        ahfd_match.near(np.zeros((3, 2), np.float32), np.zeros((2, 2)), radius, k)
+
+
+def test_near_rejects_a_query_that_is_not_finite():
+    with pytest.raises(InvalidParameterError, match="not finite"):
+        ahfd_match.near(np.zeros((3, 2), np.float32), [[0.0, np.inf]], 3.0, 2)
+
+
+@pytest.mark.parametrize("kind", ["float", "bits"])
+def test_best_of_picks_the_nearest_descriptor_among_the_candidates(rng, kind):
+    if kind == "float":
+        query = rng.normal(size=(50, 64)).astype(np.float32)
+        train = rng.normal(size=(70, 64)).astype(np.float32)
+        norm = cv2.NORM_L2
+    else:
+        query = rng.integers(0, 256, (50, 32), dtype=np.uint8)
+        train = rng.integers(0, 256, (70, 32), dtype=np.uint8)
+        norm = cv2.NORM_HAMMING
+    candidates = np.full((50, 6), -1, np.int64)
+    counts = rng.integers(0, 7, 50)
+    for i, c in enumerate(counts):
+        candidates[i, :c] = rng.choice(70, c, replace=False)
+    best, dist = ahfd_match.best_of(query, train, candidates, norm)
+    assert best.dtype == np.int64 and dist.dtype == np.float32
+    for i, c in enumerate(counts):
+        if c == 0:
+            assert best[i] == -1 and dist[i] == np.inf
+            continue
+        d = row_distances(np.repeat(query[i : i + 1], c, 0), train[candidates[i, :c]], norm)
+        assert best[i] == candidates[i, np.argmin(d)]
+        np.testing.assert_allclose(dist[i], d.min(), rtol=1e-5)
+
+
+def test_best_of_gives_a_tie_to_the_earlier_candidate():
+    query = np.zeros((1, 64), np.float32)
+    train = np.zeros((3, 64), np.float32)
+    train[0, 0] = 2.0
+    best, dist = ahfd_match.best_of(query, train, np.array([[0, 2, 1]]), cv2.NORM_L2)
+    assert best[0] == 2 and dist[0] == 0.0

@@ -7,7 +7,7 @@ import pytest
 from register_cases import KNOWN, make_moving
 
 from register.config import RegisterConfig
-from register.guided import _best_per, _best_per_row, guided_pairs
+from register.guided import guided_pairs
 from register.models import residuals
 from register.prepare import find_views, prepare
 
@@ -34,19 +34,3 @@ def test_a_transform_far_off_finds_few_true_pairs(view):
     assert np.count_nonzero(residuals(KNOWN, src, dst) < 2.0) < 0.1 * max(1, len(src)) + 5
     empty, _ = guided_pairs(view, np.full((3, 3), np.nan), 6.0)
     assert empty.shape == (0, 2)
-
-
-def test_best_per_row_is_the_sorted_choice_ties_to_the_first_slot():
-    # The table form of the per-moving-keypoint choice must pick what sorting all candidates
-    # picks (smallest distance, ties to the first slot), or guided matching would change.
-    rng = np.random.default_rng(3)
-    idx = rng.integers(0, 50, size=(300, 8))
-    idx[rng.random(idx.shape) < 0.4] = 50  # no neighbour in those slots (cKDTree's "missing")
-    idx[:20] = 50  # rows with no candidate at all
-    found = idx < 50
-    rows, slots = np.nonzero(found)
-    dist = rng.integers(0, 4, size=len(rows)).astype(np.float32)  # many ties
-    expected = _best_per(rows, rows, idx[rows, slots], dist)
-    got = _best_per_row(idx, found, rows, slots, dist)
-    for e, g in zip(expected, got, strict=True):
-        np.testing.assert_array_equal(e, g)

@@ -9,6 +9,9 @@ import numpy as np
 
 from .jit import njit
 
+#: Partial sums of a descriptor distance in :func:`best_candidate`.
+_LANES = 8
+
 
 @njit(nogil=True, cache=True)
 def near_candidates(xy, queries, radius, k):
@@ -30,7 +33,8 @@ def near_candidates(xy, queries, radius, k):
     cell = max(radius, math.sqrt((sx + 1.0) * (sy + 1.0) / m))
     nx, ny = int(sx / cell) + 1, int(sy / cell) + 1
     reach = math.ceil(radius / cell)
-    # Counting sort of the points by cell (stable: each cell lists its points by index).
+    # Counting sort of the points by cell, row by row (stable: each cell lists its points by
+    # index), with their coordinates copied in that order so that a row of cells is one run.
     of = np.empty(m, np.int64)
     start = np.zeros(nx * ny + 1, np.int64)
     for p in range(m):
@@ -41,11 +45,14 @@ def near_candidates(xy, queries, radius, k):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
     order = np.empty(m, np.int64)
+    px, py = np.empty(m, np.float64), np.empty(m, np.float64)
     for p in range(m):
-        order[fill[of[p]]] = p
+        f = fill[of[p]]
+        order[f], px[f], py[f] = p, xy[p, 0], xy[p, 1]
         fill[of[p]] += 1
     r2 = radius * radius
     d2 = np.empty(k, np.float64)
+    kept = np.empty(k, np.int64)
     for i in range(n):
         qx, qy = queries[i, 0], queries[i, 1]
         if not (x0 - radius < qx < x0 + sx + radius and y0 - radius < qy < y0 + sy + radius):
@@ -53,23 +60,21 @@ def near_candidates(xy, queries, radius, k):
         cx, cy = math.floor((qx - x0) / cell), math.floor((qy - y0) / cell)
         count = 0
         for gy in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
-            for gx in range(max(cx - reach, 0), min(cx + reach, nx - 1) + 1):
-                c = gy * nx + gx
-                for s in range(start[c], start[c + 1]):
-                    p = order[s]
-                    d = (xy[p, 0] - qx) ** 2 + (xy[p, 1] - qy) ** 2
-                    if d >= r2 or (count == k and d >= d2[k - 1]):
-                        continue
-                    # Insert after every kept point at most as far (or, at an equal distance,
-                    # of a lower index, as the cells are not visited in index order).
-                    j = min(count, k - 1)
-                    while j > 0 and (d2[j - 1] > d or (d2[j - 1] == d and out[i, j - 1] > p)):
-                        d2[j] = d2[j - 1]
-                        out[i, j] = out[i, j - 1]
-                        j -= 1
-                    d2[j] = d
-                    out[i, j] = p
-                    count = min(count + 1, k)
+            row = gy * nx
+            for s in range(start[row + max(cx - reach, 0)], start[row + min(cx + reach, nx - 1) + 1]):
+                d = (px[s] - qx) ** 2 + (py[s] - qy) ** 2
+                if d >= r2 or (count == k and d >= d2[k - 1]):
+                    continue
+                # Insert after every kept point nearer (or, at an equal distance, of a lower
+                # index: the cells are not visited in index order).
+                p = order[s]
+                j = min(count, k - 1)
+                while j > 0 and (d2[j - 1] > d or (d2[j - 1] == d and kept[j - 1] > p)):
+                    d2[j], kept[j] = d2[j - 1], kept[j - 1]
+                    j -= 1
+                d2[j], kept[j] = d, p
+                count = min(count + 1, k)
+        out[i, :count] = kept[:count]
     return out
 
 
@@ -93,61 +98,37 @@ def best_candidate(query, train, candidates):
 
     Notes
     -----
-    The squared distance is summed in float32 in a fixed order
-    (:func:`_squared_distance`); a candidate is left as soon as a partial sum reaches
-    the best one's, which changes no result as the partial sums only grow.
+    The squared distance is summed in float32 in a fixed order that the CPU can run
+    eight elements at a time: element t into partial sum t % 8, and the eight sums
+    pairwise (a length that is not a multiple of 8 adds its last elements to the
+    first sum).
     """
     n, k = candidates.shape
+    d = query.shape[1]
+    whole = d - d % _LANES
     best = np.full(n, -1, np.int64)
     distance = np.full(n, np.inf, np.float32)
+    sums = np.zeros(_LANES, np.float32)
     for i in range(n):
         least = np.float32(np.inf)
+        a = query[i]
         for s in range(k):
             j = candidates[i, s]
             if j < 0:
                 break
-            acc = _squared_distance(query[i], train[j], least)
-            if acc < least:
-                least = acc
+            b = train[j]
+            sums[:] = 0.0
+            for t0 in range(0, whole, _LANES):
+                for lane in range(_LANES):
+                    e = a[t0 + lane] - b[t0 + lane]
+                    sums[lane] += e * e
+            for t in range(whole, d):
+                e = a[t] - b[t]
+                sums[0] += e * e
+            total = ((sums[0] + sums[1]) + (sums[2] + sums[3])) + ((sums[4] + sums[5]) + (sums[6] + sums[7]))
+            if total < least:
+                least = total
                 best[i] = j
         if best[i] >= 0:
             distance[i] = np.sqrt(least)
     return best, distance
-
-
-@njit(inline="always")
-def _squared_distance(a, b, least):
-    """Squared L2 distance of rows ``a`` and ``b`` in float32, or a partial sum of at least
-    ``least``. Element t is added to partial sum t % 8, and the eight are summed pairwise: a
-    fixed order, which the CPU can run eight at a time."""
-    d = a.shape[0]
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = np.float32(0.0)
-    total = np.float32(0.0)
-    t = 0
-    while t < d:
-        if t + 8 <= d:
-            e0, e1, e2, e3 = a[t] - b[t], a[t + 1] - b[t + 1], a[t + 2] - b[t + 2], a[t + 3] - b[t + 3]
-            e4, e5, e6, e7 = (
-                a[t + 4] - b[t + 4],
-                a[t + 5] - b[t + 5],
-                a[t + 6] - b[t + 6],
-                a[t + 7] - b[t + 7],
-            )
-            s0 += e0 * e0
-            s1 += e1 * e1
-            s2 += e2 * e2
-            s3 += e3 * e3
-            s4 += e4 * e4
-            s5 += e5 * e5
-            s6 += e6 * e6
-            s7 += e7 * e7
-            t += 8
-        else:  # a length that is not a multiple of 8: the rest one by one into the first sum
-            e0 = a[t] - b[t]
-            s0 += e0 * e0
-            t += 1
-        if t % 16 == 0 or t == d:
-            total = ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
-            if total >= least:
-                break
-    return total

@@ -25,6 +25,7 @@ from .prepare import Prepared, View, available, find_views
 from .represent import BY_MODALITY, FROM_COLOUR, REPRESENTATIONS
 
 __all__ = [
+    "FOLLOW_SHARE",
     "HYPOTHESIS_MODELS",
     "UPRIGHT",
     "Candidate",
@@ -53,6 +54,12 @@ HYPOTHESIS_MODELS = (GENERAL, WORKING)
 UPRIGHT = ("ridge", "inverted")
 #: Hypotheses whose inliers reach this many, from the grey levels alone, end an ``auto`` search early.
 _STRONG_SAME = 3
+#: A hypothesis is refined past its first guided round when its transform agrees with at least
+#: this share of the ratio-test matches that the leading hypothesis's does (:func:`_leading`). On
+#: the 67 public registration pairs every winner, and every candidate within 0.8 of the winner
+#: (the ambiguity test of :func:`register.evaluate.evaluate`), had at least 0.40 of the leader's
+#: first-round agreement where the leader had 12 or more; the rest had almost none.
+FOLLOW_SHARE = 0.1
 
 
 class Origin(enum.Enum):
@@ -247,28 +254,83 @@ def agreeing(views: Sequence[View], matrix: np.ndarray, radius: float) -> int:
     return int(sum(np.count_nonzero(residuals(matrix, *v.putative()) <= radius) for v in views))
 
 
+@dataclass(frozen=True, eq=False)
+class _Partial:
+    """A hypothesis after its first guided round (or with no rounds): what :func:`_finish` continues."""
+
+    start: Hypothesis
+    matrix: np.ndarray
+    src: np.ndarray
+    dst: np.ndarray
+    inliers: np.ndarray
+    agreeing: int
+
+
+def _guided_round(
+    views: Sequence[View], matrix: np.ndarray, radius: float, model: str, config: RegisterConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """One guided round around ``matrix``, pooled over ``views``: (matrix, src, dst, inliers), or
+    None when fewer than 4 pairs agree."""
+    pairs = [guided_pairs(v, matrix, radius) for v in views]
+    src = np.concatenate([p[0] for p in pairs])
+    dst = np.concatenate([p[1] for p in pairs])
+    cv2.setRNGSeed(config.seed)  # OpenCV's RNG is per thread: seed it where the fits run
+    m, inliers = fit_robust(src, dst, model, min(config.ransac_threshold, radius / 2))
+    if m is None or np.count_nonzero(inliers) < 4:
+        return None
+    return m, src, dst, inliers
+
+
+def _begin(views: Sequence[View], start: Hypothesis, model: str, config: RegisterConfig) -> _Partial | None:
+    """The first guided round around ``start`` (none when ``guided_radii`` is empty)."""
+    if config.guided_radii:
+        done = _guided_round(views, start.matrix, config.guided_radii[0], model, config)
+        if done is None:
+            return None
+        matrix, src, dst, inliers = done
+    else:
+        matrix = start.matrix
+        src, dst = (np.concatenate(c) for c in zip(*(v.putative() for v in views), strict=True))
+        inliers = residuals(matrix, src, dst) <= config.ransac_threshold
+    reach = agreeing(views, matrix, 2 * config.ransac_threshold)
+    return _Partial(start, matrix, src, dst, inliers, reach)
+
+
+def _finish(views: Sequence[View], partial: _Partial, model: str, config: RegisterConfig) -> Candidate | None:
+    """The remaining guided rounds of ``partial`` (narrower radii) and its candidate."""
+    matrix, src, dst, inliers = partial.matrix, partial.src, partial.dst, partial.inliers
+    for radius in config.guided_radii[1:]:
+        done = _guided_round(views, matrix, radius, model, config)
+        if done is None:
+            return None
+        matrix, src, dst, inliers = done
+    if matrix is partial.matrix:
+        return Candidate(partial.start, Method.GUIDED, matrix, src, dst, inliers, partial.agreeing)
+    reach = agreeing(views, matrix, 2 * config.ransac_threshold)
+    return Candidate(partial.start, Method.GUIDED, matrix, src, dst, inliers, reach)
+
+
 def refine_guided(
     views: Sequence[View], start: Hypothesis, model: str, config: RegisterConfig
 ) -> Candidate | None:
     """Guided matching rounds around ``start`` (widest radius first), pooled over ``views``."""
-    matrix = start.matrix
-    src = dst = np.zeros((0, 2), np.float32)
-    inliers = np.zeros(0, bool)
-    cv2.setRNGSeed(config.seed)  # OpenCV's RNG is per thread: seed it where the fits run
-    for radius in config.guided_radii:
-        pairs = [guided_pairs(v, matrix, radius) for v in views]
-        src = np.concatenate([p[0] for p in pairs])
-        dst = np.concatenate([p[1] for p in pairs])
-        th = min(config.ransac_threshold, radius / 2)
-        m, inliers = fit_robust(src, dst, model, th)
-        if m is None or np.count_nonzero(inliers) < 4:
-            return None
-        matrix = m
-    if not config.guided_radii:
-        src, dst = (np.concatenate(c) for c in zip(*(v.putative() for v in views), strict=True))
-        inliers = residuals(matrix, src, dst) <= config.ransac_threshold
-    reach = agreeing(views, matrix, 2 * config.ransac_threshold)
-    return Candidate(start, Method.GUIDED, matrix, src, dst, inliers, reach)
+    partial = _begin(views, start, model, config)
+    return None if partial is None else _finish(views, partial, model, config)
+
+
+def _leading(partials: Sequence[_Partial | None], config: RegisterConfig) -> list[_Partial]:
+    """The hypotheses worth their later guided rounds: all but those whose first round agrees with
+    fewer than :data:`FOLLOW_SHARE` of the ratio-test matches that the leading one agrees with
+    (when the leader has at least ``min_inliers``).
+
+    The later rounds narrow the radius around the first round's transform: they refine it, they
+    do not find another one, so such a hypothesis can neither win nor come near the winner.
+    """
+    kept = [p for p in partials if p is not None]
+    most = max((p.agreeing for p in kept), default=0)
+    if most < config.min_inliers:
+        return kept
+    return [p for p in kept if p.agreeing >= FOLLOW_SHARE * most]
 
 
 def choose(candidates: Sequence[Candidate | None]) -> tuple[Candidate | None, Candidate | None]:
@@ -285,7 +347,9 @@ def search(
         hyps = hypotheses(views, pf, pm, config)
     with timer("refine"):
         # Hypotheses are independent: refine them on the shared pool (OpenCV and numpy release the GIL).
-        best, runner_up = choose(pmap(lambda h: refine_guided(views, h, working, config), hyps))
+        partials = pmap(lambda h: _begin(views, h, working, config), hyps)
+        kept = _leading(partials, config)
+        best, runner_up = choose(pmap(lambda p: _finish(views, p, working, config), kept))
     return Found(best, runner_up, hyps)
 
 

@@ -11,10 +11,15 @@ from infra.timing import Timer
 from register.config import RegisterConfig
 from register.prepare import find_views, prepare
 from register.search import (
+    FOLLOW_SHARE,
     Candidate,
     Hypothesis,
     Method,
     Origin,
+    _begin,
+    _finish,
+    _leading,
+    _Partial,
     choose,
     distinct,
     hypotheses,
@@ -105,3 +110,38 @@ def test_a_strong_grey_level_result_ends_the_auto_search_early(pair):
     assert found.best is not None and found.best.name == "gray"
     views, _ = search_views(pf, pm, CONFIG.replace(modality="multi"), Timer())
     assert [v.name for v in views] == ["ridge", "inverted", "gray"]
+
+
+def test_hypotheses_far_behind_the_leader_after_one_round_are_not_followed(pair):
+    pf, pm, views = pair
+    good = hypotheses(views, pf, pm, CONFIG)[0]
+    off = np.array([[1.0, 0.0, 150.0], [0.0, 1.0, 90.0], [0.0, 0.0, 1.0]]) @ good.matrix
+    starts = [Hypothesis(Origin.PHASE, off), good, Hypothesis(Origin.IDENTITY, KNOWN)]
+    partials = [_begin(views, h, "affine", CONFIG) for h in starts]
+    assert partials[0] is not None  # it has a first round, and is then left
+    most = max(p.agreeing for p in partials if p is not None)
+    assert most >= CONFIG.min_inliers
+    kept = _leading(partials, CONFIG)
+    # The transform far off agrees with almost nothing, so only the two near the truth go on,
+    # in their order, and the search chooses among them what refining every hypothesis chooses.
+    assert [p.start for p in kept] == [good, starts[2]]
+    assert all(p.agreeing >= FOLLOW_SHARE * most for p in kept)
+    full = choose([refine_guided(views, h, "affine", CONFIG) for h in starts])
+    followed = choose([_finish(views, p, "affine", CONFIG) for p in kept])
+    for a, b in zip(full, followed, strict=True):
+        assert a is not None and b is not None and a.start is b.start
+        np.testing.assert_allclose(a.matrix, b.matrix, atol=1e-9)
+
+
+def test_every_hypothesis_is_followed_while_the_leader_is_weak():
+    weak = [
+        _Partial(
+            Hypothesis(Origin.PHASE, np.eye(3)),
+            np.eye(3),
+            *(np.zeros((0, 2), np.float32),) * 2,
+            np.zeros(0, bool),
+            n,
+        )
+        for n in (CONFIG.min_inliers - 1, 0, 1)
+    ]
+    assert _leading([*weak, None], CONFIG) == weak

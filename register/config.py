@@ -40,7 +40,8 @@ REFINEMENTS = ("auto", "ecc", "none")
 
 
 #: The local (thin-plate spline) refinement: ``auto`` when cross-validation on the inliers says
-#: the global model leaves a smooth field, ``on`` whenever there are enough inliers, ``off``.
+#: the global model of an ``ok`` result leaves a smooth field, ``on`` whenever there are enough
+#: inliers, ``off``.
 LOCAL_MODES = ("auto", "on", "off")
 
 
@@ -169,9 +170,9 @@ class RegisterConfig:
         ECC intensity refinement: auto (when the winning representation is the grey levels
         or the inverted moving image, kept when it raises |NCC|), ecc (always tried) or none.
     local : str
-        Local refinement for scenes no 3x3 model fits: auto (with ``model="auto"``, when
-        cross-validation on the inliers shows a smooth residual field), on (with any model)
-        or off.
+        Local refinement for scenes no 3x3 model fits: auto (with ``model="auto"``, on an
+        ``ok`` result, when cross-validation on the inliers shows a smooth residual field), on
+        (with any model and status but ``failed``) or off.
     local_model : str
         The local model of that refinement (one module each in ``register/local_models``):
         thin_plate_spline, a smoothed thin-plate spline.

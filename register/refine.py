@@ -301,10 +301,18 @@ def local_stage(
 ) -> LocalFit | None:
     """:func:`refine_local` when it applies: a result that did not fail, found by features, with
     ``local="on"``, or ``"auto"`` with the model chosen too (a model asked for is what the user
-    wants). None when not tried."""
+    wants). None when not tried; a LocalFit without a warp, and its reason, when ``"auto"`` leaves
+    a ``low_confidence`` result global.
+
+    A local model is fitted to matches found around the global transform, so they cannot
+    tell whether that transform is right: on one in doubt, the spline would only make it look
+    better aligned where it may be wrong.
+    """
     wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
     if status == "failed" or best is None or best.method is Method.MUTUAL_INFORMATION or not wanted:
         return None
+    if config.local == "auto" and status != "ok":
+        return LocalFit(None, f"the global result is {status}: no local model on top of a transform in doubt")
     representation = best.representation if best.representation is not None else _DENSE_FALLBACK
     with timer("local"):
         return refine_local(

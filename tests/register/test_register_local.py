@@ -112,6 +112,19 @@ def test_a_model_asked_for_gets_no_spline_unless_local_is_on(camera):
     assert forced.local_warp is not None and forced.tre.median < fixed_model.tre.median
 
 
+def test_a_result_in_doubt_stays_global_unless_local_is_on(camera):
+    # The same field as the non-planar pair, but with more inliers asked for than it has, so the
+    # result is low_confidence: the spline would be fitted around a transform in doubt.
+    moving, pf, pm = non_planar(camera)
+    doubt = RegisterConfig(confident_inliers=100_000)
+    kept = register.register(camera, moving, doubt, points=(pf, pm))
+    assert kept.status == "low_confidence" and kept.local_warp is None
+    assert kept.local is not None and "low_confidence" in kept.local.reason
+    forced = register.register(camera, moving, doubt.replace(local="on"), points=(pf, pm))
+    assert forced.status == "low_confidence" and forced.local_warp is not None
+    assert forced.tre.median < kept.tre.median
+
+
 def test_too_few_inliers_for_cross_validation_is_said(camera):
     moving = make_moving(camera, KNOWN)
     config = RegisterConfig(local_options=LocalConfig(folds=400))

@@ -176,6 +176,9 @@ class RegisterConfig:
     local_model : str
         The local model of that refinement (one module each in ``register/local_models``):
         thin_plate_spline, a smoothed thin-plate spline.
+    views : bool
+        When no representation's matches give evidence, retry on affine-simulated views of the
+        grey levels (``ahfd.views``, MODS style): for a viewpoint too oblique for the descriptors.
     seed : int
         Seed of the robust estimators (OpenCV's RNG), so results repeat.
     features : AHFDConfig
@@ -197,6 +200,7 @@ class RegisterConfig:
     refine: str = "auto"
     local: str = "auto"
     local_model: str = "thin_plate_spline"
+    views: bool = True
     seed: int = 0
     features: AHFDConfig = field(default_factory=_registration_features)
     match: MatchConfig = field(default_factory=MatchConfig)
@@ -219,6 +223,7 @@ class RegisterConfig:
         )
         _check(self.refine in REFINEMENTS, "refine", self.refine, f"choose one of {', '.join(REFINEMENTS)}")
         _check(self.local in LOCAL_MODES, "local", self.local, f"choose one of {', '.join(LOCAL_MODES)}")
+        _check(isinstance(self.views, bool), "views", self.views, "give True or False")
         _check(
             self.local_model in LOCAL_MODELS,
             "local_model",
@@ -320,6 +325,7 @@ OPTIONS: dict[str, Any] = {
     "refine": Literal[REFINEMENTS],
     "local": Literal[LOCAL_MODES],
     "local_model": Literal[tuple(LOCAL_MODELS)],
+    "views": bool,
     "seed": int,
 }
 

@@ -45,6 +45,8 @@ def log_registration(observer: Observer, fixed: np.ndarray, moving: np.ndarray, 
         f"{result.inliers} inliers, {result.matches} ratio-test matches, RMSE {result.inlier_rmse:.2f} px",
         *(f"- {r}" for r in result.reasons),
     ]
+    if result.views is not None:
+        lines.append(result.views.summary())
     if result.tre is not None:
         lines.append(f"median TRE {result.tre.median:.2f} px (rTRE {result.tre.rtre:.2%})")
     obs.text("summary", "\n\n".join(lines))

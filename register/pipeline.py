@@ -113,6 +113,8 @@ def _stages(
     after = after_local(pf, pm, local, after)
     evidence = (status, reasons, _modality(config, current))
     result = _result(pf, pm, views, current, inliers, evidence, (before, after), local, timer)
+    if found.views is not None:
+        result = dataclasses.replace(result, views=found.views)
     if points is not None:
         result = dataclasses.replace(result, tre=tre_mapped(result.map_points(points[1]), points[0], pf.size))
     return result

@@ -92,7 +92,9 @@ class Prepared:
 class View:
     """Features of both images in one representation and their ratio-test matches.
 
-    ``upright``: the descriptors were computed without orientation (:func:`find_views`).
+    ``upright``: the descriptors were computed without orientation (:func:`find_views`);
+    ``synthetic``: the features are those of affine-simulated views of the images, mapped back
+    into their pixels (:mod:`register.synthesis`).
     """
 
     name: str
@@ -100,6 +102,7 @@ class View:
     moving: Features
     matches: Matches
     upright: bool = False
+    synthetic: bool = False
 
     def putative(self) -> tuple[np.ndarray, np.ndarray]:
         """(src moving, dst fixed) points of the ratio-test matches."""

@@ -138,11 +138,13 @@ def prefer_sharp(
     """
     radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
     reach = 2 * config.ransac_threshold
-    support = {v.name: agreeing([v], best.matrix, reach) for v in views if v.name in SHARP}
+    # Simulated views localise no better than the images themselves: not refitted on alone.
+    plain = [v for v in views if not v.synthetic]
+    support = {v.name: agreeing([v], best.matrix, reach) for v in plain if v.name in SHARP}
     for name in sorted(support, key=lambda n: support[n], reverse=True):
         if support[name] < config.confident_inliers:
             break
-        view = next(v for v in views if v.name == name)
+        view = next(v for v in plain if v.name == name)
         start = Hypothesis(Origin.FEATURES, best.matrix, name)
         sharp = refine_guided([view], start, model, config.replace(guided_radii=(radius,)))
         if sharp is not None and np.count_nonzero(sharp.inliers) >= config.confident_inliers:

@@ -6,6 +6,7 @@ All transforms here map moving to fixed pixels at matching resolution.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections.abc import Sequence
@@ -23,6 +24,7 @@ from .guided import guided_pairs
 from .models import GENERAL, WORKING, fit_robust, residuals
 from .prepare import Prepared, View, available, find_views
 from .represent import BY_MODALITY, FROM_COLOUR, REPRESENTATIONS
+from .synthesis import ViewRetry, retry_views
 
 __all__ = [
     "FOLLOW_SHARE",
@@ -103,20 +105,24 @@ class Hypothesis:
         for :attr:`Origin.FEATURES`.
     upright : bool
         Whether those matches were of upright descriptors (:class:`Stage`).
+    synthetic : bool
+        Whether they were matches of affine-simulated views (:mod:`register.synthesis`).
     """
 
     origin: Origin
     matrix: np.ndarray
     representation: str | None = None
     upright: bool = False
+    synthetic: bool = False
 
     @property
     def name(self) -> str:
-        """``gray``, ``inverted``, ``ridge`` (``ridge/upright`` for upright descriptors), ...,
-        ``phase``, ``moments`` or ``identity``."""
+        """``gray``, ``inverted``, ``ridge`` (``ridge/upright`` for upright descriptors,
+        ``gray/views`` for simulated views), ..., ``phase``, ``moments`` or ``identity``."""
         if self.representation is None:
             return self.origin.value
-        return self.representation + ("/upright" if self.upright else "")
+        kind = ("/upright" if self.upright else "") + ("/views" if self.synthetic else "")
+        return self.representation + kind
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,11 +166,13 @@ class Candidate:
 
 @dataclass(frozen=True, eq=False)
 class Found:
-    """The search's result: the best candidate, the runner-up, and the hypotheses tried."""
+    """The search's result: the best candidate, the runner-up, the hypotheses tried, and what the
+    view-synthesis retry did when it ran."""
 
     best: Candidate | None
     runner_up: Candidate | None
     hypotheses: list[Hypothesis]
+    views: ViewRetry | None = None
 
 
 def working_model(config: RegisterConfig) -> str:
@@ -226,7 +234,7 @@ def hypotheses(
         for model in HYPOTHESIS_MODELS:
             m, inl = fit_robust(src, dst, model, 2 * config.ransac_threshold)
             if m is not None and np.count_nonzero(inl) >= 4:
-                out.append(Hypothesis(Origin.FEATURES, m, v.name, v.upright))
+                out.append(Hypothesis(Origin.FEATURES, m, v.name, v.upright, v.synthetic))
     if any(v.name == "ridge" for v in views):
         a, b = REPRESENTATIONS["ridge"](fixed.gray, moving.gray, fixed.mask, moving.mask)
         out.append(Hypothesis(Origin.PHASE, phase_hypothesis(a, b)))
@@ -404,7 +412,9 @@ def search_views(
     section (a fundus photograph) keeps the grey-level result. Upright descriptors are tried only
     when fewer than ``min_inliers`` matches agree with the rotation-invariant result (there is no
     feature evidence); a result they support is never ``ok`` (:func:`register.evaluate.evaluate`):
-    it rests on the images sharing their orientation.
+    it rests on the images sharing their orientation. When still no matches give evidence and
+    ``config.views``, affine-simulated views of the grey levels are tried
+    (:func:`register.synthesis.retry_views`), kept likewise on their own evidence.
     """
     names = BY_MODALITY[config.modality]
     working = working_model(config)
@@ -426,7 +436,31 @@ def search_views(
         trial = search([*views, *more], pf, pm, working, config, timer)
         if i == 0 or _own_evidence(more, trial, config):
             views, found = [*views, *more], trial
+    gray = next((v for v in views if v.name == "gray" and not v.upright), None)
+    if config.views and gray is not None and (found.best is None or found.best.agreeing < config.min_inliers):
+        views, found = _with_views(views, gray, found, pf, pm, working, config, timer)
     return views, found
+
+
+def _with_views(
+    views: list[View],
+    gray: View,
+    found: Found,
+    pf: Prepared,
+    pm: Prepared,
+    working: str,
+    config: RegisterConfig,
+    timer: Timer,
+) -> tuple[list[View], Found]:
+    """The search again with the view pair that verified in the view-synthesis retry, kept when
+    its own matches support the result (:func:`_own_evidence`); ``found`` with the retry's record."""
+    with timer("views"):
+        view, retry = retry_views(gray, pf, pm, working, config)
+    if view is not None:
+        trial = search([*views, view], pf, pm, working, config, timer)
+        if _own_evidence([view], trial, config):
+            return [*views, view], dataclasses.replace(trial, views=dataclasses.replace(retry, used=True))
+    return views, dataclasses.replace(found, views=retry)
 
 
 def _own_evidence(views: Sequence[View], found: Found, config: RegisterConfig) -> bool:

@@ -9,6 +9,7 @@ import numpy as np
 
 from .geometry import transform_points
 from .local import LocalFit
+from .synthesis import ViewRetry
 from .transform import Transform
 from .warp import LocalWarp
 
@@ -117,6 +118,9 @@ class Registration:
         (:class:`register.warp.LocalWarp`, a thin-plate spline): the full mapping is then
         ``local.warp``, of which ``matrix`` is the global part. None when it was not tried
         (off, a model asked for with ``local="auto"``, a failed or mutual-information result).
+    views : ViewRetry or None
+        What the view-synthesis retry did (:mod:`register.synthesis`); None when it did not run
+        (the features gave evidence, or ``views=False``).
     """
 
     matrix: np.ndarray
@@ -138,6 +142,7 @@ class Registration:
     timings_s: dict[str, float] = field(default_factory=dict)
     tre: TRE | None = None
     local: LocalFit | None = None
+    views: ViewRetry | None = None
 
     @property
     def ok(self) -> bool:
@@ -189,5 +194,6 @@ class Registration:
             "after": self.after.to_dict(),
             "tre": None if self.tre is None else self.tre.to_dict(),
             "local": None if self.local is None else self.local.to_dict(),
+            "views": None if self.views is None else self.views.to_dict(),
             "timings_s": dict(self.timings_s),
         }

@@ -68,6 +68,8 @@ def registration_summary(name: str, result: registration.Registration) -> list[s
         f"MI {result.before.mi:.3f} -> {result.after.mi:.3f}; {result.timings_s['total']:.2f} s",
         *(f"  doubt: {r}" for r in result.reasons),
     ]
+    if result.views is not None:
+        lines.append(f"  {result.views.summary()}")
     if result.local_warp is not None and result.local is not None:
         kind = result.local_warp.kind.replace("_", " ")
         lines.append(f"  local: {kind} on top of the {result.model}: {result.local.reason}")

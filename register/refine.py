@@ -138,14 +138,17 @@ def prefer_sharp(
     """
     radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
     reach = 2 * config.ransac_threshold
-    # Simulated views localise no better than the images themselves: not refitted on alone.
-    plain = [v for v in views if not v.synthetic]
-    support = {v.name: agreeing([v], best.matrix, reach) for v in plain if v.name in SHARP}
-    for name in sorted(support, key=lambda n: support[n], reverse=True):
-        if support[name] < config.confident_inliers:
+    # By view, not by name: upright views share their representation's name. Simulated views
+    # are left out: matched through a resampled, tilted image, they localise worse (the camera
+    # seen at a tilt of 4 in tests/register/test_register_synthesis.py: 2.1 px at the worst corner
+    # refitted on its view alone, against 0.76 px pooled).
+    sharp_views = [v for v in views if v.name in SHARP and not v.synthetic]
+    support = [agreeing([v], best.matrix, reach) for v in sharp_views]
+    for i in sorted(range(len(sharp_views)), key=lambda i: support[i], reverse=True):
+        if support[i] < config.confident_inliers:
             break
-        view = next(v for v in plain if v.name == name)
-        start = Hypothesis(Origin.FEATURES, best.matrix, name)
+        view = sharp_views[i]
+        start = Hypothesis(Origin.FEATURES, best.matrix, view.name, view.upright, view.synthetic)
         sharp = refine_guided([view], start, model, config.replace(guided_radii=(radius,)))
         if sharp is not None and np.count_nonzero(sharp.inliers) >= config.confident_inliers:
             return sharp, [view]

@@ -221,6 +221,10 @@ class View:
         """``{"tilt": t, "angle": degrees}`` for reports."""
         return {"tilt": float(self.tilt), "angle": float(self.angle)}
 
+    def label(self) -> str:
+        """``as it is`` or ``tilt 2.83, rotation 76.4 deg``, for a terminal."""
+        return "as it is" if self.identity else f"tilt {self.tilt:.3g}, rotation {self.angle:.1f} deg"
+
 
 #: The image itself, as a view.
 IDENTITY = View(1.0, 0.0)

@@ -235,10 +235,6 @@ def views_payload(retry: ViewRetry | None) -> dict[str, Any]:
     }
 
 
-def _view(tilt: float, angle: float) -> str:
-    return "as it is" if tilt == 1.0 and angle == 0.0 else f"tilt {tilt:.3g}, rotation {angle:.1f} deg"
-
-
 def views_summary(retry: ViewRetry | None) -> list[str]:
     """One line on the retry for a terminal (none when no retry ran)."""
     if retry is None:
@@ -252,7 +248,7 @@ def views_summary(retry: ViewRetry | None) -> list[str]:
         return [f"{head}, none verified (steps {', '.join(s.steps)})"]
     v1, v2 = found.views
     return [
-        f"{head}; verified in step {found.step}: image 1 {_view(v1.tilt, v1.angle)}, "
-        f"image 2 {_view(v2.tilt, v2.angle)}, {retry.verified_inliers} inliers "
+        f"{head}; verified in step {found.step}: image 1 {v1.label()}, "
+        f"image 2 {v2.label()}, {retry.verified_inliers} inliers "
         f"(the homography's inliers above are of guided matching, which refined it)"
     ]

@@ -16,8 +16,7 @@ from typing import Any
 import numpy as np
 
 from ahfd.types import Features, Matches
-from ahfd.views import View as SyntheticView
-from ahfd.views import ViewConfig, match_views
+from ahfd.views import ViewConfig, ViewSearch, match_views
 
 from .config import RegisterConfig
 from .models import fit_robust
@@ -32,60 +31,41 @@ class ViewRetry:
 
     Attributes
     ----------
-    tried : int
-        View pairs matched and judged.
-    synthesized : (int, int)
-        Synthetic views made of the moving and of the fixed image.
-    steps : tuple of str
-        The retry steps that ran (keys of :data:`ahfd.views.VIEW_STEPS`; image 1 is the moving
-        image).
-    seconds : float
-    views : (ahfd.views.View, ahfd.views.View) or None
-        The moving and the fixed view whose matches verified the working model; None when
-        none did.
-    inliers : int
-        Inliers of that verification (0 when none).
+    search : ahfd.views.ViewSearch of int
+        The steps run (image 1 is the moving image), the view pairs tried and the verifying
+        one, whose ``fit`` is its number of inliers.
     used : bool
-        Whether the search's result rests on those views (set by the search).
+        Whether the search's result rests on the verifying views (set by the search).
     """
 
-    tried: int
-    synthesized: tuple[int, int]
-    steps: tuple[str, ...]
-    seconds: float
-    views: tuple[SyntheticView, SyntheticView] | None
-    inliers: int = 0
+    search: ViewSearch[int]
     used: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """The ``views`` entry of ``report.json``."""
+        s, found = self.search, self.search.found
         return {
-            "verified": self.views is not None,
+            "verified": found is not None,
             "used": self.used,
-            "moving_view": None if self.views is None else self.views[0].as_dict(),
-            "fixed_view": None if self.views is None else self.views[1].as_dict(),
-            "inliers": self.inliers,
-            "tried": self.tried,
-            "synthesized": {"moving": self.synthesized[0], "fixed": self.synthesized[1]},
-            "steps": list(self.steps),
-            "seconds": round(self.seconds, 3),
+            "moving_view": None if found is None else found.views[0].as_dict(),
+            "fixed_view": None if found is None else found.views[1].as_dict(),
+            "inliers": 0 if found is None else found.fit,
+            "tried": s.tried,
+            "synthesized": {"moving": s.synthesized[0], "fixed": s.synthesized[1]},
+            "steps": list(s.steps),
+            "seconds": round(s.seconds, 3),
         }
 
     def summary(self) -> str:
         """One line for a terminal."""
-        head = f"view synthesis: {self.tried} view pairs in {self.seconds:.1f} s"
-        if self.views is None:
+        s, found = self.search, self.search.found
+        head = f"view synthesis: {s.tried} view pairs in {s.seconds:.1f} s"
+        if found is None:
             return f"{head}, none verified"
-        moving, fixed = (_named(v) for v in self.views)
+        moving, fixed = found.views
+        pair = f"the moving image {moving.label()} against the fixed {fixed.label()} ({found.fit} inliers)"
         use = "used" if self.used else "not used: the search found no more support on it"
-        pair = f"the moving image {moving} against the fixed {fixed} ({self.inliers} inliers)"
         return f"{head}; verified by {pair}, {use}"
-
-
-def _named(view: SyntheticView) -> str:
-    if view.tilt == 1.0 and view.angle == 0.0:
-        return "as it is"
-    return f"tilted by {view.tilt:.3g} at {view.angle:.1f} deg"
 
 
 def retry_views(
@@ -131,15 +111,7 @@ def retry_views(
         (moving.mask, fixed.mask),
     )
     found = search.found
-    retry = ViewRetry(
-        search.tried,
-        search.synthesized,
-        search.steps,
-        search.seconds,
-        None if found is None else found.views,
-        0 if found is None else found.fit,
-    )
     if found is None:
-        return None, retry
+        return None, ViewRetry(search)
     fm, ff = found.features
-    return View(gray.name, ff, fm, found.matches, synthetic=True), retry
+    return View(gray.name, ff, fm, found.matches, synthetic=True), ViewRetry(search)

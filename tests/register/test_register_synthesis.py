@@ -46,10 +46,12 @@ def test_a_pair_tilted_by_4_registers_on_simulated_views(tilted):
     assert result.status == "ok" and result.hypothesis == "gray/views"
     assert corner_error(result.matrix, truth, moving.shape) < 2.0
     retry = result.views
-    assert retry is not None and retry.used and retry.views is not None and retry.inliers >= 40
-    assert max(v.tilt for v in retry.views) > 2.0  # one of the images was simulated at a strong tilt
+    assert retry is not None and retry.used
+    found = retry.search.found
+    assert found is not None and found.fit >= 40
+    assert max(v.tilt for v in found.views) > 2.0  # one of the images was simulated at a strong tilt
     report = result.report_dict()["views"]
-    assert report["used"] and report["verified"] and report["tried"] == retry.tried
+    assert report["used"] and report["verified"] and report["tried"] == retry.search.tried
     assert "views" in result.timings_s and "verified by" in retry.summary()
 
 

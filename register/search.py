@@ -262,18 +262,6 @@ def agreeing(views: Sequence[View], matrix: np.ndarray, radius: float) -> int:
     return int(sum(np.count_nonzero(residuals(matrix, *v.putative()) <= radius) for v in views))
 
 
-@dataclass(frozen=True, eq=False)
-class _Partial:
-    """A hypothesis after its first guided round (or with no rounds): what :func:`_finish` continues."""
-
-    start: Hypothesis
-    matrix: np.ndarray
-    src: np.ndarray
-    dst: np.ndarray
-    inliers: np.ndarray
-    agreeing: int
-
-
 def _guided_round(
     views: Sequence[View], matrix: np.ndarray, radius: float, model: str, config: RegisterConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
@@ -289,8 +277,8 @@ def _guided_round(
     return m, src, dst, inliers
 
 
-def _begin(views: Sequence[View], start: Hypothesis, model: str, config: RegisterConfig) -> _Partial | None:
-    """The first guided round around ``start`` (none when ``guided_radii`` is empty)."""
+def _begin(views: Sequence[View], start: Hypothesis, model: str, config: RegisterConfig) -> Candidate | None:
+    """The candidate of ``start`` after the first guided round (none when ``guided_radii`` is empty)."""
     if config.guided_radii:
         done = _guided_round(views, start.matrix, config.guided_radii[0], model, config)
         if done is None:
@@ -301,32 +289,32 @@ def _begin(views: Sequence[View], start: Hypothesis, model: str, config: Registe
         src, dst = (np.concatenate(c) for c in zip(*(v.putative() for v in views), strict=True))
         inliers = residuals(matrix, src, dst) <= config.ransac_threshold
     reach = agreeing(views, matrix, 2 * config.ransac_threshold)
-    return _Partial(start, matrix, src, dst, inliers, reach)
+    return Candidate(start, Method.GUIDED, matrix, src, dst, inliers, reach)
 
 
-def _finish(views: Sequence[View], partial: _Partial, model: str, config: RegisterConfig) -> Candidate | None:
-    """The remaining guided rounds of ``partial`` (narrower radii) and its candidate."""
-    matrix, src, dst, inliers = partial.matrix, partial.src, partial.dst, partial.inliers
+def _finish(views: Sequence[View], first: Candidate, model: str, config: RegisterConfig) -> Candidate | None:
+    """``first`` (a candidate after the first guided round) after the remaining, narrower rounds."""
+    if len(config.guided_radii) < 2:
+        return first
+    matrix = first.matrix
     for radius in config.guided_radii[1:]:
         done = _guided_round(views, matrix, radius, model, config)
         if done is None:
             return None
         matrix, src, dst, inliers = done
-    if matrix is partial.matrix:
-        return Candidate(partial.start, Method.GUIDED, matrix, src, dst, inliers, partial.agreeing)
     reach = agreeing(views, matrix, 2 * config.ransac_threshold)
-    return Candidate(partial.start, Method.GUIDED, matrix, src, dst, inliers, reach)
+    return Candidate(first.start, Method.GUIDED, matrix, src, dst, inliers, reach)
 
 
 def refine_guided(
     views: Sequence[View], start: Hypothesis, model: str, config: RegisterConfig
 ) -> Candidate | None:
     """Guided matching rounds around ``start`` (widest radius first), pooled over ``views``."""
-    partial = _begin(views, start, model, config)
-    return None if partial is None else _finish(views, partial, model, config)
+    first = _begin(views, start, model, config)
+    return None if first is None else _finish(views, first, model, config)
 
 
-def _leading(partials: Sequence[_Partial | None], config: RegisterConfig) -> list[_Partial]:
+def _leading(firsts: Sequence[Candidate | None], config: RegisterConfig) -> list[Candidate]:
     """The hypotheses worth their later guided rounds: all but those whose first round agrees with
     fewer than :data:`FOLLOW_SHARE` of the ratio-test matches that the leading one agrees with
     (when the leader has at least ``min_inliers``).
@@ -334,11 +322,11 @@ def _leading(partials: Sequence[_Partial | None], config: RegisterConfig) -> lis
     The later rounds narrow the radius around the first round's transform: they refine it, they
     do not find another one, so such a hypothesis can neither win nor come near the winner.
     """
-    kept = [p for p in partials if p is not None]
-    most = max((p.agreeing for p in kept), default=0)
+    kept = [c for c in firsts if c is not None]
+    most = max((c.agreeing for c in kept), default=0)
     if most < config.min_inliers:
         return kept
-    return [p for p in kept if p.agreeing >= FOLLOW_SHARE * most]
+    return [c for c in kept if c.agreeing >= FOLLOW_SHARE * most]
 
 
 def choose(candidates: Sequence[Candidate | None]) -> tuple[Candidate | None, Candidate | None]:
@@ -355,9 +343,8 @@ def search(
         hyps = hypotheses(views, pf, pm, config)
     with timer("refine"):
         # Hypotheses are independent: refine them on the shared pool (OpenCV and numpy release the GIL).
-        partials = pmap(lambda h: _begin(views, h, working, config), hyps)
-        kept = _leading(partials, config)
-        best, runner_up = choose(pmap(lambda p: _finish(views, p, working, config), kept))
+        firsts = pmap(lambda h: _begin(views, h, working, config), hyps)
+        best, runner_up = choose(pmap(lambda c: _finish(views, c, working, config), _leading(firsts, config)))
     return Found(best, runner_up, hyps)
 
 

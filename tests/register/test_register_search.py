@@ -19,7 +19,6 @@ from register.search import (
     _begin,
     _finish,
     _leading,
-    _Partial,
     choose,
     distinct,
     hypotheses,
@@ -135,13 +134,6 @@ def test_hypotheses_far_behind_the_leader_after_one_round_are_not_followed(pair)
 
 def test_every_hypothesis_is_followed_while_the_leader_is_weak():
     weak = [
-        _Partial(
-            Hypothesis(Origin.PHASE, np.eye(3)),
-            np.eye(3),
-            *(np.zeros((0, 2), np.float32),) * 2,
-            np.zeros(0, bool),
-            n,
-        )
-        for n in (CONFIG.min_inliers - 1, 0, 1)
+        _candidate(Hypothesis(Origin.PHASE, np.eye(3)), agreeing=n) for n in (CONFIG.min_inliers - 1, 0, 1)
     ]
     assert _leading([*weak, None], CONFIG) == weak

@@ -360,8 +360,9 @@ def refine_local(
     LocalFit
     """
     opts = config.local_options
+    kind = config.local_model.replace("_", " ")  # the model's name in the reasons
     if len(src) < 5 * opts.folds:
-        return LocalFit(None, f"{len(src)} inliers, fewer than {5 * opts.folds} to cross-validate a spline")
+        return LocalFit(None, f"{len(src)} inliers, fewer than {5 * opts.folds} to cross-validate a {kind}")
     scale = math.hypot(*fixed.size) / 100.0
     cell = 100.0 / opts.cells
     q = transform_points(matrix, src)
@@ -372,19 +373,19 @@ def refine_local(
     best_px = local_px[guide]
     if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
         reason = (
-            f"the global model explains the inliers (held-out {global_px:.2f} px, spline {best_px:.2f} px)"
+            f"the global model explains the inliers (held-out {global_px:.2f} px, {kind} {best_px:.2f} px)"
         )
         return LocalFit(None, reason, global_px, best_px)
     d_src, d_dst = dense_matches(fixed, moving, representation, matrix, guide, config)
     if len(d_src) < 5 * opts.folds:
-        return LocalFit(None, f"{len(d_src)} dense matches, too few for a spline", global_px, best_px)
+        return LocalFit(None, f"{len(d_src)} dense matches, too few for a {kind}", global_px, best_px)
     q = transform_points(matrix, d_src)
     _, dense_px = cross_validate(
         q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.local_model, config.seed
     )
     warp = LOCAL_MODELS[config.local_model].fit(matrix, q, d_dst - q, best_smoothing(dense_px), scale, cell)
     reason = (
-        f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a spline; "
+        f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a {kind}; "
         f"fitted to {len(d_src)} dense matches"
     )
     return LocalFit(warp, reason, global_px, best_px, len(d_src))

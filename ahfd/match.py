@@ -4,6 +4,7 @@ guided matching (descriptors compared only with keypoints near a predicted posit
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -11,18 +12,17 @@ import numpy as np
 from ._kernels.compiled import kernel
 from .config import MatchConfig
 from .errors import InvalidParameterError
+from .parallel import pmap, scratch, threads
 from .types import Features, Matches
 
 __all__ = ["adaptive_ratio", "best_of", "knn2", "match", "match_descriptors", "near", "row_distances"]
 
 
-#: Descriptor pairs from which :func:`knn2` screens float descriptors with a matrix product first
-#: (below it the plain brute force costs less than the screening).
-SCREEN_PAIRS = 250_000
-#: Query rows screened at once (a (rows, train) float32 block: 8 MB for 2048 train rows).
+#: Query rows screened at once (a (rows, train) float32 block: 8 MB for 2048 train rows); the
+#: blocks are spread over the pool.
 _SCREEN_ROWS = 1024
 #: Bound on |screened - exact| squared distance, relative to ``|q|^2 + max |t|^2``: a
-#: 64-term float32 dot product errs by at most ``64 u |q| |t|`` (u = 2^-24), and OpenCV's own
+#: 64-term float32 dot product errs by at most ``64 u |q| |t|`` (u = 2^-24), and the exact
 #: sum by as much again; 1e-4 is several times the sum of those bounds.
 _SCREEN_SLACK = 1e-4
 #: Squared norms beyond which the product could overflow float32: no screen.
@@ -32,12 +32,13 @@ _BLOCK = 2048
 
 
 def knn2(query: np.ndarray, train: np.ndarray, norm: int) -> tuple[np.ndarray, np.ndarray]:
-    """Two nearest neighbours of every query descriptor (brute force, OpenCV kernels).
+    """Two nearest neighbours of every query descriptor (brute force).
 
-    Ties go to the lower train index (OpenCV's order). For float descriptors of at least
-    :data:`SCREEN_PAIRS` pairs the candidates are screened first (:func:`_screen`): OpenCV
-    then computes its distances only for the few train rows that can be among the two
-    nearest, and returns exactly what it returns without the screen.
+    Float descriptors (L2) are screened by one matrix product (:func:`_screen`), and the exact
+    distances computed only for the few train rows that can be among the two nearest
+    (:func:`ahfd._kernels.match.screened_two_nearest`, summed in a fixed order whatever the CPU).
+    Binary descriptors, and float ones whose norms are not finite or too large for the screen's
+    bound, go to OpenCV's brute force. Ties go to the lower train index (OpenCV's order).
 
     Parameters
     ----------
@@ -56,15 +57,13 @@ def knn2(query: np.ndarray, train: np.ndarray, norm: int) -> tuple[np.ndarray, n
     if n == 0 or train.shape[0] == 0:
         return np.zeros((n, 2), np.float32), np.full((n, 2), -1, np.int32)
     k = min(2, train.shape[0])
-    dtype = cv2.CV_32S if norm == cv2.NORM_HAMMING else cv2.CV_32F
-    mask = None
     floats = query.dtype == np.float32 and train.dtype == np.float32
-    if norm == cv2.NORM_L2 and k == 2 and floats and n * train.shape[0] >= SCREEN_PAIRS:
-        mask = _screen(query, train)
-    if mask is None:
-        dist, idx = cv2.batchDistance(query, train, dtype, normType=norm, K=k)
-    else:
-        dist, idx = cv2.batchDistance(query, train, dtype, normType=norm, K=k, mask=mask)
+    if norm == cv2.NORM_L2 and k == 2 and floats:
+        screened = _screened(np.ascontiguousarray(query), np.ascontiguousarray(train))
+        if screened is not None:
+            return screened
+    dtype = cv2.CV_32S if norm == cv2.NORM_HAMMING else cv2.CV_32F
+    dist, idx = cv2.batchDistance(query, train, dtype, normType=norm, K=k)
     dist = dist.astype(np.float32)
     if k == 1:
         dist = np.concatenate([dist, np.full((n, 1), np.inf, np.float32)], 1)
@@ -72,37 +71,57 @@ def knn2(query: np.ndarray, train: np.ndarray, norm: int) -> tuple[np.ndarray, n
     return dist, idx.astype(np.int32)
 
 
-def _screen(query: np.ndarray, train: np.ndarray) -> np.ndarray | None:
-    """For each query row, the train rows that may be among its two nearest (L2): (N, M) uint8.
+def _screened(query: np.ndarray, train: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`knn2` of float descriptors through the screen, block by block over the pool; None
+    when the screen has no bound (:func:`_screen`)."""
+    screen = _screen(query, train)
+    if screen is None:
+        return None
+    rows = max(1, min(_SCREEN_ROWS, -(-len(query) // (2 * threads()))))
+    two_nearest = kernel("screened_two_nearest")
 
-    ``|t|^2 - 2 q.t`` (the squared distance less the row's constant ``|q|^2``) by one float32
-    matrix product of ``[q, 1]`` and ``[-2 t, |t|^2]``; a train row is kept when it is within
-    twice the error bound (:data:`_SCREEN_SLACK`) of the row's second smallest value. Every
-    row that is among the two nearest in exact arithmetic, ties included, is kept, so OpenCV's
-    masked search gives its unmasked result. None when a norm is not finite, or too large for
-    float32 sums (no bound holds).
+    def block(start: int) -> tuple[np.ndarray, np.ndarray]:
+        part = slice(start, start + rows)
+        values, limit = screen(part)
+        return two_nearest(query[part], train, values, limit)
+
+    parts = pmap(block, range(0, len(query), rows))
+    return np.concatenate([d for d, _ in parts]), np.concatenate([i for _, i in parts]).astype(np.int32)
+
+
+def _screen(
+    query: np.ndarray, train: np.ndarray
+) -> Callable[[slice], tuple[np.ndarray, np.ndarray]] | None:
+    """The screen of :func:`knn2`: for a slice of query rows, the screen values (rows, M) float32
+    (in a per-thread buffer) and each row's limit (rows,) float32.
+
+    The values are ``|t|^2 - 2 q.t`` (the squared distance less the row's constant ``|q|^2``), by
+    one float32 matrix product of ``[q, 1]`` and ``[-2 t, |t|^2]``; a row's limit is its second
+    smallest value plus twice the error bound (:data:`_SCREEN_SLACK`). Every train row that is
+    among the two nearest in exact arithmetic, ties included, is within the limit. None when a
+    norm is not finite, or too large for float32 sums (no bound holds).
     """
     tq = np.einsum("ij,ij->i", query, query)
     tt = np.einsum("ij,ij->i", train, train)
     if not (np.all(np.isfinite(tq)) and np.all(np.isfinite(tt))) or tq.max() + tt.max() > _SCREEN_LARGEST:
         return None
-    slack = 2.0 * _SCREEN_SLACK * (tq + tt.max())
+    slack = (2.0 * _SCREEN_SLACK * (tq + tt.max())).astype(np.float32)
     q1 = np.c_[query, np.ones(len(query), np.float32)]
     t1 = np.ascontiguousarray(np.c_[-2.0 * train, tt].T)
-    keep = np.empty((query.shape[0], train.shape[0]), bool)
-    block = np.empty((min(_SCREEN_ROWS, query.shape[0]), train.shape[0]), np.float32)
-    for s in range(0, query.shape[0], _SCREEN_ROWS):
-        rows = slice(s, s + _SCREEN_ROWS)
-        a = block[: len(tq[rows])]
-        np.matmul(q1[rows], t1, out=a)
+
+    def values(part: slice) -> tuple[np.ndarray, np.ndarray]:
+        q = q1[part]
+        a = scratch("match.screen", (len(q), t1.shape[1]))
+        np.matmul(q, t1, out=a)
         # The second smallest per row: the smallest, hidden, then the smallest of the rest.
         r, first = np.arange(len(a)), np.argmin(a, axis=1)
         low = a[r, first]
         a[r, first] = np.inf
         second = a.min(axis=1)
         a[r, first] = low
-        np.less_equal(a, (second + slack[rows])[:, None], out=keep[rows])
-    return keep.view(np.uint8)
+        return a, second + slack[part]
+
+    return values
 
 
 def row_distances(a: np.ndarray, b: np.ndarray, norm: int) -> np.ndarray:

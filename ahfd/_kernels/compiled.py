@@ -101,6 +101,9 @@ KERNELS: dict[str, Kernel] = {
         "b1" + _C1,
         (("f4" + _C2, "f4" + _C1, "f4" + _C1, "f8", "f8", "i8" + _C1, "i8"),),
     ),
+    "screened_two_nearest": Kernel(
+        "match", f"Tuple((f4{_C2}, i8{_C2}))", (("f4" + _C2, "f4" + _C2, "f4" + _C2, "f4" + _C1),)
+    ),
     "near_candidates": Kernel("match", "i8" + _C2, (("f8" + _C2, "f8" + _C2, "f8", "i8"),)),
     "best_candidate": Kernel("match", f"Tuple((i8{_C1}, f4{_C1}))", (("f4" + _C2, "f4" + _C2, "i8" + _C2),)),
     "describe_keypoints": Kernel(

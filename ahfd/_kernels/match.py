@@ -1,5 +1,10 @@
-"""Compiled kernels of guided matching: the keypoints near a predicted position, and the best
-descriptor among them (see :func:`ahfd.match.near` and :func:`ahfd.match.best_of`)."""
+"""Compiled kernels of matching: the two nearest descriptors among screened candidates (see
+:func:`ahfd.match.knn2`); and of guided matching, the keypoints near a predicted position and the
+best descriptor among them (see :func:`ahfd.match.near` and :func:`ahfd.match.best_of`).
+
+Every L2 distance here is summed in float32 in one fixed order that the CPU can run eight
+elements at a time (:func:`_l2_squared`), so the distances do not depend on the CPU's SIMD width.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,83 @@ import numpy as np
 
 from .jit import njit
 
-#: Partial sums of a descriptor distance in :func:`best_candidate`.
+#: Partial sums of a descriptor distance (:func:`_l2_squared`).
 _LANES = 8
+#: Screen values tested at once in :func:`screened_two_nearest`.
+_RUN = 32
+
+
+@njit(inline="always")
+def _l2_squared(a, b, sums):
+    """Squared L2 distance of two float32 rows: element t into partial sum t % 8, the eight sums
+    pairwise (a length that is not a multiple of 8 adds its last elements to the first sum)."""
+    d = a.shape[0]
+    whole = d - d % _LANES
+    sums[:] = 0.0
+    for t0 in range(0, whole, _LANES):
+        for lane in range(_LANES):
+            e = a[t0 + lane] - b[t0 + lane]
+            sums[lane] += e * e
+    for t in range(whole, d):
+        e = a[t] - b[t]
+        sums[0] += e * e
+    return ((sums[0] + sums[1]) + (sums[2] + sums[3])) + ((sums[4] + sums[5]) + (sums[6] + sums[7]))
+
+
+@njit(nogil=True, cache=True)
+def screened_two_nearest(query, train, values, limit):
+    """The two nearest train rows of each query row among those whose screen value is within
+    its limit (:func:`ahfd.match.knn2`, which makes the screen).
+
+    Parameters
+    ----------
+    query : (N, D) float32
+    train : (M, D) float32
+    values : (N, M) float32
+        Screen values: the squared distance less a per-row constant, approximately.
+    limit : (N,) float32
+        Train row j is a candidate of query row i when ``values[i, j] <= limit[i]``.
+
+    Returns
+    -------
+    dist : (N, 2) float32
+        L2 distances (:func:`_l2_squared`), nearest first; inf where there is no such row.
+    idx : (N, 2) int64
+        Train rows, -1 where there is none. Exact ties: the lower train row first.
+    """
+    n, m = values.shape
+    dist = np.full((n, 2), np.inf, np.float32)
+    idx = np.full((n, 2), -1, np.int64)
+    sums = np.zeros(_LANES, np.float32)
+    for i in range(n):
+        a = query[i]
+        row = values[i]
+        cap = limit[i]
+        d1, d2 = np.float32(np.inf), np.float32(np.inf)
+        j1, j2 = -1, -1
+        for j0 in range(0, m, _RUN):
+            j9 = min(j0 + _RUN, m)
+            # Few rows are candidates: a run of values is looked into only when one is within
+            # the limit (a branch-free test the CPU runs many values at a time).
+            within = 0
+            for j in range(j0, j9):
+                within += row[j] <= cap
+            if within == 0:
+                continue
+            for j in range(j0, j9):
+                if row[j] > cap:
+                    continue
+                total = _l2_squared(a, train[j], sums)
+                if total < d1:
+                    d2, j2 = d1, j1
+                    d1, j1 = total, j
+                elif total < d2:
+                    d2, j2 = total, j
+        if j1 >= 0:
+            dist[i, 0], idx[i, 0] = np.sqrt(d1), j1
+        if j2 >= 0:
+            dist[i, 1], idx[i, 1] = np.sqrt(d2), j2
+    return dist, idx
 
 
 @njit(nogil=True, cache=True)
@@ -98,14 +178,9 @@ def best_candidate(query, train, candidates):
 
     Notes
     -----
-    The squared distance is summed in float32 in a fixed order that the CPU can run
-    eight elements at a time: element t into partial sum t % 8, and the eight sums
-    pairwise (a length that is not a multiple of 8 adds its last elements to the
-    first sum).
+    The squared distance is :func:`_l2_squared`'s.
     """
     n, k = candidates.shape
-    d = query.shape[1]
-    whole = d - d % _LANES
     best = np.full(n, -1, np.int64)
     distance = np.full(n, np.inf, np.float32)
     sums = np.zeros(_LANES, np.float32)
@@ -116,16 +191,7 @@ def best_candidate(query, train, candidates):
             j = candidates[i, s]
             if j < 0:
                 break
-            b = train[j]
-            sums[:] = 0.0
-            for t0 in range(0, whole, _LANES):
-                for lane in range(_LANES):
-                    e = a[t0 + lane] - b[t0 + lane]
-                    sums[lane] += e * e
-            for t in range(whole, d):
-                e = a[t] - b[t]
-                sums[0] += e * e
-            total = ((sums[0] + sums[1]) + (sums[2] + sums[3])) + ((sums[4] + sums[5]) + (sums[6] + sums[7]))
+            total = _l2_squared(a, train[j], sums)
             if total < least:
                 least = total
                 best[i] = j

@@ -211,7 +211,7 @@ def test_row_distances_reject_other_norms():
 
 
 def _opencv_knn2(query, train):
-    """OpenCV's brute force without the screen: the reference the screened search must equal."""
+    """OpenCV's brute force: what knn2 gives where the screen has no bound."""
     dist, idx = cv2.batchDistance(query, train, cv2.CV_32F, normType=cv2.NORM_L2, K=2)
     return dist, idx
 
@@ -221,39 +221,67 @@ def _unit(rng, n):
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-@pytest.mark.parametrize("kind", ["unit", "duplicates", "quantised"])
-def test_screened_knn2_is_opencvs_brute_force_exactly(rng, kind):
-    # The screen only removes train rows that cannot be among the two nearest: the distances,
-    # the neighbours and the order of exact ties (lower train index first) are OpenCV's own.
+def _descriptors(rng, kind):
     if kind == "unit":
-        query, train = _unit(rng, 700), _unit(rng, 800)
-    elif kind == "duplicates":
+        return _unit(rng, 700), _unit(rng, 800)
+    if kind == "duplicates":
         query = _unit(rng, 700)
         train = np.repeat(query[:400], 2, axis=0)
         train[::3] += np.float32(1e-7)
-    else:
-        query = (rng.integers(0, 3, (700, 64)) / 4).astype(np.float32)
-        train = np.concatenate([query[rng.integers(0, 700, 300)], (rng.integers(0, 3, (500, 64)) / 4)])
-        train = train.astype(np.float32)
-    assert len(query) * len(train) >= ahfd_match.SCREEN_PAIRS
+        return query, train
+    query = (rng.integers(0, 3, (700, 64)) / 4).astype(np.float32)
+    train = np.concatenate([query[rng.integers(0, 700, 300)], (rng.integers(0, 3, (500, 64)) / 4)])
+    return query, train.astype(np.float32)
+
+
+@pytest.mark.parametrize("kind", ["unit", "duplicates", "quantised", "small"])
+def test_knn2_finds_the_two_nearest(rng, kind):
+    # Against float64 brute force: the distances agree to float32 rounding, and each chosen
+    # neighbour is at the true first or second distance (near-ties may be taken either way).
+    query, train = _descriptors(rng, kind) if kind != "small" else (_unit(rng, 5), _unit(rng, 3))
     dist, idx = knn2(query, train, cv2.NORM_L2)
-    ref_dist, ref_idx = _opencv_knn2(query, train)
-    np.testing.assert_array_equal(idx, ref_idx)
-    np.testing.assert_array_equal(dist, ref_dist)
-    if kind != "unit":
-        assert np.any(dist[:, 0] == dist[:, 1])  # exact ties were there to be ordered
+    assert dist.dtype == np.float32 and idx.dtype == np.int32 and idx.shape == (len(query), 2)
+    exact = np.linalg.norm(query[:, None, :].astype(np.float64) - train[None].astype(np.float64), axis=2)
+    best = np.sort(exact, axis=1)[:, :2]
+    np.testing.assert_allclose(dist, best, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.take_along_axis(exact, idx, axis=1), best, rtol=1e-5, atol=1e-6)
+    assert np.all(idx[:, 0] != idx[:, 1])
+
+
+def test_knn2_orders_exact_ties_by_train_row(rng):
+    query = _unit(rng, 300)
+    train = np.repeat(_unit(rng, 400), 2, axis=0)  # every train row twice: exact ties
+    dist, idx = knn2(query, train, cv2.NORM_L2)
+    np.testing.assert_array_equal(dist[:, 0], dist[:, 1])
+    np.testing.assert_array_equal(idx[:, 0] % 2, 0)
+    np.testing.assert_array_equal(idx[:, 1], idx[:, 0] + 1)
+
+
+def test_knn2_does_not_depend_on_the_threads(rng):
+    query, train = _unit(rng, 2500), _unit(rng, 600)
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(1)
+        serial = knn2(query, train, cv2.NORM_L2)
+        cv2.setNumThreads(max(2, before))
+        spread = knn2(query, train, cv2.NORM_L2)
+    finally:
+        cv2.setNumThreads(before)
+    for a, b in zip(serial, spread, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_screen_keeps_every_true_nearest_pair(rng):
     query, train = _unit(rng, 600), _unit(rng, 500)
-    keep = ahfd_match._screen(query, train).astype(bool)
+    values, limit = ahfd_match._screen(query, train)(slice(None))
+    keep = values <= limit[:, None]
     d = np.linalg.norm(query[:, None, :].astype(np.float64) - train[None], axis=2)
     two = np.argsort(d, axis=1, kind="stable")[:, :2]
     assert np.all(np.take_along_axis(keep, two, axis=1))
     assert keep.sum(1).mean() < 4  # and little else
 
 
-def test_knn2_without_a_finite_bound_is_not_screened(rng):
+def test_knn2_without_a_finite_bound_is_opencvs(rng):
     query, train = _unit(rng, 600), _unit(rng, 500)
     train[7, 3] = np.inf
     assert ahfd_match._screen(query, train) is None

@@ -89,9 +89,7 @@ def _screened(query: np.ndarray, train: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.concatenate([d for d, _ in parts]), np.concatenate([i for _, i in parts]).astype(np.int32)
 
 
-def _screen(
-    query: np.ndarray, train: np.ndarray
-) -> Callable[[slice], tuple[np.ndarray, np.ndarray]] | None:
+def _screen(query: np.ndarray, train: np.ndarray) -> Callable[[slice], tuple[np.ndarray, np.ndarray]] | None:
     """The screen of :func:`knn2`: for a slice of query rows, the screen values (rows, M) float32
     (in a per-thread buffer) and each row's limit (rows,) float32.
 

@@ -271,6 +271,27 @@ def test_knn2_does_not_depend_on_the_threads(rng):
         np.testing.assert_array_equal(a, b)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 40),
+    m=st.integers(2, 60),
+    d=st.integers(1, 70),
+    levels=st.integers(1, 4),
+    seed=st.integers(0, 2**16),
+)
+def test_knn2_is_the_brute_force_two_nearest(n, m, d, levels, seed):
+    # Small integer descriptors: every sum is exact in float32, so the neighbours must be the
+    # stable brute-force order exactly, exact ties (lower train row first) included.
+    rng = np.random.default_rng(seed)
+    query = rng.integers(0, levels + 1, (n, d)).astype(np.float32)
+    train = rng.integers(0, levels + 1, (m, d)).astype(np.float32)
+    dist, idx = knn2(query, train, cv2.NORM_L2)
+    d2 = ((query[:, None, :].astype(np.int64) - train[None].astype(np.int64)) ** 2).sum(2)
+    two = np.argsort(d2, axis=1, kind="stable")[:, :2]
+    np.testing.assert_array_equal(idx, two)
+    np.testing.assert_array_equal(dist, np.sqrt(np.take_along_axis(d2, two, axis=1)).astype(np.float32))
+
+
 def test_screen_keeps_every_true_nearest_pair(rng):
     query, train = _unit(rng, 600), _unit(rng, 500)
     values, limit = ahfd_match._screen(query, train)(slice(None))

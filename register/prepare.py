@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
@@ -24,6 +25,8 @@ from .errors import RegisterError
 from .geometry import resize_matrix
 from .represent import FROM_COLOUR, REPRESENTATIONS, colour, content_mask, luminance
 
+T = TypeVar("T")
+
 __all__ = [
     "Prepared",
     "View",
@@ -32,7 +35,9 @@ __all__ = [
     "check_points",
     "colour_layout",
     "find_views",
+    "made_once",
     "prepare",
+    "represent",
     "to_full",
     "to_match",
 ]
@@ -59,6 +64,9 @@ class Prepared:
         The input image at full resolution when it has colour and no ``channel`` was asked for
         (the colour representations, :data:`register.represent.FROM_COLOUR`, are made from it
         when tried); None otherwise.
+    made : dict
+        What was made from this (fixed) image and a moving one, by name (:func:`represent`,
+        :func:`register.search.hypotheses`): the moving image it was made with and the result.
     """
 
     gray: np.ndarray
@@ -66,6 +74,7 @@ class Prepared:
     scale: float
     size: tuple[int, int]
     source: np.ndarray | None = None
+    made: dict[str, tuple[Prepared, Any]] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def has_colour(self) -> bool:
@@ -236,7 +245,7 @@ def find_views(
         features = dataclasses.replace(features, describe=describe)
     views: list[View] = []
     for name in available(names, fixed, moving):
-        a, b = _represent(name, fixed, moving)
+        a, b = represent(name, fixed, moving)
         same = next(
             (v.fixed for v in (*found, *views) if v.name in _KEEPS_FIXED and v.upright == upright), None
         )
@@ -276,8 +285,25 @@ def available(names: Sequence[str], fixed: Prepared, moving: Prepared) -> list[s
     return [n for n in names if both or n not in FROM_COLOUR]
 
 
+def represent(name: str, fixed: Prepared, moving: Prepared) -> tuple[np.ndarray, np.ndarray]:
+    """(fixed, moving) in representation ``name``, from colour when it is made from colour.
+
+    Made once per pair (:func:`made_once`): the search asks for a representation again at each
+    later stage (a ridge map of two 500 x 600 fundus images costs about 20 ms).
+    """
+    return made_once(f"representation {name}", fixed, moving, lambda: _represent(name, fixed, moving))
+
+
+def made_once(key: str, fixed: Prepared, moving: Prepared, make: Callable[[], T]) -> T:
+    """``make()`` the first time ``key`` is asked for with this ``moving`` image; the same object
+    afterwards (kept in ``fixed.made``)."""
+    kept = fixed.made.get(key)
+    if kept is None or kept[0] is not moving:
+        kept = fixed.made[key] = (moving, make())
+    return kept[1]
+
+
 def _represent(name: str, fixed: Prepared, moving: Prepared) -> tuple[np.ndarray, np.ndarray]:
-    """(fixed, moving) in representation ``name``, from colour when it is made from colour."""
     if name in FROM_COLOUR:
         make = FROM_COLOUR[name]
         return make(fixed.colour(), fixed.mask), make(moving.colour(), moving.mask)

@@ -22,8 +22,8 @@ from .config import RegisterConfig
 from .geometry import corners, transform_points
 from .guided import guided_pairs
 from .models import GENERAL, WORKING, fit_robust, residuals
-from .prepare import Prepared, View, available, find_views
-from .represent import BY_MODALITY, FROM_COLOUR, REPRESENTATIONS
+from .prepare import Prepared, View, available, find_views, made_once, represent
+from .represent import BY_MODALITY, FROM_COLOUR
 from .synthesis import ViewRetry, retry_views
 
 __all__ = [
@@ -195,6 +195,11 @@ def phase_hypothesis(view_fixed: np.ndarray, view_moving: np.ndarray) -> np.ndar
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 
+def _ridge_phase(fixed: Prepared, moving: Prepared) -> np.ndarray:
+    """:func:`phase_hypothesis` of the two ridge maps."""
+    return phase_hypothesis(*represent("ridge", fixed, moving))
+
+
 def _axis(m: dict[str, float]) -> float:
     return 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
 
@@ -236,8 +241,8 @@ def hypotheses(
             if m is not None and np.count_nonzero(inl) >= 4:
                 out.append(Hypothesis(Origin.FEATURES, m, v.name, v.upright, v.synthetic))
     if any(v.name == "ridge" for v in views):
-        a, b = REPRESENTATIONS["ridge"](fixed.gray, moving.gray, fixed.mask, moving.mask)
-        out.append(Hypothesis(Origin.PHASE, phase_hypothesis(a, b)))
+        phase = made_once("ridge phase correlation", fixed, moving, lambda: _ridge_phase(fixed, moving))
+        out.append(Hypothesis(Origin.PHASE, phase))
     out += [Hypothesis(Origin.MOMENTS, m) for m in moment_hypotheses(fixed.mask, moving.mask)]
     tol = 0.5 * config.guided_radii[0] if config.guided_radii else config.ransac_threshold
     return distinct(out, moving.gray.shape, tol)

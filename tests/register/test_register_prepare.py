@@ -11,7 +11,8 @@ import register
 from ahfd.errors import InvalidImageError
 from register.config import RegisterConfig
 from register.errors import RegisterError
-from register.prepare import check_pair, check_points, prepare, to_full, to_match
+from register.prepare import check_pair, check_points, prepare, represent, to_full, to_match
+from register.represent import ridge_map
 
 
 def test_large_images_are_matched_at_about_match_megapix(camera):
@@ -77,3 +78,20 @@ def test_more_channels_than_bgra_are_checked_on_the_channel_taken(camera):
     five[:, :, 3] = np.nan
     with pytest.raises(InvalidImageError, match=r"moving: .* NaN or infinite values"):
         register.register(camera, five, register.RegisterConfig(channel=3))
+
+
+def test_a_representation_is_made_once_per_pair(camera):
+    config = RegisterConfig()
+    fixed = prepare(camera, None, config, "fixed")
+    moving = prepare(camera[::-1].copy(), None, config, "moving")
+    a, b = represent("ridge", fixed, moving)
+    np.testing.assert_array_equal(a, ridge_map(fixed.gray, fixed.mask))
+    np.testing.assert_array_equal(b, ridge_map(moving.gray, moving.mask))
+    again = represent("ridge", fixed, moving)
+    assert again[0] is a and again[1] is b
+    # Another moving image (same pixels, another object) gets its own.
+    other = prepare(camera[::-1].copy(), None, config, "moving")
+    assert represent("ridge", fixed, other)[1] is not b
+    inverted = represent("inverted", fixed, other)
+    assert inverted[0] is fixed.gray
+    np.testing.assert_array_equal(inverted[1], 255 - other.gray)

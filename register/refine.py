@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 import ahfd
+from ahfd.config import AHFDConfig
 from ahfd.types import Features
 from infra.timing import Timer
 
@@ -26,9 +27,9 @@ from .guided import pairs_near
 from .intensity import MI_GAIN, MI_MODEL, refine_mi
 from .local import LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
 from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
-from .prepare import Prepared, View
+from .prepare import Prepared, View, represent
 from .regions import region_hypothesis
-from .represent import REPRESENTATIONS, SHARP
+from .represent import SHARP
 from .search import (
     Candidate,
     Found,
@@ -47,6 +48,7 @@ __all__ = [
     "MI_KEEP_OVERLAP",
     "MI_STARTS",
     "Estimate",
+    "dense_config",
     "estimate",
     "fit_model",
     "mi_wins",
@@ -391,18 +393,24 @@ def refine_local(
     return LocalFit(warp, reason, global_px, best_px, len(d_src))
 
 
-def _dense_features(
-    fixed: Prepared, moving: Prepared, representation: str, config: RegisterConfig
-) -> tuple[Features, Features]:
-    """AHFD on ``representation`` with the local stage's larger keypoint budget: (fixed, moving)."""
+def dense_config(config: RegisterConfig) -> AHFDConfig:
+    """The detector's settings for the local stage: its larger keypoint budget."""
     opts = config.local_options
-    a, b = REPRESENTATIONS[representation](fixed.gray, moving.gray, fixed.mask, moving.mask)
     entropy = dataclasses.replace(
         config.features.entropy,
         keypoints_per_block=opts.keypoints_per_block,
         max_keypoints=opts.max_keypoints,
     )
-    dense = dataclasses.replace(config.features, entropy=entropy)
+    return dataclasses.replace(config.features, entropy=entropy)
+
+
+def _dense_features(
+    fixed: Prepared, moving: Prepared, representation: str, config: RegisterConfig
+) -> tuple[Features, Features]:
+    """AHFD on ``representation`` (made as the search made it: :func:`register.prepare.represent`)
+    with the local stage's larger keypoint budget (:func:`dense_config`): (fixed, moving)."""
+    a, b = represent(representation, fixed, moving)
+    dense = dense_config(config)
     return ahfd.extract(a, dense, fixed.mask), ahfd.extract(b, dense, moving.mask)
 
 

@@ -18,10 +18,12 @@ from register_cases import KNOWN, corner_error, make_moving
 from skimage import data
 from skimage.color import rgb2hed
 
+import ahfd
 import register
 from register.config import RegisterConfig
 from register.evaluate import MIN_COVERAGE, coverage, evaluate
 from register.prepare import Prepared, available, colour_layout, prepare
+from register.refine import _dense_features, dense_config
 from register.represent import BY_MODALITY, grey_density, stain_density
 from register.search import Candidate, Hypothesis, Method, Origin, stages
 from register.types import Overlap
@@ -64,6 +66,19 @@ def test_two_stains_register_on_agreeing_matches(stain_pair):
     assert not r.hypothesis.startswith("mi:")  # located by features, not by mutual information
     assert r.modality == "multi"
     assert corner_error(r.matrix, KNOWN, moving.shape[:2]) < 3.0
+
+
+def test_the_local_stage_detects_again_on_the_stain_density_of_the_colour(stain_pair):
+    # The dense features of a colour representation are made from the colour, as the search's
+    # were: not from the grey levels' optical density, which the two stains do not share.
+    config = RegisterConfig()
+    fixed = prepare(stain_pair[0], None, config, "fixed")
+    moving = prepare(stain_pair[1], None, config, "moving")
+    _, fm = _dense_features(fixed, moving, "stain", config)
+    made = ahfd.extract(stain_density(moving.colour(), moving.mask), dense_config(config), moving.mask)
+    np.testing.assert_array_equal(fm.xy, made.xy)
+    grey = ahfd.extract(grey_density(moving.gray, moving.mask), dense_config(config), moving.mask)
+    assert len(grey.xy) != len(fm.xy) or not np.array_equal(grey.xy, fm.xy)
 
 
 def test_the_stain_density_sees_hematoxylin_whatever_the_other_stain():

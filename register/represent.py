@@ -23,6 +23,7 @@ import numpy as np
 from skimage.color import rgb2hed
 
 from ahfd.image import bit_depth, to_gray_float, unit_float
+from ahfd.parallel import pmap
 
 __all__ = [
     "BY_MODALITY",
@@ -212,7 +213,8 @@ def _inverted(
 def _ridge(
     fixed: np.ndarray, moving: np.ndarray, fm: np.ndarray, mm: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    return ridge_map(fixed, fm), ridge_map(moving, mm)
+    a, b = pmap(lambda image_mask: ridge_map(*image_mask), [(fixed, fm), (moving, mm)])
+    return a, b
 
 
 def _stain(

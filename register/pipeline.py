@@ -110,7 +110,9 @@ def _stages(
     )
     inliers = full_resolution(pf, pm, current.best, current.matrix, status)
     local = local_stage(pf, pm, current.best, inliers, status, config, timer)
-    after = after_local(pf, pm, local, after)
+    if local is not None:  # the similarity through the local model is the local stage's cost
+        with timer("local"):
+            after = after_local(pf, pm, local, after)
     evidence = (status, reasons, _modality(config, current))
     result = _result(pf, pm, views, current, inliers, evidence, (before, after), local, timer)
     if found.views is not None:

@@ -289,7 +289,7 @@ def represent(name: str, fixed: Prepared, moving: Prepared) -> tuple[np.ndarray,
     """(fixed, moving) in representation ``name``, from colour when it is made from colour.
 
     Made once per pair (:func:`made_once`): the search asks for a representation again at each
-    later stage (a ridge map of two 500 x 600 fundus images costs about 20 ms).
+    later stage (the two ridge maps of a 500 x 600 fundus pair cost tens of milliseconds).
     """
     return made_once(f"representation {name}", fixed, moving, lambda: _represent(name, fixed, moving))
 

@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[all,test]"
 	# AHFD's kernels, compiled once for this machine (else the first process that needs them does it).
-	$(BIN)/python -c "from ahfd._kernels.compiled import prepare; print('kernels:', prepare())" \
+	$(BIN)/python -c "from ahfd._kernels.compiled import prepare; print('kernels:', prepare(retry=True))" \
 		|| echo "kernels: not compiled ahead of time; numba compiles them just in time"
 	touch $(STAMP)
 

@@ -211,19 +211,21 @@ def _load(path: Path) -> ModuleType | None:
     return module
 
 
-def prepare() -> Path | None:
+def prepare(retry: bool = False) -> Path | None:
     """The extension module's path, compiled now if it is not there yet (None where it cannot be).
 
     The first kernel a process needs calls this; call it beforehand to pay the
     compilation at a time of your choosing (an image build, an install script).
-    A failure is remembered beside the module, so that later processes do not
-    try again (delete ``<path>.failed`` to retry).
+    A failure is remembered beside the module (``<path>.failed``, with the error), so that
+    later processes do not try again; ``retry`` tries again all the same (``make`` asks
+    for it: a build that failed for a passing reason, a full disk or a missing compiler
+    since installed, is not left failed for good).
     """
     path = compiled_path()
     failed = path.with_name(path.name + ".failed")
     if path.exists():
         return path
-    if failed.exists():
+    if failed.exists() and not retry:
         return None
     from .build import build  # imports numba, as the just-in-time kernels would
 

@@ -142,6 +142,25 @@ def test_a_failed_build_is_not_retried_and_the_kernels_run_just_in_time(monkeypa
     assert "no C compiler" in (tmp_path / "kernels-test.so.failed").read_text()
 
 
+def test_an_explicit_retry_builds_after_a_failure(monkeypatch, tmp_path):
+    from ahfd._kernels import build as build_module
+
+    target = tmp_path / "kernels-test.so"
+    failed = tmp_path / "kernels-test.so.failed"
+    failed.write_text("RuntimeError: no C compiler\n")
+
+    def builds(path: Path, module: str, exports: object) -> Path:
+        path.write_bytes(b"built")
+        return path
+
+    monkeypatch.setattr(compiled, "compiled_path", lambda: target)
+    monkeypatch.setattr(build_module, "build", builds)
+    assert compiled.prepare() is None  # remembered: no second attempt by itself
+    assert not target.exists()
+    assert compiled.prepare(retry=True) == target
+    assert target.read_bytes() == b"built"
+
+
 def test_the_path_changes_with_the_kernel_table(monkeypatch):
     before = compiled.compiled_path()
     table = dict(compiled.KERNELS)

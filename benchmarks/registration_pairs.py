@@ -7,7 +7,8 @@ for histology. Prints one row per pair and a table per kind; ``--json`` keeps ev
         [--repeat N] [--against REV [--with-detector]] [--perturb noise,shift]
 
 The machine's load moves absolute times between runs, so speed is compared as ratios within
-one run: ``--repeat N`` registers each pair N times (alternating the order of the methods)
+one run (the summary also gives the CPU time of the whole process, every thread, which the
+host's load moves less): ``--repeat N`` registers each pair N times (alternating the order of the methods)
 and keeps the median time per pair; ``--against REV`` also registers each pair with the
 ``register`` package of an earlier commit (``git archive``, imported under another name)
 and reports the median per-pair time ratio now / REV and every pair whose status changed or
@@ -147,16 +148,19 @@ def run_pair(
     """
     out: dict[str, dict[str, Any]] = {}
     times: dict[str, list[float]] = {k: [] for k in methods}
+    cpu: dict[str, list[float]] = {k: [] for k in methods}
     for i in range(repeat):
         for k in list(methods) if i % 2 == 0 else list(methods)[::-1]:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             res = methods[k](fixed, moving, pts)
             times[k].append(time.perf_counter() - t)
+            cpu[k].append(time.process_time() - c)
             if k in out and res != {a: b for a, b in out[k].items() if a != "deterministic"}:
                 out[k]["deterministic"] = False
             out.setdefault(k, {**res, "deterministic": True})
     for k, v in times.items():
         out[k]["time"] = float(np.median(v))
+        out[k]["cpu"] = float(np.median(cpu[k]))
     return out
 
 
@@ -205,6 +209,10 @@ def _table(rows: list[dict[str, Any]], key: str, label: str) -> None:
     if "sift" in rows[0]:
         st = np.array([r["sift"]["time"] for r in rows])
         line += f", SIFT + RANSAC {np.median(st):.2f} s: {np.median(t) / np.median(st):.2f}x"
+        # CPU seconds of the whole process (every thread): less moved by the host's load than the
+        # wall time, as both methods run on more than one core.
+        c, sc = (float(np.median([r[m]["cpu"] for r in rows])) for m in (key, "sift"))
+        line += f" (CPU time {c:.2f} s against {sc:.2f} s: {c / sc:.2f}x)"
     print(line)
 
 

@@ -10,6 +10,7 @@ the model selection read the table.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,6 +22,7 @@ __all__ = [
     "MODELS",
     "WORKING",
     "Model",
+    "fit_cauchy",
     "fit_lsq",
     "fit_robust",
     "residuals",
@@ -28,8 +30,9 @@ __all__ = [
     "select_model_gric",
 ]
 
-#: A least-squares fit: (src, dst) float64 with at least ``min_points`` rows -> matrix or None.
-LeastSquares = Callable[[np.ndarray, np.ndarray], np.ndarray | None]
+#: A least-squares fit: (src, dst) float64 with at least ``min_points`` rows, and (N,) positive
+#: weights or None (all equal) -> matrix or None.
+LeastSquares = Callable[[np.ndarray, np.ndarray, np.ndarray | None], np.ndarray | None]
 #: A robust estimator: (src, dst float32, threshold px, max_iters) -> (matrix or None, inlier flags
 #: as OpenCV returns them, or None).
 Robust = Callable[[np.ndarray, np.ndarray, float, int], tuple[np.ndarray | None, np.ndarray | None]]
@@ -47,7 +50,7 @@ class Model:
         Correspondences of a minimal sample: fewer and the least-squares fit is undetermined;
         a robust fit needs more than this, to have something to reject.
     fit : callable
-        Least-squares fit (:data:`LeastSquares`).
+        Least-squares fit, weighted on request (:data:`LeastSquares`).
     robust : callable
         Robust estimator (:data:`Robust`), OpenCV's where it has one for the model.
     refit : bool
@@ -77,43 +80,70 @@ def residuals(matrix: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarra
     return np.linalg.norm(p - dst, axis=1)
 
 
-def _umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool) -> np.ndarray:
-    # Umeyama (1991): the least-squares rotation (and scale) between two point sets.
-    ms, md = src.mean(0), dst.mean(0)
+def _umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool, w: np.ndarray | None) -> np.ndarray:
+    # Umeyama (1991): the least-squares rotation (and scale) between two point sets, each
+    # correspondence weighted by w.
+    w = np.full(len(src), 1.0 / len(src)) if w is None else w / w.sum()
+    ms, md = w @ src, w @ dst
     s, d = src - ms, dst - md
-    u, sig, vt = np.linalg.svd(d.T @ s / len(src))
+    u, sig, vt = np.linalg.svd(d.T @ (w[:, None] * s))
     e = np.diag([1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
     r = u @ e @ vt
-    c = float(np.trace(np.diag(sig) @ e) / max(np.mean(np.sum(s**2, 1)), 1e-12)) if with_scale else 1.0
+    c = float(np.trace(np.diag(sig) @ e) / max(w @ np.sum(s**2, 1), 1e-12)) if with_scale else 1.0
     m = np.eye(3)
     m[:2, :2] = c * r
     m[:2, 2] = md - c * r @ ms
     return m
 
 
-def _lsq_translation(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+def _lsq_translation(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
     m = np.eye(3)
-    m[:2, 2] = (dst - src).mean(0)
+    m[:2, 2] = np.average(dst - src, axis=0, weights=w)
     return m
 
 
-def _lsq_rigid(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    return _umeyama(src, dst, with_scale=False)
+def _lsq_rigid(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    return _umeyama(src, dst, False, w)
 
 
-def _lsq_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    return _umeyama(src, dst, with_scale=True)
+def _lsq_similarity(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    return _umeyama(src, dst, True, w)
 
 
-def _lsq_affine(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+def _lsq_affine(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> np.ndarray | None:
     a = np.hstack([src, np.ones((len(src), 1))])
-    sol, _, rank, _ = np.linalg.lstsq(a, dst, rcond=None)
+    root = np.ones((len(src), 1)) if w is None else np.sqrt(w)[:, None]
+    sol, _, rank, _ = np.linalg.lstsq(root * a, root * dst, rcond=None)
     return _h(sol.T) if rank == 3 else None
 
 
-def _lsq_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
-    h, _ = cv2.findHomography(src, dst, 0)
-    return None if h is None else h / h[2, 2]
+def _normalising(xy: np.ndarray, w: np.ndarray) -> np.ndarray:
+    # Hartley's normalisation, weighted: centroid to the origin, mean distance sqrt(2).
+    c = w @ xy / w.sum()
+    spread = max(float(w @ np.linalg.norm(xy - c, axis=1) / w.sum()), 1e-12)
+    k = math.sqrt(2.0) / spread
+    return np.array([[k, 0.0, -k * c[0]], [0.0, k, -k * c[1]], [0.0, 0.0, 1.0]])
+
+
+def _lsq_homography(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> np.ndarray | None:
+    if w is None:
+        h, _ = cv2.findHomography(src, dst, 0)
+        return None if h is None else h / h[2, 2]
+    # Weighted normalised DLT (Hartley and Zisserman, algorithm 4.2): OpenCV's fit takes no weights.
+    ts, td = _normalising(src, w), _normalising(dst, w)
+    p = src @ ts[:2, :2].T + ts[:2, 2]
+    q = dst @ td[:2, :2].T + td[:2, 2]
+    one, zero = np.ones(len(p)), np.zeros((len(p), 3))
+    ph = np.c_[p, one]
+    rows = (
+        np.vstack([np.c_[zero, -ph, q[:, 1:2] * ph], np.c_[ph, zero, -q[:, 0:1] * ph]])
+        * np.sqrt(np.r_[w, w])[:, None]
+    )
+    _, sv, vt = np.linalg.svd(rows, full_matrices=False)
+    if sv[-2] <= 1e-12 * sv[0]:
+        return None
+    h = np.linalg.solve(td, vt[-1].reshape(3, 3) @ ts)
+    return None if abs(h[2, 2]) < 1e-12 else h / h[2, 2]
 
 
 def _robust_homography(
@@ -163,13 +193,77 @@ WORKING = "affine"
 _SIMPLEST = next(iter(MODELS))
 
 
-def fit_lsq(src: np.ndarray, dst: np.ndarray, model: str) -> np.ndarray | None:
-    """Least-squares fit of ``model``; None when there are too few points or they are degenerate."""
+def fit_lsq(
+    src: np.ndarray, dst: np.ndarray, model: str, weights: np.ndarray | None = None
+) -> np.ndarray | None:
+    """Least-squares fit of ``model``, each correspondence weighted by ``weights`` ((N,) positive,
+    or None: all equal); None when there are too few points or they are degenerate."""
     spec = MODELS[model]
     src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
     if len(src) < spec.min_points:
         return None
-    return spec.fit(src, dst)
+    return spec.fit(src, dst, None if weights is None else np.asarray(weights, np.float64))
+
+
+#: Cauchy's scale for 95 % efficiency under Gaussian noise (Holland and Welsch 1977), in units
+#: of the noise's standard deviation per coordinate.
+CAUCHY_SCALE = 2.385
+
+
+def fit_cauchy(
+    src: np.ndarray,
+    dst: np.ndarray,
+    model: str,
+    start: np.ndarray,
+    sigma: float,
+    iterations: int = 50,
+    tolerance: float = 1e-4,
+) -> np.ndarray:
+    """M-estimate of ``model`` on every correspondence: Cauchy's loss of the residuals, at scale
+    :data:`CAUCHY_SCALE` x ``sigma``, by iteratively reweighted least squares from ``start``.
+
+    A least-squares fit to the inliers of a hard threshold jumps when a correspondence crosses
+    the threshold; the M-estimate gives each one a weight that falls smoothly with its residual
+    (1 / (1 + (r / c)^2)), so it moves with the data. For the homography the weighted fit is the
+    normalised DLT, which minimises an algebraic error.
+
+    Parameters
+    ----------
+    src, dst : (N, 2) array
+        Moving and fixed points.
+    model : str
+        A key of :data:`MODELS`.
+    start : (3, 3) array
+        The fit to start from (the least-squares fit on the robust fit's inliers).
+    sigma : float
+        The noise's standard deviation per coordinate, px.
+    iterations : int
+        At most this many reweightings.
+    tolerance : float
+        Stop when no point moves by more than this many px between iterations.
+
+    Returns
+    -------
+    (3, 3) float64
+        ``start`` when a weighted fit is degenerate.
+    """
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    c = CAUCHY_SCALE * sigma
+    matrix = np.asarray(start, np.float64)
+    if len(src) <= MODELS[model].min_points or not c > 0:
+        return matrix
+    at = cv2.perspectiveTransform(src[None], matrix)[0]
+    for _ in range(iterations):
+        weights = 1.0 / (1.0 + (np.linalg.norm(at - dst, axis=1) / c) ** 2)
+        new = fit_lsq(src, dst, model, weights)
+        if new is None or not np.all(np.isfinite(new)):
+            return matrix
+        moved_to = cv2.perspectiveTransform(src[None], new)[0]
+        step = float(np.max(np.abs(moved_to - at)))
+        matrix, at = new, moved_to
+        if step <= tolerance:
+            break
+    return matrix
 
 
 def fit_robust(
@@ -244,7 +338,8 @@ def select_model_gric(
     -------
     model : str
     matrix : (3, 3) float64
-        Least-squares fit on the model's own inliers.
+        The chosen model's M-estimate on every correspondence (:func:`fit_cauchy`, at that
+        sigma), from its least-squares fit on its own inliers.
     inliers : (N,) bool
     """
     n = len(src)
@@ -266,7 +361,9 @@ def select_model_gric(
         e2 = (residuals(m, src, dst) / sigma) ** 2
         gric = float(np.sum(np.minimum(e2, cap))) + dof * np.log(4 * n)
         if best is None or gric < best[0]:
-            best = (gric, name, m, residuals(m, src, dst) <= threshold)
+            best = (gric, name, m)
     if best is None:
         return _SIMPLEST, np.eye(3), none
-    return best[1], best[2], best[3]
+    _, name, m = best
+    m = fit_cauchy(src, dst, name, m, sigma)
+    return name, m, residuals(m, src, dst) <= threshold

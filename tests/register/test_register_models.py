@@ -7,11 +7,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from register.models import (
     GENERAL,
     MODELS,
     WORKING,
+    fit_cauchy,
     fit_lsq,
     fit_robust,
     residuals,
@@ -130,3 +133,80 @@ def test_gric_on_too_few_points():
     empty = np.zeros((0, 2), np.float32)
     chosen, _, inliers = select_model_gric(empty, empty, 3.0)
     assert chosen == "translation" and inliers.shape == (0,)
+
+
+@pytest.mark.parametrize("model", list(TRUTH))
+def test_integer_weights_count_as_repeated_points(model):
+    src, dst = _points(TRUTH[model], n=30, noise=1.0, seed=6)
+    times = np.random.default_rng(7).integers(1, 4, len(src))
+    weighted = fit_lsq(src, dst, model, times.astype(np.float64))
+    repeated = fit_lsq(np.repeat(src, times, 0), np.repeat(dst, times, 0), model, np.ones(times.sum()))
+    assert _same_mapping(weighted, repeated, tol=1e-6)
+
+
+@pytest.mark.parametrize("model", list(TRUTH))
+def test_weighted_fits_are_exact_and_ignore_what_weighs_nothing(model):
+    src, dst = _points(TRUTH[model], n=40, seed=8)
+    weights = np.random.default_rng(9).uniform(0.2, 5.0, len(src))
+    assert _same_mapping(fit_lsq(src, dst, model, weights), TRUTH[model])
+    dst[:10] += 50.0  # ten outliers of (almost) no weight
+    weights[:10] = 1e-12
+    assert _same_mapping(fit_lsq(src, dst, model, weights), TRUTH[model])
+
+
+@pytest.mark.parametrize("model", list(TRUTH))
+def test_cauchy_fit_finds_the_truth_among_outliers(model):
+    src, dst = _points(TRUTH[model], n=300, noise=0.5, seed=10)
+    dst[:90] += np.random.default_rng(11).uniform(-60, 60, (90, 2)).astype(np.float32)
+    oracle = fit_lsq(src[90:], dst[90:], model)  # least squares on the true inliers
+    start = oracle.copy()
+    start[:2, 2] += 1.5  # a start off by 1.5 px
+    m = fit_cauchy(src, dst, model, start, 0.5)
+    box = np.float64([[0, 0], [500, 0], [500, 500], [0, 500]])
+    truth = mapped(TRUTH[model], box)
+    assert residuals(m, box, truth).max() < residuals(oracle, box, truth).max() + 0.1
+
+
+def test_cauchy_fit_moves_smoothly_where_a_hard_threshold_jumps():
+    """A band of correspondences at the inlier threshold (a curved surface's rim under a plane
+    model): moving it across the threshold by 0.1 px makes the least-squares fit on the inliers
+    jump; the M-estimate moves with the data."""
+    truth = TRUTH["affine"]
+    src, dst = _points(truth, n=300, noise=0.3, seed=12)
+    band = np.arange(40)
+    fits = {}
+    for residual in (2.95, 3.05):
+        moved = dst.copy()
+        moved[band] = mapped(truth, src[band]) + [residual, 0.0]
+        inliers = residuals(truth, src, moved) <= 3.0
+        lsq = fit_lsq(src[inliers], moved[inliers], "affine")
+        fits[residual] = lsq, fit_cauchy(src, moved, "affine", lsq, 0.3)
+    box = np.float64([[0, 0], [500, 0], [500, 500], [0, 500]])
+    jump = residuals(fits[2.95][0], box, mapped(fits[3.05][0], box)).max()
+    step = residuals(fits[2.95][1], box, mapped(fits[3.05][1], box)).max()
+    assert jump > 0.2  # the 40 correspondences left the least-squares fit
+    assert step < 0.1 * jump
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.floats(0.8, 1.25),
+    st.floats(-0.2, 0.2),
+    st.floats(-30.0, 30.0),
+    st.floats(0.05, 5.0),
+    st.sampled_from(list(TRUTH)),
+)
+def test_cauchy_fit_keeps_an_exact_fit(scale, shear, shift, sigma, model):
+    truth = TRUTH[model].copy()
+    if model in ("affine", "homography"):
+        truth[:2, :2] = truth[:2, :2] @ np.array([[scale, shear], [0.0, 1.0]])
+    truth[:2, 2] += shift
+    src, dst = _points(truth, n=50, seed=13)
+    m = fit_cauchy(src, dst, model, fit_lsq(src, dst, model), sigma)
+    assert _same_mapping(m, truth)
+
+
+def test_cauchy_fit_of_too_few_points_is_its_start():
+    src, dst = _points(TRUTH["affine"], n=3)
+    start = np.eye(3)
+    assert np.array_equal(fit_cauchy(src, dst, "affine", start, 1.0), start)

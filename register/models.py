@@ -349,7 +349,7 @@ def select_model_gric(
         return _SIMPLEST, np.eye(3), none
     sigma = max(0.1, float(np.median(residuals(general, src[inl], dst[inl]))) / 1.177)
     cap = 2.0 * (4 - 2)
-    best: tuple[float, str, np.ndarray, np.ndarray] | None = None
+    best: tuple[float, str, np.ndarray] | None = None
     for name in candidates:
         dof = MODELS[name].dof
         robust, keep = (general, inl) if name == GENERAL else fit_robust(src, dst, name, threshold)

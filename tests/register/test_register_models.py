@@ -177,7 +177,7 @@ def test_cauchy_fit_moves_smoothly_where_a_hard_threshold_jumps():
     fits = {}
     for residual in (2.95, 3.05):
         moved = dst.copy()
-        moved[band] = mapped(truth, src[band]) + [residual, 0.0]
+        moved[band] = mapped(truth, src[band]) + np.array([residual, 0.0])
         inliers = residuals(truth, src, moved) <= 3.0
         lsq = fit_lsq(src[inliers], moved[inliers], "affine")
         fits[residual] = lsq, fit_cauchy(src, moved, "affine", lsq, 0.3)

@@ -239,6 +239,18 @@ def _perturbed(
     return out
 
 
+def held_changes(rows: list[dict[str, Any]], name: str) -> np.ndarray:
+    """|TRE change| under perturbation ``name`` of the pairs whose status held and did not fail
+    (a flip's change says nothing of how far a result moves)."""
+    return np.array(
+        [
+            abs(r["now"]["tre"] - r["perturbed"][name]["tre"])
+            for r in rows
+            if r["now"]["status"] == r["perturbed"][name]["status"] != "failed"
+        ]
+    )
+
+
 def _stability(rows: list[dict[str, Any]], names: list[str]) -> None:
     """Pairs whose status changed, or whose median TRE moved by more than STABLE_PX, per perturbation."""
     print(f"\nunder perturbations below the noise (status the same, TRE within {STABLE_PX:g} px):")
@@ -249,9 +261,12 @@ def _stability(rows: list[dict[str, Any]], names: list[str]) -> None:
             if a["status"] != b["status"] or abs(a["tre"] - b["tre"]) > STABLE_PX:
                 moved.append(f"{r['name']} ({a['status']} {a['tre']:.2f} -> {b['status']} {b['tre']:.2f} px)")
         shifts = np.array([abs(r["now"]["tre"] - r["perturbed"][name]["tre"]) for r in rows])
+        held = held_changes(rows, name)
         print(
             f"{name} ({PERTURBATIONS[name].description}): {len(rows) - len(moved)}/{len(rows)} hold; "
-            f"median |TRE change| {np.median(shifts):.3f} px"
+            f"median |TRE change| {np.median(shifts):.3f} px; over the {len(held)} pairs whose status "
+            f"held: {np.count_nonzero(held > TRE_MOVED)} moved by more than {TRE_MOVED:g} px, 90th "
+            f"percentile of the change {np.percentile(held, 90) if len(held) else 0.0:.3f} px"
         )
         for line in moved:
             print(f"  moved: {line}")

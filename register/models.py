@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 __all__ = [
+    "CAUCHY_SCALE",
     "GENERAL",
     "MODELS",
     "WORKING",

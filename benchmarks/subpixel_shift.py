@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import cv2
@@ -29,8 +30,10 @@ import ahfd
 from ahfd.types import BLOB, CORNER
 from register.config import RegisterConfig
 
-MANIFEST = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "registration" / "pairs.json"
-#: (x, y, scale) arrays of a method on a grey uint8 image.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from registration_pairs import DEFAULT as MANIFEST
+
+#: Keypoints of a grey uint8 image by method (and branch): ((N, 2) xy, (N,) scale).
 Keypoints = dict[str, tuple[np.ndarray, np.ndarray]]
 
 

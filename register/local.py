@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ahfd.parallel import single_threaded_blas
+from ahfd.parallel import pmap, single_threaded_blas
 
 from .errors import RegisterError
 from .local_models import LOCAL_MODELS
@@ -84,12 +84,18 @@ def cross_validate(
     global_px = float(np.median(np.linalg.norm(r, axis=1))) if len(r) else float("nan")
     fold = np.random.default_rng(seed).permutation(len(q)) % folds
     held = {float(s): np.zeros(len(q)) for s in smoothings}
+
+    def predict(f: int) -> list[np.ndarray]:
+        train, test = fold != f, fold == f
+        return _fit_predict(cls, q[train], r[train], q[test], tuple(held), scale, cell)
+
+    # The folds are independent (numpy releases the GIL in the solves): over the shared pool.
     with single_threaded_blas():  # small dense solves: BLAS threads only spin (register.pipeline)
-        for f in range(folds):
-            train, test = fold != f, fold == f
-            predicted = _fit_predict(cls, q[train], r[train], q[test], tuple(held), scale, cell)
-            for s, p in zip(held, predicted, strict=True):
-                held[s][test] = np.linalg.norm(r[test] - p, axis=1)
+        predicted = pmap(predict, range(folds))
+    for f, fold_predicted in enumerate(predicted):
+        test = fold == f
+        for s, p in zip(held, fold_predicted, strict=True):
+            held[s][test] = np.linalg.norm(r[test] - p, axis=1)
     return global_px, {s: float(np.median(v)) for s, v in held.items()}
 
 

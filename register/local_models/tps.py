@@ -17,15 +17,16 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ahfd.parallel import scratch
+from ahfd.parallel import pmap, scratch
 
 from ..geometry import transform_points
 from ..warp import invert_on_grid
 
 __all__ = ["MIN_SPREAD", "MODEL", "ThinPlateSpline", "fit_tps", "fit_tps_smoothings"]
 
-#: Rows of points evaluated at once (bounds the (rows, centres) kernel matrix to ~50 MB).
-_CHUNK = 4096
+#: Rows of points evaluated at once, one task of the shared pool each (bounds each thread's
+#: (rows, centres) kernel matrix to ~12 MB; a fixed size, so results do not depend on the threads).
+_CHUNK = 1024
 #: Centres whose spread is thinner than this (spline units, a hundredth of the diagonal) in some
 #: direction are collinear: the affine part is undetermined and no spline is fitted.
 MIN_SPREAD = 0.05
@@ -72,18 +73,22 @@ def _binned(u: np.ndarray, r: np.ndarray, cell: float) -> tuple[np.ndarray, np.n
 
 
 def _displacements(splines: Sequence[ThinPlateSpline], q: np.ndarray) -> list[np.ndarray]:
-    """``f(q)`` of splines with the same centres and scale, the kernel matrix computed once per chunk."""
+    """``f(q)`` of splines with the same centres and scale, the kernel matrix computed once per
+    chunk of :data:`_CHUNK` points (the chunks spread over the shared pool)."""
     q = np.asarray(q, np.float64).reshape(-1, 2)
-    outs = [np.empty_like(q) for _ in splines]
     scale = np.asarray(splines[0].scale, np.float64)
     c = splines[0].centres / scale
-    for s in range(0, len(q), _CHUNK):
+
+    def chunk(s: int) -> list[np.ndarray]:
         u = q[s : s + _CHUNK] / scale
         poly = np.c_[np.ones(len(u)), u]
         kernel = _kernel(u, c, scratch("tps_kernel", (len(u), len(c)), np.float64))
-        for spline, out in zip(splines, outs, strict=True):
-            out[s : s + _CHUNK] = poly @ spline.affine + kernel @ spline.weights
-    return outs
+        return [poly @ spline.affine + kernel @ spline.weights for spline in splines]
+
+    parts = pmap(chunk, range(0, len(q), _CHUNK))
+    if not parts:
+        return [np.empty_like(q) for _ in splines]
+    return [np.concatenate(p) for p in zip(*parts, strict=True)]
 
 
 @dataclass(frozen=True, eq=False)

@@ -17,7 +17,7 @@ from .load import to_bgr8
 from .seam import FINDERS
 from .stitcher import Stitcher, check_tiled, stitch
 from .tiled import TILED_MODES
-from .types import Dropped, PairInfo, StitchReport
+from .types import Dropped, PairInfo, StitchReport, ViewRetry
 from .warp import SURFACES
 
 __all__ = [
@@ -36,6 +36,7 @@ __all__ = [
     "StitchError",
     "StitchReport",
     "Stitcher",
+    "ViewRetry",
     "check_tiled",
     "stitch",
     "to_bgr8",

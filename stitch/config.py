@@ -110,6 +110,10 @@ class StitchConfig:
         always, "off" never; see :data:`stitch.tiled.TILED_MODES`.
     tile_size : int
         Side, in pixels, of the blocks composed at once when tiled (a multiple of 16).
+    views : bool
+        When the plain matches leave an image out, match its pairs again on affine-simulated
+        views (tilts and rotations as in ASIFT, ``ahfd.views``), for views too oblique for the
+        descriptors; see :mod:`stitch.views`.
     features : AHFDConfig
         AHFD detector configuration; at most 1000 keypoints per work image: pairwise
         matching costs grow with the square of the count, and 1000 (against 2000)
@@ -137,6 +141,7 @@ class StitchConfig:
     max_canvas_megapix: float = 400.0
     tiled: str = "auto"
     tile_size: int = 2048
+    views: bool = True
     features: AHFDConfig = field(default_factory=lambda: AHFDConfig.from_options(max_keypoints=1000))
     matching: MatchConfig = field(default_factory=MatchConfig)
 
@@ -149,6 +154,7 @@ class StitchConfig:
         _check_choice("seam_finder", self.seam_finder, FINDERS)
         _check_choice("blender", self.blender, BLENDERS)
         _check_choice("tiled", self.tiled, TILED_MODES)
+        _check(isinstance(self.views, bool), "views", self.views, "give True or False")
         _check(
             isinstance(self.tile_size, int) and self.tile_size >= 16 and self.tile_size % 16 == 0,
             "tile_size",
@@ -220,4 +226,5 @@ OPTIONS: dict[str, Any] = {
     "blender": Literal[tuple(BLENDERS)],
     "blend_strength": float,
     "tiled": Literal[tuple(TILED_MODES)],
+    "views": bool,
 }

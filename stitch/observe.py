@@ -27,7 +27,7 @@ import numpy as np
 from ahfd.observe import INLIER_RGB, OUTLIER_RGB, Observer
 
 from .config import StitchConfig
-from .types import PairFit, StitchReport
+from .types import PairFit, StitchReport, ViewRetry
 from .warp import scaled_k, warp_scale
 
 __all__ = [
@@ -60,7 +60,9 @@ PANORAMA_JPEG = 90
 NODE_RGB = (255, 255, 255)
 
 
-def log_pairs(observer: Observer, names: Sequence[str], fits: Sequence[PairFit]) -> None:
+def log_pairs(
+    observer: Observer, names: Sequence[str], fits: Sequence[PairFit], views: Sequence[ViewRetry] = ()
+) -> None:
     """Per-pair ``stitch/pairs/{matches,inliers,confidence}`` on the ``pair`` timeline, and the
     ``stitch/pairs`` table.
 
@@ -73,6 +75,8 @@ def log_pairs(observer: Observer, names: Sequence[str], fits: Sequence[PairFit])
     names : sequence of str
         Image names, indexed by ``PairFit.i`` and ``PairFit.j``.
     fits : sequence of PairFit
+    views : sequence of ViewRetry
+        The pairs matched again on synthetic views: a table after the pairs' when there are any.
     """
     if not observer.enabled:
         return
@@ -92,6 +96,20 @@ def log_pairs(observer: Observer, names: Sequence[str], fits: Sequence[PairFit])
         f"{f.confidence:.3f}{' (duplicate)' if f.duplicate else ''} |"
         for k, f in enumerate(fits)
     ]
+    if views:
+        lines += [
+            "",
+            "### View synthesis (the plain match left an image out)",
+            "",
+            "| images | verified | views | view pairs tried | inliers (plain) | seconds |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        lines += [
+            f"| {v.images[0]} - {v.images[1]} | {'yes' if v.verified else 'no'} | "
+            f"{' / '.join(v.views) if v.views else '-'} | {v.tried} | {v.inliers} ({v.plain_inliers}) | "
+            f"{v.seconds:.2f} |"
+            for v in views
+        ]
     observer.text("stitch/pairs", "\n".join(lines) + "\n")
 
 

@@ -33,9 +33,11 @@ __all__ = [
     "Fitting",
     "candidate_pairs",
     "coverages",
+    "duplicates",
     "find_features",
     "fit_matches",
     "fit_pair",
+    "groups",
     "largest_component",
     "match_pairs",
 ]
@@ -185,7 +187,9 @@ def match_pairs(features: Sequence[Features], fitting: Fitting, range_width: int
     )
 
 
-def _groups(n: int, fits: Sequence[PairFit], dropped: set[int], threshold: float) -> list[list[int]]:
+def groups(
+    n: int, fits: Sequence[PairFit], threshold: float, dropped: frozenset[int] = frozenset()
+) -> list[list[int]]:
     """Images not ``dropped`` grouped by the confident, non-duplicate pairs joining them
     (union-find), each group in image order, groups in the order of their first image."""
     parent = list(range(n))
@@ -225,6 +229,16 @@ def _no_overlap(names: Sequence[str], fits: Sequence[PairFit], confidence_thresh
     )
 
 
+def duplicates(fits: Sequence[PairFit]) -> dict[int, int]:
+    """Images that repeat an earlier image's view: {later: earlier}; of two duplicates the later
+    goes, and an image already going repeats nothing."""
+    out: dict[int, int] = {}
+    for f in fits:
+        if f.duplicate and f.i not in out and f.j not in out:
+            out[f.j] = f.i
+    return out
+
+
 def largest_component(
     n: int, fits: Sequence[PairFit], names: Sequence[str], confidence_threshold: float
 ) -> tuple[list[int], list[Dropped]]:
@@ -237,11 +251,11 @@ def largest_component(
     StitchError
         When no two images overlap.
     """
-    dropped: dict[int, str] = {}
-    for f in fits:
-        if f.duplicate and f.i not in dropped and f.j not in dropped:
-            dropped[f.j] = f"duplicate of {names[f.i]} (the same view); remove one of them"
-    keep = max(_groups(n, fits, set(dropped), confidence_threshold), key=len)
+    dropped = {
+        later: f"duplicate of {names[first]} (the same view); remove one of them"
+        for later, first in duplicates(fits).items()
+    }
+    keep = max(groups(n, fits, confidence_threshold, frozenset(dropped)), key=len)
     if len(keep) < 2:
         raise StitchError(_no_overlap(names, fits, confidence_threshold))
     kept = ", ".join(names[k] for k in keep)

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from ahfd.observe import NULL_OBSERVER, Observer
+from ahfd.views import ViewConfig
 from infra.meta import ImageMeta
 from infra.raster import write_raster
 from infra.timing import Timer
@@ -51,7 +52,18 @@ from .pairs import Fitting, coverages, find_features, largest_component, match_p
 from .pixel_size import panorama_pixel_size
 from .seam import find_seams
 from .tiled import TILED_SUFFIXES, compose_tiled
-from .types import Camera, Canvas, ControlPoints, Dropped, PairFit, PairInfo, PixelSize, StitchReport
+from .types import (
+    Camera,
+    Canvas,
+    ControlPoints,
+    Dropped,
+    PairFit,
+    PairInfo,
+    PixelSize,
+    StitchReport,
+    ViewRetry,
+)
+from .views import retry_left_out
 from .warp import canvas_bounds, check_canvas, over_limits, warp_images, warp_scale
 
 __all__ = ["CONTROL_POINTS", "Stitcher", "stitch"]
@@ -80,6 +92,7 @@ class _Plan:
     tiled: bool
     doubt: str | None = None
     notes: tuple[str, ...] = ()
+    views: tuple[ViewRetry, ...] = ()
 
 
 class Stitcher:
@@ -249,8 +262,14 @@ class Stitcher:
         with timer("match"):
             fitting = Fitting(c.matching, mode.model, c.estimator, c.reproj_threshold, threshold)
             fits = match_pairs(features, fitting, c.range_width)
+            retries: tuple[ViewRetry, ...] = ()
+            if c.views:
+                settings = (ViewConfig(), c.features)
+                features, fits, retries = retry_left_out(
+                    loaded.work, loaded.work_masks, names, features, fits, fitting, settings
+                )
         if observer.enabled:
-            log_pairs(observer, names, fits)
+            log_pairs(observer, names, fits, retries)
         with timer("graph"):
             keep, dropped = largest_component(len(names), fits, names, threshold)
             kept = [names[k] for k in keep]
@@ -281,7 +300,7 @@ class Stitcher:
             seams = find_seams(low, c.seam_finder)
         return _Plan(
             loaded, list(keep), kept, list(dropped), list(features), list(fits), list(coverage),
-            list(cameras), error, sizes, canvas, gains, seams, tiled, unlikely,
+            list(cameras), error, sizes, canvas, gains, seams, tiled, unlikely, views=retries,
         )  # fmt: skip
 
     def _believable(
@@ -349,7 +368,7 @@ class Stitcher:
         )
         report = make_report(
             c, size, plan.kept, plan.dropped, loaded.names, plan.fits, plan.error, plan.coverage,
-            timer.total(), geometry, loaded.metas, (*plan.notes, *loaded.notes),
+            timer.total(), geometry, loaded.metas, (*plan.notes, *loaded.notes), plan.views,
         )  # fmt: skip
         if plan.doubt is None:
             return report
@@ -408,10 +427,12 @@ def make_report(
     geometry: tuple[tuple[Camera, ...], Canvas, tuple[ControlPoints, ...]],
     metas: Sequence[ImageMeta] = (),
     notes: Sequence[str] = (),
+    views: Sequence[ViewRetry] = (),
 ) -> StitchReport:
     """The report of a stitch whose panorama is ``size`` (height, width): figures rounded to 4
     decimals; ``geometry`` is the cameras, the canvas and the control points, ``metas`` the
-    inputs' metadata (for the pixel size), ``notes`` the warnings of loading them."""
+    inputs' metadata (for the pixel size), ``notes`` the warnings of loading them, ``views`` the
+    pairs matched again on synthetic views."""
     cams, canvas, points = geometry
     pixel_size = panorama_pixel_size(metas, cams, canvas, config.surface) if metas else PixelSize()
     return StitchReport(
@@ -432,6 +453,7 @@ def make_report(
         control_points=points,
         pixel_size=pixel_size,
         warnings=tuple(notes),
+        views=tuple(views),
     )
 
 

@@ -10,7 +10,16 @@ import numpy as np
 
 from infra.meta import ImageMeta
 
-__all__ = ["Camera", "Canvas", "ControlPoints", "Dropped", "PairFit", "PairInfo", "StitchReport"]
+__all__ = [
+    "Camera",
+    "Canvas",
+    "ControlPoints",
+    "Dropped",
+    "PairFit",
+    "PairInfo",
+    "StitchReport",
+    "ViewRetry",
+]
 
 
 @dataclass(frozen=True)
@@ -85,6 +94,44 @@ class PairInfo:
     matches: int
     inliers: int
     confidence: float
+
+
+@dataclass(frozen=True)
+class ViewRetry:
+    """A pair matched again on affine-simulated views because the plain match left one of its
+    images out (:mod:`stitch.views`).
+
+    Attributes
+    ----------
+    images : (str, str)
+        The pair's images.
+    verified : bool
+        Whether a view pair fitted the mode's motion with the pair's confidence.
+    step : str or None
+        The step of :data:`ahfd.views.VIEW_STEPS` that verified it.
+    views : (str, str) or None
+        The verifying view of each image (``as it is``, or its tilt and rotation).
+    tried : int
+        View pairs matched and judged.
+    plain_inliers : int
+        Inliers of the plain fit, which was not confident.
+    inliers : int
+        Inliers of the verifying fit (0 when none verified).
+    confidence : float
+        The verifying fit's confidence; the plain fit's when none verified.
+    seconds : float
+        Wall time of the retry.
+    """
+
+    images: tuple[str, str]
+    verified: bool
+    step: str | None
+    views: tuple[str, str] | None
+    tried: int
+    plain_inliers: int
+    inliers: int
+    confidence: float
+    seconds: float
 
 
 @dataclass(frozen=True)
@@ -241,6 +288,8 @@ class StitchReport:
         The physical size of the panorama's pixels, from the inputs' (:mod:`stitch.pixel_size`).
     warnings : tuple of str
         What the stitch changed of the inputs that the user should know (float images made 16-bit).
+    views : tuple of ViewRetry
+        The pairs matched again on affine-simulated views (empty when every image joined).
     """
 
     status: str
@@ -259,6 +308,7 @@ class StitchReport:
     control_points: tuple[ControlPoints, ...] = field(default=(), repr=False, compare=False)
     pixel_size: PixelSize = field(default_factory=PixelSize)
     warnings: tuple[str, ...] = ()
+    views: tuple[ViewRetry, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The report as JSON-ready builtins (without the control points)."""

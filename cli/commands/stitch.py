@@ -137,6 +137,13 @@ def stitch_summary(report: stitching.StitchReport) -> list[str]:
         f"{report.timings_s['total']:.2f} s"
     ]
     lines += [f"dropped {d.image}: {d.reason}" for d in report.images_dropped]
+    for v in report.views:
+        found = f"verified ({' / '.join(v.views)}), {v.inliers} inliers" if v.views else ""
+        outcome = found if v.verified else "none verified"
+        lines.append(
+            f"view synthesis for {v.images[0]} - {v.images[1]} (plain fit {v.plain_inliers} inliers, "
+            f"not confident): {v.tried} view pairs in {v.seconds:.1f} s, {outcome}"
+        )
     return lines
 
 

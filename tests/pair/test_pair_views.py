@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import cv2
@@ -18,20 +17,10 @@ from pair import HomographyConfig, match_payload, run_pair
 from pair.homography import plausible
 from pair.views import views_payload, views_summary
 from tests.observers import ListObserver
+from tests.tilted import tilted
 
 HOMOGRAPHY = HomographyConfig()
 SAMPLES = Path(__file__).resolve().parents[2] / "samples" / "pair"
-
-
-def tilted(image: np.ndarray, tilt: float, phi: float) -> tuple[np.ndarray, np.ndarray]:
-    """``image`` under ``diag(1/tilt, 1) R(phi)`` (shifted into view), and that map as 3x3."""
-    h, w = image.shape[:2]
-    a = math.radians(phi)
-    lin = np.diag([1.0 / tilt, 1.0]) @ np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64) @ lin.T
-    m = np.hstack([lin, -corners.min(0)[:, None]])
-    size = tuple(int(v) for v in np.ceil(corners.max(0) - corners.min(0)) + 1)
-    return cv2.warpAffine(image, m, size, flags=cv2.INTER_LINEAR), np.vstack([m, [0.0, 0.0, 1.0]])
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,115 @@
+"""The view-synthesis retry of images the plain matches leave out (``stitch.views``)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+import ahfd
+import stitch
+from ahfd.config import MatchConfig
+from ahfd.views import ViewConfig
+from stitch.pairs import Fitting, find_features, match_pairs
+from stitch.views import appended, plausible, retry_left_out
+from tests.observers import ListObserver
+from tests.tilted import tilted
+
+PANORAMA = Fitting(MatchConfig(), "homography", "magsac", 3.0, 1.0)
+TILT, PHI = 3.0, 30.0
+NAMES = ("a", "b")
+
+
+@pytest.fixture(scope="module")
+def slanted() -> tuple[list[np.ndarray], np.ndarray]:
+    """Two overlapping crops of skimage's astronaut, the second seen at a slant (tilt 3): the plain
+    match fails on it. With the map from image 1 to image 2 (3x3, pixels)."""
+    img = cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR)
+    first, second = img[:, :380], img[:, 130:]
+    other, m = tilted(second, TILT, PHI)
+    shift = np.array([[1.0, 0.0, -130.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    return [np.ascontiguousarray(first), other], m @ shift
+
+
+def _plain(images: list[np.ndarray]) -> tuple[list[ahfd.Features], list[stitch.types.PairFit]]:
+    config = stitch.StitchConfig().features
+    features = find_features(images, [None] * len(images), ["a", "b"][: len(images)], config, ListObserver())
+    return features, match_pairs(features, PANORAMA, None)
+
+
+def test_appended_keeps_the_features_and_indexes_the_new_keypoints() -> None:
+    rng = np.random.default_rng(0)
+    image = (rng.random((96, 96)) * 255).astype(np.uint8)
+    f = ahfd.extract(cv2.GaussianBlur(image, (0, 0), 1.5))
+    grown, at = appended(f, f, np.array([2, 0]))
+    assert len(grown) == len(f) + 2 and at.tolist() == [len(f), len(f) + 1]
+    np.testing.assert_array_equal(grown.xy[: len(f)], f.xy)
+    np.testing.assert_array_equal(grown.xy[at], f.xy[[2, 0]])
+    np.testing.assert_array_equal(grown.descriptors[at], f.descriptors[[2, 0]])
+    assert grown.image_size == f.image_size and grown.norm == f.norm
+
+
+def test_a_slanted_view_left_out_is_recovered_with_the_true_homography(slanted) -> None:
+    images, truth = slanted
+    features, fits = _plain(images)
+    assert fits[0].confidence < PANORAMA.confidence_threshold  # the plain match leaves image 2 out
+    settings = (ViewConfig(), stitch.StitchConfig().features)
+    grown, refits, retries = retry_left_out(images, [None, None], NAMES, features, fits, PANORAMA, settings)
+    (retry,) = retries
+    assert retry.verified and retry.images == ("a", "b") and retry.inliers == refits[0].inliers
+    fit = refits[0]
+    assert fit.confidence >= PANORAMA.confidence_threshold
+    # The fit is in centred pixels (as the cameras read it); the truth maps plain pixels.
+    c1 = np.array([[1, 0, -images[0].shape[1] / 2], [0, 1, -images[0].shape[0] / 2], [0, 0, 1.0]])
+    c2 = np.array([[1, 0, -images[1].shape[1] / 2], [0, 1, -images[1].shape[0] / 2], [0, 0, 1.0]])
+    assert fit.hom is not None
+    h = np.linalg.inv(c2) @ fit.hom @ c1
+    box = np.array([[0, 0], [379, 0], [379, 511], [0, 511]], np.float64)[None]
+    error = np.linalg.norm(cv2.perspectiveTransform(box, h) - cv2.perspectiveTransform(box, truth), axis=2)
+    assert error.mean() < 3.0
+    # The fit's keypoints are the appended ones, and the truth maps them onto each other.
+    assert fit.query.min() >= len(features[0]) and fit.train.min() >= len(features[1])
+    moved = cv2.perspectiveTransform(grown[0].xy[fit.query][None].astype(np.float64), truth)[0]
+    assert np.median(np.linalg.norm(moved - grown[1].xy[fit.train], axis=1)) < 2.0
+
+
+def test_a_retry_that_verifies_nothing_changes_nothing(crops) -> None:
+    stray = cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR)[:200, :300]
+    images = [crops[0], np.ascontiguousarray(stray)]
+    features, fits = _plain(images)
+    settings = (ViewConfig(tilts=(2.0,), max_pairs=2), stitch.StitchConfig().features)
+    grown, refits, retries = retry_left_out(images, [None, None], NAMES, features, fits, PANORAMA, settings)
+    (retry,) = retries
+    assert not retry.verified and retry.views is None and retry.inliers == 0 and retry.tried > 0
+    assert grown == features and refits == fits
+
+
+def test_the_stitch_uses_the_slanted_image_and_says_so(slanted) -> None:
+    images, _ = slanted
+    with pytest.raises(stitch.StitchError, match="overlap enough"):
+        stitch.stitch(images, stitch.StitchConfig(views=False))
+    _, report = stitch.stitch(images)
+    assert report.images_used == ("image1", "image2")
+    (retry,) = report.views
+    assert retry.verified and retry.views is not None and report.to_dict()["views"][0]["verified"] is True
+    # A rotating camera cannot see a plane at a slant: the cameras stretch the image and the
+    # stitch says it is in doubt rather than "ok".
+    assert report.status == "doubtful"
+
+
+def test_a_set_whose_images_all_join_runs_no_retry(crops) -> None:
+    _, report = stitch.stitch(crops[:2])
+    assert report.status == "ok" and report.views == ()
+
+
+def test_plausible_rejects_collapsed_folded_and_behind_the_camera_motions() -> None:
+    size = (100, 200)
+    assert plausible(np.eye(3), size, centred=True) and plausible(np.eye(3), size, centred=False)
+    tilt = np.diag([1.0 / 3.5, 1.0, 1.0])  # a slant of 3.5 keeps 29 % of the area
+    assert plausible(tilt, size, centred=True)
+    collapsed = np.array([[0.0, 0.0, 230.0], [0.0, 0.0, 20.0], [0.0, 0.0, 1.0]])  # the noise case
+    mirrored = np.diag([-1.0, 1.0, 1.0])
+    behind = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.02, 0.0, 1.0]])  # w < 0 on the left
+    for hom in (collapsed, mirrored, behind, np.diag([5.0, 5.0, 1.0]), None):
+        assert not plausible(hom, size, centred=True)

@@ -95,6 +95,15 @@ class _Plan:
     views: tuple[ViewRetry, ...] = ()
 
 
+class _ViewsNotHeldError(Exception):
+    """Raised by :meth:`Stitcher._plan` when the cameras stretch an image (``doubt``) and pairs
+    found by view synthesis (``views``) are in the plan: it is planned again without them."""
+
+    def __init__(self, doubt: str, views: tuple[ViewRetry, ...]) -> None:
+        super().__init__(doubt)
+        self.doubt, self.views = doubt, views
+
+
 class Stitcher:
     """Stitch overlapping photos (panorama mode) or scans (scans mode) into one image.
 
@@ -285,6 +294,8 @@ class Stitcher:
             sizes = [loaded.sizes[k] for k in keep]
             described = describe_cameras(cameras, keep, names, sizes, (scales.work, scales.compose), mode)
             unlikely = doubt(described, warp_scale(cameras) * scales.compose / scales.work, surface)
+        if unlikely is not None and any(v.verified for v in retries):
+            raise _ViewsNotHeldError(unlikely, retries)  # planned again without them: stop here
         with timer("warp"):
             composed = [(round(h * scales.compose), round(w * scales.compose)) for h, w in sizes]
             limits = (c.max_canvas_side, c.max_canvas_megapix)
@@ -313,19 +324,48 @@ class Stitcher:
     ) -> tuple[Stitcher, _Plan]:
         """:meth:`_plan`, and the model the evidence supports: a panorama whose cameras stretch an
         image (:func:`stitch.evidence.doubt`) is planned again as scans (affine); kept, and
-        reported ``doubtful``, when the scans do no better."""
-        plan = self._plan(images, masks, names, observer, timer)
+        reported ``doubtful``, when the scans do no better. A doubtful plan that holds pairs
+        found by view synthesis is planned again without them (:meth:`_without_views`)."""
+        try:
+            plan = self._plan(images, masks, names, observer, timer)
+        except _ViewsNotHeldError as held:
+            return self._without_views(held, (images, masks, names), observer, timer)
         if plan.doubt is None or self.config.mode != "panorama":
             return self, plan
         flat = Stitcher(dataclasses.replace(self.config, mode="scans", warper=None))
         try:
             other = flat._plan(images, masks, names, NULL_OBSERVER, timer)
-        except StitchError:
+        except (StitchError, _ViewsNotHeldError):
             return self, plan
         if other.doubt is not None or len(other.keep) < len(plan.keep):
             return self, plan
         note = f"{plan.doubt}: stitched as scans (affine) instead, which the matches support"
         return flat, dataclasses.replace(other, notes=(note,))
+
+    def _without_views(
+        self,
+        held: _ViewsNotHeldError,
+        inputs: tuple[Sequence[ImageInput], Sequence[ImageInput | None] | None, Sequence[str] | None],
+        observer: Observer,
+        timer: Timer,
+    ) -> tuple[Stitcher, _Plan]:
+        """The stitch planned again without view synthesis, because the cameras cannot hold the
+        views it matched (a plane seen at a slant is no rotating camera's view, nor a scan's): the
+        images it joined are left out, as before, and a warning says why; an error that says so
+        when nothing is left to stitch. ``inputs`` is (images, masks, names) as :meth:`stitch` takes them."""
+        found = "; ".join(
+            f"{v.images[0]} - {v.images[1]} ({' / '.join(v.views or ())})" for v in held.views if v.verified
+        )
+        why = (
+            f"view synthesis matched {found}, but the cameras cannot hold those views ({held.doubt}); "
+            "they were left out (ahfd register aligns a plane seen at a slant)"
+        )
+        plain = Stitcher(dataclasses.replace(self.config, views=False))
+        try:
+            stitcher, other = plain._believable(*inputs, observer, timer)
+        except StitchError as e:
+            raise StitchError(f"{e}; {why}") from e
+        return stitcher, dataclasses.replace(other, notes=(*other.notes, why), views=held.views)
 
     def _in_memory(self, plan: _Plan, observer: Observer, timer: Timer) -> tuple[np.ndarray, StitchReport]:
         """Compose, crop and report a planned stitch in memory."""

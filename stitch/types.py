@@ -106,7 +106,9 @@ class ViewRetry:
     images : (str, str)
         The pair's images.
     verified : bool
-        Whether a view pair fitted the mode's motion with the pair's confidence.
+        Whether a view pair fitted the mode's motion with the pair's confidence. When the
+        cameras then cannot hold the views found, the stitch is planned again without them
+        and its warnings say so.
     step : str or None
         The step of :data:`ahfd.views.VIEW_STEPS` that verified it.
     views : (str, str) or None

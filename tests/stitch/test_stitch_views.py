@@ -85,17 +85,29 @@ def test_a_retry_that_verifies_nothing_changes_nothing(crops) -> None:
     assert grown == features and refits == fits
 
 
-def test_the_stitch_uses_the_slanted_image_and_says_so(slanted) -> None:
+def test_views_the_cameras_cannot_hold_are_left_out_and_the_error_says_so(slanted) -> None:
     images, _ = slanted
-    with pytest.raises(stitch.StitchError, match="overlap enough"):
+    with pytest.raises(stitch.StitchError, match="overlap enough") as plain:
         stitch.stitch(images, stitch.StitchConfig(views=False))
-    _, report = stitch.stitch(images)
-    assert report.images_used == ("image1", "image2")
+    assert "view synthesis" not in str(plain.value)
+    # The retry verifies the slanted pair, but a rotating camera cannot see a plane at a slant
+    # (nor can a scan's similarity): planned again without it, nothing is left to stitch.
+    with pytest.raises(stitch.StitchError, match=r"view synthesis matched image1 - image2.*cannot hold"):
+        stitch.stitch(images)
+
+
+def test_a_set_keeps_its_images_when_views_the_cameras_cannot_hold_are_left_out(slanted) -> None:
+    images, _ = slanted
+    img = cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR)
+    middle = np.ascontiguousarray(img[:, 60:440])
+    _, report = stitch.stitch([images[0], middle, images[1]])
+    assert report.status == "partial" and report.images_used == ("image1", "image2")
+    assert [d.image for d in report.images_dropped] == ["image3"]
     (retry,) = report.views
-    assert retry.verified and retry.views is not None and report.to_dict()["views"][0]["verified"] is True
-    # A rotating camera cannot see a plane at a slant: the cameras stretch the image and the
-    # stitch says it is in doubt rather than "ok".
-    assert report.status == "doubtful"
+    assert retry.verified and "image3" in retry.images
+    assert any("view synthesis matched" in w and "left out" in w for w in report.warnings)
+    assert report.reprojection_error_px < 3.0
+    assert report.to_dict()["views"][0]["verified"] is True
 
 
 def test_a_set_whose_images_all_join_runs_no_retry(crops) -> None:

@@ -18,7 +18,7 @@ import numpy as np
 from .pixel_size import warp_jacobian
 from .types import Camera
 
-__all__ = ["STRETCH_LIMIT", "doubt", "stretch"]
+__all__ = ["STRETCH_LIMIT", "doubt", "stretch", "stretched"]
 
 #: Largest believable ratio of the warp's two scales at an image's centre. The public sets and
 #: the samples give at most 1.03; the stretched two-crop panorama gives 1.84.
@@ -36,6 +36,12 @@ def stretch(cameras: Sequence[Camera], scale: float, warper: str) -> tuple[float
         s = np.linalg.svd(warp_jacobian(camera, scale, warper), compute_uv=False)
         ratios.append(float(s[0] / s[1]) if s[1] > 0 else float("inf"))
     return tuple(ratios)
+
+
+def stretched(cameras: Sequence[Camera], scale: float, warper: str) -> tuple[str, ...]:
+    """The images the cameras stretch beyond :data:`STRETCH_LIMIT` (see :func:`stretch`)."""
+    ratios = stretch(cameras, scale, warper)
+    return tuple(c.image for c, r in zip(cameras, ratios, strict=True) if r > STRETCH_LIMIT)
 
 
 def doubt(cameras: Sequence[Camera], scale: float, warper: str) -> str | None:

@@ -44,7 +44,7 @@ from .compose import compose
 from .config import StitchConfig
 from .crop import crop
 from .errors import StitchError
-from .evidence import doubt
+from .evidence import doubt, stretched
 from .exposure import fit_gains
 from .load import ImageInput, Loaded, load
 from .observe import log_pairs, log_stitch
@@ -95,13 +95,24 @@ class _Plan:
     views: tuple[ViewRetry, ...] = ()
 
 
-class _ViewsNotHeldError(Exception):
-    """Raised by :meth:`Stitcher._plan` when the cameras stretch an image (``doubt``) and pairs
-    found by view synthesis (``views``) are in the plan: it is planned again without them."""
+class _ViewsNotHeldError(StitchError):
+    """Raised by :meth:`Stitcher._plan` when the cameras stretch an image of a pair that view
+    synthesis found (``doubt``; ``views`` the retries): the stitch is planned again without them
+    (:meth:`Stitcher._without_views`), so it does not leave :meth:`Stitcher._believable`."""
 
     def __init__(self, doubt: str, views: tuple[ViewRetry, ...]) -> None:
         super().__init__(doubt)
         self.doubt, self.views = doubt, views
+
+
+def _check_views_held(
+    unlikely: str | None, described: Sequence[Camera], warp: tuple[float, str], retries: Sequence[ViewRetry]
+) -> None:
+    """Raise :class:`_ViewsNotHeldError` when the cameras stretch an image of a pair that view
+    synthesis found (``warp``: the panorama's scale and surface): the plan stops there."""
+    joined = {name for v in retries if v.verified for name in v.images}
+    if unlikely is not None and joined & set(stretched(described, *warp)):
+        raise _ViewsNotHeldError(unlikely, tuple(retries))
 
 
 class Stitcher:
@@ -293,9 +304,9 @@ class Stitcher:
             error = reprojection_error(cameras, features, keep, fits, mode, threshold) / scales.work
             sizes = [loaded.sizes[k] for k in keep]
             described = describe_cameras(cameras, keep, names, sizes, (scales.work, scales.compose), mode)
-            unlikely = doubt(described, warp_scale(cameras) * scales.compose / scales.work, surface)
-        if unlikely is not None and any(v.verified for v in retries):
-            raise _ViewsNotHeldError(unlikely, retries)  # planned again without them: stop here
+            warped_scale = warp_scale(cameras) * scales.compose / scales.work
+            unlikely = doubt(described, warped_scale, surface)
+        _check_views_held(unlikely, described, (warped_scale, surface), retries)
         with timer("warp"):
             composed = [(round(h * scales.compose), round(w * scales.compose)) for h, w in sizes]
             limits = (c.max_canvas_side, c.max_canvas_megapix)
@@ -334,8 +345,12 @@ class Stitcher:
             return self, plan
         flat = Stitcher(dataclasses.replace(self.config, mode="scans", warper=None))
         try:
-            other = flat._plan(images, masks, names, NULL_OBSERVER, timer)
-        except (StitchError, _ViewsNotHeldError):
+            try:
+                other = flat._plan(images, masks, names, NULL_OBSERVER, timer)
+            except _ViewsNotHeldError:  # the scans cannot hold the views either: without them
+                flat = Stitcher(dataclasses.replace(flat.config, views=False))
+                other = flat._plan(images, masks, names, NULL_OBSERVER, timer)
+        except StitchError:
             return self, plan
         if other.doubt is not None or len(other.keep) < len(plan.keep):
             return self, plan
@@ -365,6 +380,8 @@ class Stitcher:
             stitcher, other = plain._believable(*inputs, observer, timer)
         except StitchError as e:
             raise StitchError(f"{e}; {why}") from e
+        if observer.enabled:  # the re-plan's table again, with the retries that were left out
+            log_pairs(observer, other.loaded.names, other.fits, held.views)
         return stitcher, dataclasses.replace(other, notes=(*other.notes, why), views=held.views)
 
     def _in_memory(self, plan: _Plan, observer: Observer, timer: Timer) -> tuple[np.ndarray, StitchReport]:

@@ -22,7 +22,7 @@ import numpy as np
 
 from ahfd.config import AHFDConfig
 from ahfd.types import Features, Matches
-from ahfd.views import ViewConfig, ViewSearch, match_views
+from ahfd.views import ViewConfig, ViewMatch, ViewSearch, match_views
 
 from .pairs import Fitting, duplicates, fit_matches, groups
 from .types import PairFit, ViewRetry
@@ -30,9 +30,9 @@ from .types import PairFit, ViewRetry
 __all__ = ["MAX_AREA_CHANGE", "MAX_PARTNERS", "appended", "plausible", "retry_left_out"]
 
 #: Pairs of a left-out image retried on views, its pairs with the most plain matches first. A
-#: retry that verifies nothing runs every step (86 view pairs with the default views: 1.8 s for
-#: a 512 x 512 image that overlaps nothing, measured), so an image that belongs to no group costs
-#: at most this many of them.
+#: retry that verifies nothing runs every step (86 view pairs with the default views: 1.0-1.8 s
+#: for a 512 x 512 image that overlaps nothing, measured; its views are made again for each
+#: pair), so an image that belongs to no group costs at most this many of them.
 MAX_PARTNERS = 2
 #: Most change of image i's area under a verifying view pair's motion (either way): a tilt of 4
 #: with a scale of 2 between the images.
@@ -87,6 +87,11 @@ def plausible(hom: np.ndarray | None, size: tuple[int, int], centred: bool) -> b
     centred : bool
         Whether ``hom`` works on points relative to the image centre (homographies,
         :func:`stitch.pairs.centred`).
+
+    Returns
+    -------
+    bool
+        False for no ``hom``.
     """
     if hom is None:
         return False
@@ -142,10 +147,11 @@ def _retry_pair(
     )
 
 
-def _partners(k: int, group: Sequence[int], fits: Sequence[PairFit]) -> list[PairFit]:
-    """The matched pairs of image ``k`` with the images of ``group``, most plain matches first."""
-    mine = [f for f in fits if k in (f.i, f.j) and ({f.i, f.j} - {k}) <= set(group)]
-    return sorted(mine, key=lambda f: -f.matches)[:MAX_PARTNERS]
+def _partners(k: int, group: Sequence[int], fits: Sequence[PairFit]) -> list[int]:
+    """Positions in ``fits`` of image ``k``'s pairs with the images of ``group``, most plain
+    matches first."""
+    mine = [n for n, f in enumerate(fits) if k in (f.i, f.j) and ({f.i, f.j} - {k}) <= set(group)]
+    return sorted(mine, key=lambda n: -fits[n].matches)[:MAX_PARTNERS]
 
 
 def retry_left_out(
@@ -173,13 +179,15 @@ def retry_left_out(
 
     Returns
     -------
-    features, fits
-        With the verifying view pairs' inlier keypoints appended and their fits in place of the
-        plain ones (the inputs when nothing was retried or verified).
+    features : list of Features
+        With the verifying view pairs' inlier keypoints of synthetic views appended (the inputs
+        when nothing was verified).
+    fits : list of PairFit
+        With the verifying fits in place of the plain ones.
     retries : tuple of ViewRetry
         One per pair retried, in order.
     """
-    features, fits = list(features), list(fits)
+    plain, features, fits = tuple(features), list(features), list(fits)
     retries: list[ViewRetry] = []
     copies = frozenset(duplicates(fits))  # a copy of another view is dropped, not retried
     tried = set(copies)
@@ -190,18 +198,30 @@ def retry_left_out(
             return features, fits, tuple(retries)
         k = left[0]
         tried.add(k)
-        for plain in _partners(k, group, fits):
-            start = time.perf_counter()
-            search = _retry_pair((plain.i, plain.j), images, masks, features, fitting, settings)
+        for at in _partners(k, group, fits):
+            before, start = fits[at], time.perf_counter()
+            # Matched on the plain features: an image matched as it is then gives indices into
+            # them, which stay the prefix of its grown features.
+            search = _retry_pair((before.i, before.j), images, masks, plain, fitting, settings)
             found = search.found
             if found is not None:
-                fi, query = appended(features[plain.i], found.features[0], found.fit.query)
-                fj, train = appended(features[plain.j], found.features[1], found.fit.train)
-                features[plain.i], features[plain.j] = fi, fj
-                fits[fits.index(plain)] = dataclasses.replace(found.fit, query=query, train=train)
-            retries.append(_record(names, plain, search, time.perf_counter() - start))
+                query = _joined(features, before.i, found, 0)
+                train = _joined(features, before.j, found, 1)
+                fits[at] = dataclasses.replace(found.fit, query=query, train=train)
+            retries.append(_record(names, before, search, time.perf_counter() - start))
             if found is not None:
                 break
+
+
+def _joined(features: list[Features], k: int, found: ViewMatch[PairFit], side: int) -> np.ndarray:
+    """Indices into image ``k``'s features of the verifying fit's keypoints on ``side`` (0: query,
+    1: train): as they are for an image matched as it is, else appended to ``features[k]`` (in
+    place)."""
+    index = found.fit.query if side == 0 else found.fit.train
+    if found.views[side].identity:
+        return np.asarray(index, np.int32)
+    features[k], at = appended(features[k], found.features[side], index)
+    return at
 
 
 def _record(names: Sequence[str], plain: PairFit, search: ViewSearch[PairFit], seconds: float) -> ViewRetry:

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+import pytest
 from register_cases import KNOWN
 from scipy.interpolate import RBFInterpolator
 
 from register.geometry import transform_points
+from register.local import cross_validate
 from register.local_models.tps import ThinPlateSpline, _binned
 from register.warp import grid_step, remap_maps
 
@@ -96,3 +99,22 @@ def test_fit_predict_is_each_smoothings_own_fit_and_cells_are_the_rows_np_unique
     rows, expected = np.unique(np.floor(u / 2.5).astype(np.int64), axis=0, return_counts=True)
     np.testing.assert_array_equal(count, expected)
     np.testing.assert_array_equal(np.floor(mean_u / 2.5).astype(np.int64), rows)
+
+
+def test_the_field_and_the_cross_validation_do_not_depend_on_the_threads():
+    rng = np.random.default_rng(3)
+    q = rng.uniform(0, 500, (300, 2))
+    r = np.c_[np.sin(q[:, 0] / 80), np.cos(q[:, 1] / 60)] * 3 + rng.normal(0, 0.3, (300, 2))
+    spline = ThinPlateSpline.fit(np.eye(3), q, r, 10.0, 7.0, 2.5)
+    at = rng.uniform(0, 500, (2500, 2))  # three chunks of the pool
+    threads = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(1)
+        serial = spline.displacement(at), cross_validate(q, r, (1.0, 100.0), 5, 7.0, 2.5, "thin_plate_spline")
+    finally:
+        cv2.setNumThreads(threads)
+    pooled = spline.displacement(at), cross_validate(q, r, (1.0, 100.0), 5, 7.0, 2.5, "thin_plate_spline")
+    np.testing.assert_allclose(pooled[0], serial[0], rtol=1e-12, atol=1e-12)
+    assert pooled[1][0] == pytest.approx(serial[1][0], rel=1e-12)
+    for s in (1.0, 100.0):
+        assert pooled[1][1][s] == pytest.approx(serial[1][1][s], rel=1e-12)

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 import pytest
 import skimage.data
+from typer.testing import CliRunner
 
 import ahfd
+import cli
 import stitch
 from ahfd.config import MatchConfig
 from ahfd.views import ViewConfig
@@ -68,8 +72,14 @@ def test_a_slanted_view_left_out_is_recovered_with_the_true_homography(slanted) 
     box = np.array([[0, 0], [379, 0], [379, 511], [0, 511]], np.float64)[None]
     error = np.linalg.norm(cv2.perspectiveTransform(box, h) - cv2.perspectiveTransform(box, truth), axis=2)
     assert error.mean() < 3.0
-    # The fit's keypoints are the appended ones, and the truth maps them onto each other.
-    assert fit.query.min() >= len(features[0]) and fit.train.min() >= len(features[1])
+    # A synthetic view's keypoints are appended; an image matched as it is keeps its own (no
+    # copies, which would make its later ratio tests ambiguous). The truth maps them onto each other.
+    assert retry.views is not None
+    for side, index in enumerate((fit.query, fit.train)):
+        if retry.views[side] == "as it is":
+            assert grown[side] is features[side] and index.max() < len(features[side])
+        else:
+            assert len(grown[side]) > len(features[side]) and index.min() >= len(features[side])
     moved = cv2.perspectiveTransform(grown[0].xy[fit.query][None].astype(np.float64), truth)[0]
     assert np.median(np.linalg.norm(moved - grown[1].xy[fit.train], axis=1)) < 2.0
 
@@ -125,3 +135,22 @@ def test_plausible_rejects_collapsed_folded_and_behind_the_camera_motions() -> N
     behind = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.02, 0.0, 1.0]])  # w < 0 on the left
     for hom in (collapsed, mirrored, behind, np.diag([5.0, 5.0, 1.0]), None):
         assert not plausible(hom, size, centred=True)
+
+
+def test_the_cli_retries_unless_told_not_to_and_says_what_it_found(slanted, tmp_path) -> None:
+    runner = CliRunner()
+    images, _ = slanted
+    img = cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR)
+    paths = [tmp_path / "front.png", tmp_path / "middle.png", tmp_path / "slanted.png"]
+    for path, image in zip(paths, [images[0], img[:, 60:440], images[1]], strict=True):
+        cv2.imwrite(str(path), image)
+    out, report = tmp_path / "pano.png", tmp_path / "report.json"
+    args = ["stitch", *map(str, paths), "-o", str(out), "--report", str(report)]
+    result = runner.invoke(cli.app, args)
+    assert result.exit_code == 1, result.output  # partial: the slanted image is left out
+    assert "view synthesis for front.png - slanted.png" in result.output
+    assert "view synthesis matched front.png - slanted.png" in result.output  # the warning
+    assert json.loads(report.read_text())["views"][0]["verified"] is True
+    result = runner.invoke(cli.app, [*args, "--no-views", "--force"])
+    assert result.exit_code == 1 and "view synthesis" not in result.output
+    assert json.loads(report.read_text())["views"] == []

@@ -444,7 +444,8 @@ class ViewSearch(Generic[T]):
     tried : int
         View pairs matched and judged.
     synthesized : (int, int)
-        Synthetic views made of image 1 and of image 2.
+        Synthetic views made of image 1 and of image 2 (by this search: not those it found in
+        the caller's ``caches``).
     steps : tuple of str
         The steps that ran, in order.
     seconds : float
@@ -483,6 +484,7 @@ def match_views(
     ahfd_config: AHFDConfig | None = None,
     match_config: MatchConfig | None = None,
     masks: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
+    caches: tuple[dict[View, Features], dict[View, Features]] | None = None,
 ) -> ViewSearch[T]:
     """Match simulated views step by step until a view pair verifies a model (MODS).
 
@@ -505,6 +507,10 @@ def match_views(
         Ratio test settings.
     masks : (ndarray or None, ndarray or None), optional
         Where keypoints may be detected in each image (those ``features`` were found with).
+    caches : (dict, dict), optional
+        Each image's synthetic views' features by :class:`View`, read and filled in: a caller
+        that retries one image against several others passes the same dict for it each time,
+        so its views are made once (the features, configuration and mask must be the same).
 
     Returns
     -------
@@ -514,10 +520,10 @@ def match_views(
     config = config or ViewConfig()
     start = time.perf_counter()
     views = view_list(config)
-    cache: tuple[dict[View, Features], dict[View, Features]] = (
-        {IDENTITY: features[0]},
-        {IDENTITY: features[1]},
-    )
+    cache = caches if caches is not None else ({}, {})
+    before = [len(c) - (IDENTITY in c) for c in cache]  # synthetic views made by earlier calls
+    for side in (0, 1):
+        cache[side][IDENTITY] = features[side]
 
     def view_features(side: int, view: View) -> Features:
         if view not in cache[side]:
@@ -547,5 +553,5 @@ def match_views(
                 break
         if found is not None:
             break
-    made = (len(cache[0]) - 1, len(cache[1]) - 1)
+    made = (len(cache[0]) - 1 - before[0], len(cache[1]) - 1 - before[1])
     return ViewSearch(found, tried, made, tuple(ran), time.perf_counter() - start)

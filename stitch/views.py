@@ -17,12 +17,13 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from ahfd.config import AHFDConfig
 from ahfd.types import Features, Matches
-from ahfd.views import ViewConfig, ViewMatch, ViewSearch, match_views
+from ahfd.views import View, ViewConfig, ViewMatch, ViewSearch, match_views
 
 from .pairs import Fitting, duplicates, fit_matches, groups
 from .types import PairFit, ViewRetry
@@ -30,9 +31,9 @@ from .types import PairFit, ViewRetry
 __all__ = ["MAX_AREA_CHANGE", "MAX_PARTNERS", "appended", "plausible", "retry_left_out"]
 
 #: Pairs of a left-out image retried on views, its pairs with the most plain matches first. A
-#: retry that verifies nothing runs every step (86 view pairs with the default views: 1.0-1.8 s
-#: for a 512 x 512 image that overlaps nothing, measured; its views are made again for each
-#: pair), so an image that belongs to no group costs at most this many of them.
+#: retry that verifies nothing runs every step (86 view pairs with the default views: 1.9 s for
+#: a 512 x 512 image that overlaps nothing, 1.0 s for its second pair, whose views of it are made
+#: already; measured), so an image that belongs to no group costs at most this many of them.
 MAX_PARTNERS = 2
 #: Most change of image i's area under a verifying view pair's motion (either way): a tilt of 4
 #: with a scale of 2 between the images.
@@ -120,13 +121,19 @@ def _verified(fit: PairFit, size: tuple[int, int], fitting: Fitting) -> bool:
     )
 
 
+@dataclass(frozen=True)
+class _Inputs:
+    """The work images, their feature masks, their plain features, and each one's synthetic views'
+    features once made (shared by its retries: ``ahfd.views.match_views``'s ``caches``)."""
+
+    images: Sequence[np.ndarray]
+    masks: Sequence[np.ndarray | None]
+    features: Sequence[Features]
+    views: Sequence[dict[View, Features]]
+
+
 def _retry_pair(
-    pair: tuple[int, int],
-    images: Sequence[np.ndarray],
-    masks: Sequence[np.ndarray | None],
-    features: Sequence[Features],
-    fitting: Fitting,
-    settings: tuple[ViewConfig, AHFDConfig],
+    pair: tuple[int, int], inputs: _Inputs, fitting: Fitting, settings: tuple[ViewConfig, AHFDConfig]
 ) -> ViewSearch[PairFit]:
     """The view search of one pair ``(i, j)``, ``i < j``, judged by :func:`stitch.pairs.fit_matches`."""
     i, j = pair
@@ -137,13 +144,14 @@ def _retry_pair(
         return fit, _verified(fit, fa.image_size, fitting)
 
     return match_views(
-        (images[i], images[j]),
-        (features[i], features[j]),
+        (inputs.images[i], inputs.images[j]),
+        (inputs.features[i], inputs.features[j]),
         verify,
         views,
         detector,
         fitting.matching,
-        (masks[i], masks[j]),
+        (inputs.masks[i], inputs.masks[j]),
+        (inputs.views[i], inputs.views[j]),
     )
 
 
@@ -187,7 +195,8 @@ def retry_left_out(
     retries : tuple of ViewRetry
         One per pair retried, in order.
     """
-    plain, features, fits = tuple(features), list(features), list(fits)
+    inputs = _Inputs(images, masks, tuple(features), [{} for _ in features])
+    features, fits = list(features), list(fits)
     retries: list[ViewRetry] = []
     copies = frozenset(duplicates(fits))  # a copy of another view is dropped, not retried
     tried = set(copies)
@@ -202,7 +211,7 @@ def retry_left_out(
             before, start = fits[at], time.perf_counter()
             # Matched on the plain features: an image matched as it is then gives indices into
             # them, which stay the prefix of its grown features.
-            search = _retry_pair((before.i, before.j), images, masks, plain, fitting, settings)
+            search = _retry_pair((before.i, before.j), inputs, fitting, settings)
             found = search.found
             if found is not None:
                 query = _joined(features, before.i, found, 0)

@@ -273,6 +273,24 @@ def test_search_reports_when_nothing_verifies(astronaut: np.ndarray) -> None:
     assert search.tried == 2 + 2 + 3 and search.synthesized == (2, 2)
 
 
+def test_the_callers_caches_make_each_view_once(astronaut: np.ndarray) -> None:
+    features = (ahfd.extract(astronaut), ahfd.extract(astronaut))
+    config = ViewConfig(tilts=(2.0,), max_views=2, max_pairs=3)
+    caches: tuple[dict, dict] = ({}, {})
+    first = match_views((astronaut, astronaut), features, lambda *_: (None, False), config, caches=caches)
+    assert first.synthesized == (2, 2) and len(caches[0]) == len(caches[1]) == 3  # with IDENTITY
+    made = {view: f for view, f in caches[0].items()}
+    seen: list[int] = []
+
+    def verify(fa: ahfd.Features, fb: ahfd.Features, m: ahfd.Matches):
+        seen.append(len(fa))
+        return None, False
+
+    again = match_views((astronaut, astronaut), features, verify, config, caches=caches)
+    assert again.synthesized == (0, 0) and again.tried == first.tried
+    assert all(caches[0][view] is f for view, f in made.items())  # the same features, not made again
+
+
 def test_views_too_small_for_the_filters_are_skipped(astronaut: np.ndarray) -> None:
     """A 48 px image tilted by 4 would be 12 px wide, below the detector's 16 px: that view is left
     out of the schedule instead of failing the whole match (found by the CLI's property suite)."""

@@ -6,10 +6,12 @@ view may be too oblique for the descriptors (a document or a facade shot at a sl
 first, at most :data:`MAX_PARTNERS`) is matched again on affine-simulated views
 (:func:`ahfd.views.match_views`: tilts and rotations as in ASIFT, one image first, then the
 other, then both), stopping at the first view pair whose matches fit the mode's motion with
-the pair's confidence. The inlier keypoints of that view pair are appended to the two images'
-features, so that the pair's fit refers to them as every other fit refers to its own; the
-cameras, the bundle adjustment and the control points then use them unchanged. Sets whose
-images all join pay nothing.
+the pair's confidence and is a possible view (:func:`plausible`). The inlier keypoints of a
+synthetic view are appended to its image's features (an image matched as it is already has
+them), so that the pair's fit refers to them as every other fit refers to its own; the cameras,
+the bundle adjustment and the control points then use them unchanged. Sets whose images all join
+pay nothing. When the cameras cannot hold what the views found, the stitcher plans again without
+them (:meth:`stitch.Stitcher._without_views`).
 """
 
 from __future__ import annotations

@@ -140,11 +140,14 @@ def evaluate(
     before: Overlap,
     config: RegisterConfig,
     upright: bool = False,
+    doubts: tuple[str, ...] = (),
 ) -> tuple[str, tuple[str, ...]]:
     """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`).
 
     ``upright``: the evidence includes upright descriptors (the search's fallback when the
     rotation-invariant ones found none); such a transform is at best ``low_confidence``.
+    ``doubts``: what the model's choice found against the model (``register.refine.Estimate``);
+    any makes the transform at best ``low_confidence``.
     """
     if best is None:
         return "failed", ("no hypothesis survived guided matching: the images share too little content",)
@@ -157,7 +160,7 @@ def evaluate(
         return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
     if after.fraction < MIN_FRACTION:
         return "failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",)
-    reasons = _doubts(best, runner_up, n, after, before, config)
+    reasons = _doubts(best, runner_up, n, after, before, config) + tuple(doubts)
     if upright:
         reasons += (
             "the evidence comes from upright descriptors, tried because the rotation-invariant ones "

@@ -80,12 +80,16 @@ class Estimate:
         Moving -> fixed, matching resolution; the identity when nothing was found.
     best, runner_up : Candidate or None
         The winning candidate (its correspondences support ``matrix``) and the next best.
+    doubts : tuple of str
+        What the evidence says against ``model`` (:func:`fit_model`): reasons for
+        :func:`register.evaluate.evaluate`.
     """
 
     model: str
     matrix: np.ndarray
     best: Candidate | None
     runner_up: Candidate | None
+    doubts: tuple[str, ...] = ()
 
 
 def estimate(
@@ -108,8 +112,8 @@ def estimate(
         return Estimate(working_model(config), np.eye(3), None, None)
     with timer("model"):
         best, used = prefer_sharp(best, views, working_model(config), config)
-        model, matrix, best = fit_model(best, used, config)
-    return Estimate(model, matrix, best, runner_up)
+        model, matrix, best, doubts = fit_model(best, used, config)
+    return Estimate(model, matrix, best, runner_up, doubts)
 
 
 def by_regions(views: Sequence[View], pf: Prepared, pm: Prepared, config: RegisterConfig) -> Candidate | None:
@@ -159,27 +163,44 @@ def prefer_sharp(
 
 def fit_model(
     best: Candidate, views: Sequence[View], config: RegisterConfig
-) -> tuple[str, np.ndarray, Candidate]:
-    """The final model (``config.model`` or the GRIC choice) fitted to the winner's inliers.
+) -> tuple[str, np.ndarray, Candidate, tuple[str, ...]]:
+    """The final model (``config.model`` or the GRIC choice) fitted to the winner's inliers, and
+    the doubts about a model asked for.
 
-    For ``auto``, a last guided round with the most general model collects the
-    correspondences, inliers and outliers alike, and GRIC (:func:`select_model_gric`)
-    chooses among all models on them, so the choice is not biased by the working model's
-    inliers. BIC on the winner's inliers is the fallback when that round fails.
+    A last guided round with the most general model collects the correspondences, inliers and
+    outliers alike, and GRIC (:func:`select_model_gric`) chooses among all models on them, so
+    the choice is not biased by the working model's inliers. For ``auto`` that choice is the
+    model; BIC on the winner's inliers is the fallback when that round fails. A model asked for
+    is fitted to the winner's inliers, and is doubted when GRIC chooses a more general one: the
+    correspondences then show a motion it cannot follow (measured: 9 of 31 aerial pairs `ok`
+    5-14 px off under ``--model affine``, every one of them with GRIC choosing the homography).
     """
     src, dst = best.src[best.inliers], best.dst[best.inliers]
-    if config.model != "auto":
-        m = fit_lsq(src, dst, config.model)
-        return config.model, (best.matrix if m is None else m), best
     radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
     start = dataclasses.replace(best.start, matrix=best.matrix)
     general = refine_guided(views, start, GENERAL, config.replace(guided_radii=(radius,)))
     pool = best if general is None else general
     model, m, inliers = select_model_gric(pool.src, pool.dst, config.ransac_threshold)
+    if config.model != "auto":
+        asked = fit_lsq(src, dst, config.model)
+        doubts = _asked_doubts(config.model, model, inliers)
+        return config.model, (best.matrix if asked is None else asked), best, doubts
     if np.count_nonzero(inliers) < 4:
         model, m = select_model(src, dst)
-        return model, m, best
-    return model, m, dataclasses.replace(best, matrix=m, src=pool.src, dst=pool.dst, inliers=inliers)
+        return model, m, best, ()
+    return model, m, dataclasses.replace(best, matrix=m, src=pool.src, dst=pool.dst, inliers=inliers), ()
+
+
+def _asked_doubts(asked: str, chosen: str, inliers: np.ndarray) -> tuple[str, ...]:
+    """The doubt about the model asked for when GRIC, on enough correspondences, chose a more
+    general one."""
+    if np.count_nonzero(inliers) < 4 or MODELS[chosen].dof <= MODELS[asked].dof:
+        return ()
+    return (
+        f"the correspondences call for the {chosen} model (GRIC), which the {asked} model asked for "
+        "cannot follow: it fits part of the image and may be off elsewhere; give --model auto, or a "
+        "model with more freedom",
+    )
 
 
 def search_mi(

@@ -181,6 +181,16 @@ def test_similarity_stays_a_similarity(astronaut_bgr):
     assert abs(a[0, 0] - a[1, 1]) < 1e-9 and abs(a[0, 1] + a[1, 0]) < 1e-9
 
 
+def test_a_model_asked_for_that_the_correspondences_reject_is_not_ok(camera):
+    """KNOWN has a shear: a similarity fits part of the image only, and GRIC says so."""
+    moving = make_moving(camera, KNOWN)
+    asked = register.register(camera, moving, RegisterConfig(model="similarity"))
+    assert asked.status == "low_confidence" and asked.model == "similarity"
+    assert any("call for the affine model" in r for r in asked.reasons)
+    freer = register.register(camera, moving, RegisterConfig(model="affine"))
+    assert freer.status == "ok" and corner_error(freer.matrix, KNOWN, moving.shape) < 1.0
+
+
 def test_failed_result_reports_no_inliers(camera):
     noise = np.random.default_rng(0).integers(0, 256, camera.shape, dtype=np.uint8)
     r = register.register(camera, noise)

@@ -78,11 +78,15 @@ def winner(camera):
 @pytest.mark.parametrize("model", ["auto", *MODELS])
 def test_the_final_model_is_the_one_asked_for_or_the_gric_choice(winner, model):
     _, pm, views, best = winner
-    chosen, matrix, final = fit_model(best, views, CONFIG.replace(model=model))
+    chosen, matrix, final, doubts = fit_model(best, views, CONFIG.replace(model=model))
     assert chosen == (model if model != "auto" else "affine")  # KNOWN is a sheared similarity
     assert final.name == best.name
     if model in ("affine", "homography", "auto"):
         assert corner_error(matrix, KNOWN, pm.gray.shape) < 1.0
+        assert doubts == ()
+    else:  # a model with less freedom than the shear needs is doubted, naming GRIC's choice
+        (doubt,) = doubts
+        assert f"call for the affine model (GRIC), which the {model} model asked for" in doubt
 
 
 def test_mutual_information_does_not_replace_features_that_put_the_image_in_the_same_place(winner):

@@ -173,7 +173,8 @@ def retry_left_out(
     fitting: Fitting,
     settings: tuple[ViewConfig, AHFDConfig],
 ) -> tuple[list[Features], list[PairFit], tuple[ViewRetry, ...]]:
-    """The view-synthesis retry of every image the confident pairs leave out of the largest group.
+    """The view-synthesis retry of every image the confident pairs leave out of the largest group:
+    against the group, and again against the images that join it later.
 
     Parameters
     ----------
@@ -201,15 +202,24 @@ def retry_left_out(
     features, fits = list(features), list(fits)
     retries: list[ViewRetry] = []
     copies = frozenset(duplicates(fits))  # a copy of another view is dropped, not retried
-    tried = set(copies)
+    seen: dict[int, frozenset[int]] = {}  # the group each left-out image was last retried against
     while True:
         group = max(groups(len(names), fits, fitting.confidence_threshold, copies), key=len)
-        left = [k for k in range(len(names)) if k not in group and k not in tried]
-        if not left:
+        # An image is retried against the images that joined the group since its last retry, so
+        # that the outcome does not depend on the images' order; each pair is retried once.
+        pick = next(
+            (
+                (k, new)
+                for k in range(len(names))
+                if k not in group and k not in copies and (new := set(group) - seen.get(k, frozenset()))
+            ),
+            None,
+        )
+        if pick is None:
             return features, fits, tuple(retries)
-        k = left[0]
-        tried.add(k)
-        for at in _partners(k, group, fits):
+        k, new = pick
+        seen[k] = frozenset(group)
+        for at in _partners(k, sorted(new), fits):
             before, start = fits[at], time.perf_counter()
             # Matched on the plain features: an image matched as it is then gives indices into
             # them, which stay the prefix of its grown features.

@@ -13,8 +13,9 @@ from typer.testing import CliRunner
 import ahfd
 import cli
 import stitch
+import stitch.views
 from ahfd.config import MatchConfig
-from ahfd.views import ViewConfig
+from ahfd.views import IDENTITY, ViewConfig, ViewMatch, ViewSearch
 from stitch.pairs import Fitting, find_features, match_pairs
 from stitch.views import appended, plausible, retry_left_out
 from tests.observers import ListObserver
@@ -154,3 +155,32 @@ def test_the_cli_retries_unless_told_not_to_and_says_what_it_found(slanted, tmp_
     result = runner.invoke(cli.app, [*args, "--no-views", "--force"])
     assert result.exit_code == 1 and "view synthesis" not in result.output
     assert json.loads(report.read_text())["views"] == []
+
+
+def test_an_image_left_out_is_retried_against_images_that_join_later(monkeypatch) -> None:
+    """Images A, C, B: C overlaps only B, and B joins A only through views. C comes first, fails
+    against A alone, and is retried against B once B has joined (one retry per pair)."""
+    rng = np.random.default_rng(0)
+    image = cv2.GaussianBlur((rng.random((96, 96)) * 255).astype(np.uint8), (0, 0), 1.5)
+    f = ahfd.extract(image)
+    empty = np.zeros(0, np.int32)
+    plain = [stitch.types.PairFit(i, j, None, empty, empty, 10, 0.1) for i, j in ((0, 1), (0, 2), (1, 2))]
+    overlapping = {(0, 2), (1, 2)}  # A-B and C-B
+    calls: list[tuple[int, int]] = []
+
+    def fake(pair, inputs, fitting, settings):
+        calls.append(pair)
+        if pair not in overlapping:
+            return ViewSearch(None, 1, (1, 1), ("image1",), 0.0)
+        index = np.arange(20, dtype=np.int32)
+        fit = stitch.types.PairFit(*pair, np.eye(3), index, index, 20, 2.0)
+        found = ViewMatch("image1", (IDENTITY, IDENTITY), (f, f), ahfd.match(f, f), fit)
+        return ViewSearch(found, 1, (1, 1), ("image1",), 0.0)
+
+    monkeypatch.setattr(stitch.views, "_retry_pair", fake)
+    settings = (ViewConfig(), stitch.StitchConfig().features)
+    images = [image] * 3
+    _, fits, retries = retry_left_out(images, [None] * 3, ["A", "C", "B"], [f] * 3, plain, PANORAMA, settings)
+    assert calls == [(0, 1), (0, 2), (1, 2)]  # C against A, B against A, C against B
+    assert [r.verified for r in retries] == [False, True, True]
+    assert all(fit.confidence >= PANORAMA.confidence_threshold for fit in fits[1:])

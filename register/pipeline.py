@@ -105,9 +105,17 @@ def _stages(
         before, after = overlaps(pf, pm, current.matrix)
     current, after = polish_ecc(pf, pm, current, after, config, timer)
     upright = any(v.upright for v in views)
-    similarity = (after, before)
     status, reasons = evaluate(
-        pf, pm, current.best, current.runner_up, current.matrix, *similarity, config, upright, current.doubts
+        pf,
+        pm,
+        current.best,
+        current.runner_up,
+        current.matrix,
+        after,
+        before,
+        config,
+        upright,
+        current.doubts,
     )
     inliers = full_resolution(pf, pm, current.best, current.matrix, status)
     local = local_stage(pf, pm, current.best, inliers, status, config, timer)

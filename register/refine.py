@@ -53,6 +53,7 @@ __all__ = [
     "fit_model",
     "mi_wins",
     "polish_ecc",
+    "polish_mi",
     "prefer_sharp",
     "refine_ecc",
     "refine_local",
@@ -97,7 +98,8 @@ def estimate(
 ) -> Estimate:
     """The search's winner made final, else refitted with the final model. When its feature
     evidence is thin (and the modality is not ``same``), the alignment of the images' regions,
-    refined by guided matching, competes with it, and mutual information with both."""
+    refined by guided matching, competes with it, and mutual information with both; a winner
+    whose evidence stays thin is refined by mutual information (:func:`polish_mi`)."""
     best, runner_up = found.best, found.runner_up
     if config.modality != "same" and (best is None or best.agreeing < config.min_inliers):
         # Thin feature evidence (stain change, sensors without shared texture): the shapes of the
@@ -106,14 +108,40 @@ def estimate(
             best, runner_up = choose([best, runner_up, by_regions(views, pf, pm, config)])
         with timer("intensity"):
             by_mi, mi_runner_up = search_mi(views, pf, pm, found.hypotheses, config)
-        if best is None or mi_wins(by_mi, best, pf, pm, config):
-            return Estimate(MI_MODEL, by_mi.matrix, by_mi, mi_runner_up)
+            if best is None or mi_wins(by_mi, best, pf, pm, config):
+                return Estimate(MI_MODEL, by_mi.matrix, by_mi, mi_runner_up)
+            polished = polish_mi(best, views, pf, pm, config) if best.agreeing < config.min_inliers else None
+        if polished is not None:
+            return Estimate(MI_MODEL, polished.matrix, polished, by_mi)
     if best is None:
         return Estimate(working_model(config), np.eye(3), None, None)
     with timer("model"):
         best, used = prefer_sharp(best, views, working_model(config), config)
         model, matrix, best, doubts = fit_model(best, used, config)
     return Estimate(model, matrix, best, runner_up, doubts)
+
+
+def polish_mi(
+    best: Candidate, views: Sequence[View], pf: Prepared, pm: Prepared, config: RegisterConfig
+) -> Candidate | None:
+    """``best``, which fewer than ``min_inliers`` ratio-test matches agree with, refined by mutual
+    information (:func:`register.intensity.refine_mi`); None when that gives up overlap.
+
+    Such a transform comes from a start without feature evidence (the regions, phase correlation,
+    mask moments). Guided matching near it always finds pairs among dense keypoints, so its
+    inliers are chiefly chance pairs: they follow the start and cannot localise the transform.
+    Mutual information, smooth in the images, can. Measured on ``histology/lesions`` (H&E
+    against proSPC, ``benchmarks/registration_pairs.py --perturb noise,shift``): 6.09 px, and
+    10.76 px under +-1 grey level of noise, before; 5.72, 5.67 and 5.60 px (shifted by 0.25 px)
+    refined so. The other 66 pairs' results are unchanged.
+    """
+    matrix, mi = refine_mi(pf.gray, pm.gray, pf.mask, pm.mask, best.matrix)
+    kept = similarity(pf, pm, matrix).fraction >= MI_KEEP_OVERLAP * similarity(pf, pm, best.matrix).fraction
+    if mi <= 0 or not kept:
+        return None
+    empty, none = np.zeros((0, 2), np.float32), np.zeros(0, bool)
+    reach = agreeing(views, matrix, 2 * config.ransac_threshold)
+    return Candidate(best.start, Method.MUTUAL_INFORMATION, matrix, empty, empty, none, reach)
 
 
 def by_regions(views: Sequence[View], pf: Prepared, pm: Prepared, config: RegisterConfig) -> Candidate | None:

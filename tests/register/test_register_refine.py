@@ -9,7 +9,7 @@ from register_cases import KNOWN, corner_error, make_moving
 from register.config import RegisterConfig
 from register.models import MODELS
 from register.prepare import find_views, prepare
-from register.refine import fit_model, mi_wins, refine_ecc
+from register.refine import fit_model, mi_wins, polish_mi, refine_ecc
 from register.search import Candidate, Hypothesis, Method, Origin, hypotheses, refine_guided
 
 CONFIG = RegisterConfig()
@@ -100,3 +100,26 @@ def test_mutual_information_does_not_replace_features_that_put_the_image_in_the_
         0,
     )
     assert not mi_wins(by_mi, best, pf, pm, CONFIG)
+
+
+def _thin(best: Candidate, matrix: np.ndarray) -> Candidate:
+    """``best`` moved to ``matrix`` as a start without feature evidence (none of its matches agree)."""
+    start = Hypothesis(Origin.REGIONS, matrix)
+    return Candidate(start, Method.GUIDED, matrix, best.src, best.dst, best.inliers, 0)
+
+
+def test_a_transform_without_feature_evidence_is_refined_by_mutual_information(winner):
+    pf, pm, views, best = winner
+    start = _shifted(KNOWN, 3.0)
+    assert corner_error(start, KNOWN, pm.gray.shape) == pytest.approx(3.0)
+    polished = polish_mi(_thin(best, start), views, pf, pm, CONFIG)
+    assert polished is not None
+    assert polished.method is Method.MUTUAL_INFORMATION and polished.name == "mi:regions"
+    assert corner_error(polished.matrix, KNOWN, pm.gray.shape) < 1.0
+    assert polished.agreeing > CONFIG.min_inliers  # the refined transform is the true one
+
+
+def test_mutual_information_does_not_polish_a_folded_start(winner):
+    pf, pm, views, best = winner
+    folded = np.diag([-1.0, 1.0, 1.0])
+    assert polish_mi(_thin(best, folded), views, pf, pm, CONFIG) is None

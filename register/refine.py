@@ -45,10 +45,12 @@ from .search import (
 from .types import Overlap
 
 __all__ = [
+    "ECC_MIN_SIDE",
     "MI_KEEP_OVERLAP",
     "MI_STARTS",
     "Estimate",
     "dense_config",
+    "ecc_scale",
     "estimate",
     "fit_model",
     "mi_wins",
@@ -64,6 +66,11 @@ __all__ = [
 MI_KEEP_OVERLAP = 0.9
 #: Most starting points of the mutual-information search.
 MI_STARTS = 6
+#: ECC runs on the images halved when every side keeps at least this many pixels (:func:`ecc_scale`).
+#: Its cost is proportional to the pixels, and its start is already within a few pixels. Measured on
+#: the 67 public pairs (``benchmarks/registration_pairs.py --against``): every status the same, every
+#: TRE within 0.16 px (31 aerial pairs: per-pair time 0.87).
+ECC_MIN_SIDE = 128
 #: Where the dense re-matching of the local stage runs for a transform that no representation's
 #: features located (phase correlation, mask moments): the polarity-free ridge map.
 _DENSE_FALLBACK = "ridge"
@@ -279,6 +286,7 @@ def refine_ecc(
     matrix: np.ndarray,
     model: str,
     moving_mask: np.ndarray | None = None,
+    scale: float = 1.0,
 ) -> np.ndarray | None:
     """ECC (Evangelidis & Psarakis 2008) started from ``matrix``; None if it fails.
 
@@ -287,22 +295,35 @@ def refine_ecc(
     (everywhere when None). ECC maps template (fixed) coordinates to input (moving)
     coordinates, the inverse of ``matrix``, and compares the pixels valid in both masks. The
     motion is the model's ``ecc_motion`` (:data:`register.models.MODELS`); None for a model
-    without one.
+    without one. ``scale`` < 1 runs it on copies of both images resized by it (the matrices
+    stay those of the images given).
     """
     motion = MODELS[model].ecc_motion
     if motion is None:
         return None
+    if moving_mask is None:
+        moving_mask = np.full(moving.shape[:2], 255, np.uint8)
+    fixed_gray, fixed_mask = fixed.gray, fixed.mask
+    if scale != 1.0:
+        to = resize_matrix(scale)
+        matrix = to @ matrix @ np.linalg.inv(to)
+        fixed_gray, moving = (
+            cv2.resize(a, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            for a in (fixed_gray, moving)
+        )
+        fixed_mask, moving_mask = (
+            cv2.resize(a, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+            for a in (fixed_mask, moving_mask)
+        )
     warp = np.linalg.inv(matrix)
     warp = warp / warp[2, 2]
     init = warp.astype(np.float32) if motion == cv2.MOTION_HOMOGRAPHY else warp[:2].astype(np.float32)
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-5)
-    if moving_mask is None:
-        moving_mask = np.full(moving.shape[:2], 255, np.uint8)
     try:
         _, out = cv2.findTransformECCWithMask(
-            fixed.gray.astype(np.float32),
+            fixed_gray.astype(np.float32),
             moving.astype(np.float32),
-            fixed.mask,
+            fixed_mask,
             moving_mask,
             init,
             motion,
@@ -313,7 +334,15 @@ def refine_ecc(
         return None
     w = out.astype(np.float64) if motion == cv2.MOTION_HOMOGRAPHY else np.vstack([out, [0.0, 0.0, 1.0]])
     m = np.linalg.inv(w)
+    if scale != 1.0:
+        m = np.linalg.inv(to) @ m @ to
     return m / m[2, 2] if np.all(np.isfinite(m)) else None
+
+
+def ecc_scale(*shapes: tuple[int, int]) -> float:
+    """The scale ECC runs at for images of these shapes: one pyramid level down (0.5) when every
+    side keeps at least :data:`ECC_MIN_SIDE` pixels there, else 1."""
+    return 0.5 if min(min(shape) for shape in shapes) >= 2 * ECC_MIN_SIDE else 1.0
 
 
 def _wants_ecc(config: RegisterConfig, best: Candidate, model: str) -> bool:
@@ -335,7 +364,9 @@ def polish_ecc(
     with timer("intensity"):
         # Inverted contrast: ECC on the inverted moving image, judged by |NCC|.
         sign = -1.0 if best.representation == "inverted" else 1.0
-        m = refine_ecc(pf, 255 - pm.gray if sign < 0 else pm.gray, current.matrix, current.model, pm.mask)
+        moving = 255 - pm.gray if sign < 0 else pm.gray
+        scale = ecc_scale(pf.gray.shape, pm.gray.shape)
+        m = refine_ecc(pf, moving, current.matrix, current.model, pm.mask, scale)
         if m is None:
             return current, after
         src, dst = best.src[best.inliers], best.dst[best.inliers]

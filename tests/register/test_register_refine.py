@@ -9,7 +9,7 @@ from register_cases import KNOWN, corner_error, make_moving
 from register.config import RegisterConfig
 from register.models import MODELS
 from register.prepare import find_views, prepare
-from register.refine import fit_model, mi_wins, polish_mi, refine_ecc
+from register.refine import ECC_MIN_SIDE, ecc_scale, fit_model, mi_wins, polish_mi, refine_ecc
 from register.search import Candidate, Hypothesis, Method, Origin, hypotheses, refine_guided
 
 CONFIG = RegisterConfig()
@@ -44,6 +44,25 @@ def test_ecc_recovers_each_models_exact_transform(camera, model):
     found = refine_ecc(fixed, moving, _shifted(truth, 1.5), model)
     assert found is not None
     assert corner_error(found, truth, camera.shape) < 0.3
+
+
+@pytest.mark.parametrize("model", list(ECC_TRUTH))
+def test_ecc_on_halved_images_recovers_the_full_resolution_transform(camera, model):
+    truth = ECC_TRUTH[model]
+    moving = make_moving(camera, truth)
+    inner = np.zeros_like(camera)
+    inner[60:-60, 60:-60] = 255
+    fixed = prepare(camera, inner, CONFIG, "fixed")
+    assert ecc_scale(camera.shape, moving.shape) == 0.5
+    found = refine_ecc(fixed, moving, _shifted(truth, 1.5), model, scale=0.5)
+    assert found is not None
+    assert corner_error(found, truth, camera.shape) < 0.3  # as at full resolution
+
+
+def test_ecc_keeps_the_full_resolution_of_small_images():
+    side = 2 * ECC_MIN_SIDE
+    assert ecc_scale((side, side), (side, side + 50)) == 0.5
+    assert ecc_scale((side, side), (side - 1, side + 50)) == 1.0
 
 
 def test_ecc_takes_each_images_mask_in_its_own_frame_and_size(camera):

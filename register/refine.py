@@ -60,6 +60,7 @@ __all__ = [
     "refine_ecc",
     "refine_local",
     "search_mi",
+    "without_evidence",
 ]
 
 #: Share of the feature result's overlap that a mutual-information result must keep to replace it.
@@ -104,22 +105,13 @@ def estimate(
     views: Sequence[View], pf: Prepared, pm: Prepared, found: Found, config: RegisterConfig, timer: Timer
 ) -> Estimate:
     """The search's winner made final, else refitted with the final model. When its feature
-    evidence is thin (and the modality is not ``same``), the alignment of the images' regions,
-    refined by guided matching, competes with it, and mutual information with both; a winner
-    whose evidence stays thin is refined by mutual information (:func:`polish_mi`)."""
+    evidence is thin (and the modality is not ``same``), :func:`without_evidence` decides first."""
     best, runner_up = found.best, found.runner_up
     if config.modality != "same" and (best is None or best.agreeing < config.min_inliers):
-        # Thin feature evidence (stain change, sensors without shared texture): the shapes of the
-        # regions, then mutual information.
-        with timer("hypotheses"):
-            best, runner_up = choose([best, runner_up, by_regions(views, pf, pm, config)])
-        with timer("intensity"):
-            by_mi, mi_runner_up = search_mi(views, pf, pm, found.hypotheses, config)
-            if best is None or mi_wins(by_mi, best, pf, pm, config):
-                return Estimate(MI_MODEL, by_mi.matrix, by_mi, mi_runner_up)
-            polished = polish_mi(best, views, pf, pm, config) if best.agreeing < config.min_inliers else None
-        if polished is not None:
-            return Estimate(MI_MODEL, polished.matrix, polished, by_mi)
+        thin = without_evidence(views, pf, pm, found, config, timer)
+        if isinstance(thin, Estimate):
+            return thin
+        best, runner_up = thin
     if best is None:
         return Estimate(working_model(config), np.eye(3), None, None)
     with timer("model"):
@@ -128,23 +120,54 @@ def estimate(
     return Estimate(model, matrix, best, runner_up, doubts)
 
 
+def without_evidence(
+    views: Sequence[View], pf: Prepared, pm: Prepared, found: Found, config: RegisterConfig, timer: Timer
+) -> Estimate | tuple[Candidate | None, Candidate | None]:
+    """Thin feature evidence (stain change, sensors without shared texture): a mutual-information
+    estimate, or the (best, runner-up) candidates to fit.
+
+    The alignment of the images' regions, refined by guided matching, competes with the search's
+    winner, and mutual information with both (:func:`mi_wins`). A winner whose evidence stays
+    thin is refined by mutual information (:func:`polish_mi`); when that brings it where
+    ``min_inliers`` ratio-test matches agree, guided matching refines it from there, as any
+    hypothesis.
+    """
+    with timer("hypotheses"):
+        best, runner_up = choose([found.best, found.runner_up, by_regions(views, pf, pm, config)])
+    with timer("intensity"):
+        by_mi, mi_runner_up = search_mi(views, pf, pm, found.hypotheses, config)
+        if best is None or mi_wins(by_mi, best, pf, pm, config):
+            return Estimate(MI_MODEL, by_mi.matrix, by_mi, mi_runner_up)
+        polished = polish_mi(best, views, pf, pm, config) if best.agreeing < config.min_inliers else None
+    if polished is None:
+        return best, runner_up
+    if polished.agreeing < config.min_inliers:
+        return Estimate(MI_MODEL, polished.matrix, polished, by_mi)
+    start = dataclasses.replace(polished.start, matrix=polished.matrix)
+    return refine_guided(views, start, working_model(config), config) or best, runner_up
+
+
 def polish_mi(
     best: Candidate, views: Sequence[View], pf: Prepared, pm: Prepared, config: RegisterConfig
 ) -> Candidate | None:
-    """``best``, which fewer than ``min_inliers`` ratio-test matches agree with, refined by mutual
-    information (:func:`register.intensity.refine_mi`); None when that gives up overlap.
+    """``best`` refined by mutual information (:func:`register.intensity.refine_mi`, an affine
+    transform); None when that does not raise the overlap's MI, gives up overlap
+    (:data:`MI_KEEP_OVERLAP`) or starts from a fold.
 
-    Such a transform comes from a start without feature evidence (the regions, phase correlation,
-    mask moments). Guided matching near it always finds pairs among dense keypoints, so its
-    inliers are chiefly chance pairs: they follow the start and cannot localise the transform.
-    Mutual information, smooth in the images, can. Measured on ``histology/lesions`` (H&E
-    against proSPC, ``benchmarks/registration_pairs.py --perturb noise,shift``): 6.09 px, and
-    10.76 px under +-1 grey level of noise, before; 5.72, 5.67 and 5.60 px (shifted by 0.25 px)
-    refined so. The other 66 pairs' results are unchanged.
+    For a transform that fewer than ``min_inliers`` ratio-test matches agree with (found from
+    the regions, phase correlation, the mask moments or a representation's few matches): guided
+    matching near it always finds pairs among dense keypoints, so its inliers are chiefly chance
+    pairs that follow the start and cannot localise it. Mutual information, smooth in the
+    images, can. Measured on ``histology/lesions`` (H&E against proSPC,
+    ``benchmarks/registration_pairs.py --perturb noise,shift``): 6.09 px, and 10.76 px under
+    +-1 grey level of noise, before; 5.72, 5.67 and 5.60 px (shifted by 0.25 px) refined so.
+    The other 66 pairs' results are unchanged.
     """
     matrix, mi = refine_mi(pf.gray, pm.gray, pf.mask, pm.mask, best.matrix)
-    kept = similarity(pf, pm, matrix).fraction >= MI_KEEP_OVERLAP * similarity(pf, pm, best.matrix).fraction
-    if mi <= 0 or not kept:
+    if mi <= 0:
+        return None
+    before, after = similarity(pf, pm, best.matrix), similarity(pf, pm, matrix)
+    if after.mi <= before.mi or after.fraction < MI_KEEP_OVERLAP * before.fraction:
         return None
     empty, none = np.zeros((0, 2), np.float32), np.zeros(0, bool)
     reach = agreeing(views, matrix, 2 * config.ransac_threshold)
@@ -312,7 +335,7 @@ def refine_ecc(
             for a in (fixed_gray, moving)
         )
         fixed_mask, moving_mask = (
-            cv2.resize(a, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+            cv2.resize(a, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST_EXACT)
             for a in (fixed_mask, moving_mask)
         )
     warp = np.linalg.inv(matrix)
@@ -370,7 +393,12 @@ def polish_ecc(
         if m is None:
             return current, after
         src, dst = best.src[best.inliers], best.dst[best.inliers]
-        moved = np.median(np.abs(residuals(m, src, dst) - residuals(current.matrix, src, dst)))
+        # A mutual-information result (``refine="ecc"``) has no inliers to hold it.
+        moved = (
+            np.median(np.abs(residuals(m, src, dst) - residuals(current.matrix, src, dst)))
+            if len(src)
+            else 0.0
+        )
         trial = similarity(pf, pm, m)
         if sign * trial.ncc > sign * after.ncc + 1e-3 and moved < 2 * config.ransac_threshold:
             return dataclasses.replace(current, matrix=m), trial

@@ -2,15 +2,26 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from register_cases import KNOWN, corner_error, make_moving
 
+import register.refine
+from infra.timing import Timer
 from register.config import RegisterConfig
 from register.models import MODELS
 from register.prepare import find_views, prepare
-from register.refine import ECC_MIN_SIDE, ecc_scale, fit_model, mi_wins, polish_mi, refine_ecc
-from register.search import Candidate, Hypothesis, Method, Origin, hypotheses, refine_guided
+from register.refine import (
+    ECC_MIN_SIDE,
+    ecc_scale,
+    fit_model,
+    mi_wins,
+    polish_mi,
+    refine_ecc,
+    without_evidence,
+)
+from register.search import Candidate, Found, Hypothesis, Method, Origin, hypotheses, refine_guided
 
 CONFIG = RegisterConfig()
 
@@ -57,6 +68,26 @@ def test_ecc_on_halved_images_recovers_the_full_resolution_transform(camera, mod
     found = refine_ecc(fixed, moving, _shifted(truth, 1.5), model, scale=0.5)
     assert found is not None
     assert corner_error(found, truth, camera.shape) < 0.3  # as at full resolution
+
+
+def test_ecc_on_halved_images_gets_the_matrix_in_their_pixel_centres(camera, monkeypatch):
+    seen = {}
+
+    def spy(template, image, template_mask, image_mask, warp, *args):
+        seen.update(shapes=(template.shape, image.shape, template_mask.shape, image_mask.shape), warp=warp)
+        raise cv2.error("stop here")
+
+    monkeypatch.setattr(register.refine.cv2, "findTransformECCWithMask", spy)
+    truth = np.array([[1.25, 0.1, 7.0], [-0.05, 1.2, -3.0], [0.0, 0.0, 1.0]])
+    fixed = prepare(camera, None, CONFIG, "fixed")
+    assert refine_ecc(fixed, camera[:, :301], truth, "affine", scale=0.5) is None
+    assert seen["shapes"] == ((256, 256), (256, 150), (256, 256), (256, 150))  # 301 / 2 rounds to even
+    # ECC's warp maps template (fixed) pixels to image (moving) pixels, both at half resolution:
+    # the pixel centre x of a full-resolution image is 0.5 (x + 0.5) - 0.5 there.
+    full = np.array([[100.0, 40.0], [10.0, 500.0], [300.0, 300.0]])
+    half = 0.5 * (full + 0.5) - 0.5
+    moved = 0.5 * (cv2.perspectiveTransform(full[None], np.linalg.inv(truth))[0] + 0.5) - 0.5
+    np.testing.assert_allclose(half @ seen["warp"][:, :2].T + seen["warp"][:, 2], moved, atol=1e-3)
 
 
 def test_ecc_keeps_the_full_resolution_of_small_images():
@@ -142,3 +173,31 @@ def test_mutual_information_does_not_polish_a_folded_start(winner):
     pf, pm, views, best = winner
     folded = np.diag([-1.0, 1.0, 1.0])
     assert polish_mi(_thin(best, folded), views, pf, pm, CONFIG) is None
+
+
+def test_a_winner_without_feature_evidence_is_moved_by_mutual_information_to_where_features_agree(
+    winner, monkeypatch
+):
+    pf, pm, views, best = winner
+    thin = _thin(best, _shifted(KNOWN, 3.0))
+    found = Found(thin, None, [])
+    # Neither the regions nor the search by mutual information finds another place: what moves
+    # the winner is its own refinement.
+    monkeypatch.setattr(register.refine, "by_regions", lambda *args: None)
+    monkeypatch.setattr(register.refine, "search_mi", lambda *args: (thin, None))
+    timer = Timer()
+    chosen = without_evidence(views, pf, pm, found, CONFIG.replace(modality="multi"), timer)
+    assert isinstance(chosen, tuple)  # features agree there: the candidates go on to the model fit
+    candidate, _ = chosen
+    assert candidate is not None and candidate.method is Method.GUIDED
+    assert candidate.agreeing >= CONFIG.min_inliers
+    assert corner_error(candidate.matrix, KNOWN, pm.gray.shape) < 1.0
+
+
+def test_mutual_information_does_not_replace_a_perspective_it_cannot_follow(camera, winner):
+    # refine_mi fits an affine transform: from an exact homography it can only lower the MI.
+    _, _, views, best = winner
+    truth = np.array([[1.0, 0.02, 6.0], [-0.01, 1.0, -4.0], [1e-4, -5e-5, 1.0]])
+    moving = make_moving(camera, truth)
+    pf, pm = prepare(camera, None, CONFIG, "fixed"), prepare(moving, None, CONFIG, "moving")
+    assert polish_mi(_thin(best, truth), views, pf, pm, CONFIG) is None

@@ -16,8 +16,9 @@ whose TRE moved by more than 0.5 px. The old ``register`` runs on this checkout'
 unless ``--with-detector`` also takes the ``ahfd`` of REV (its imports rewritten to it).
 
 ``--perturb noise,shift`` (issue 16, item 4) registers each pair again with its moving image
-perturbed below the noise (``bench.perturb``: +-1 grey level, or shifted by 0.25 px with its
-points) and lists every pair whose status changed or whose median TRE moved by more than 1 px.
+perturbed below the noise (``bench.perturb``: +-1 grey level, seeded by the pair's name, or shifted
+by 0.25 px with its points) and lists every pair whose status changed or whose median TRE moved by
+more than 1 px.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -313,7 +315,8 @@ def main() -> None:
             _print_row(p["name"], p["kind"], res)
             row: dict[str, Any] = {"name": p["name"], "kind": p["kind"], **res}
             if names:
-                row["perturbed"] = _perturbed(names, fixed, moving, pts, seed=len(rows))
+                # Seeded by the pair's name: its noise is the same whichever pairs the run holds.
+                row["perturbed"] = _perturbed(names, fixed, moving, pts, seed=zlib.crc32(p["name"].encode()))
             rows.append(row)
     _table(rows, "now", "now")
     if args.against:

@@ -169,9 +169,15 @@ def polish_mi(
     before, after = similarity(pf, pm, best.matrix), similarity(pf, pm, matrix)
     if after.mi <= before.mi or after.fraction < MI_KEEP_OVERLAP * before.fraction:
         return None
+    return _by_mi(best.start, matrix, views, config)
+
+
+def _by_mi(start: Hypothesis, matrix: np.ndarray, views: Sequence[View], config: RegisterConfig) -> Candidate:
+    """The candidate of a transform found by mutual information from ``start``: no correspondences,
+    and the ratio-test matches that agree with it."""
     empty, none = np.zeros((0, 2), np.float32), np.zeros(0, bool)
     reach = agreeing(views, matrix, 2 * config.ransac_threshold)
-    return Candidate(best.start, Method.MUTUAL_INFORMATION, matrix, empty, empty, none, reach)
+    return Candidate(start, Method.MUTUAL_INFORMATION, matrix, empty, empty, none, reach)
 
 
 def by_regions(views: Sequence[View], pf: Prepared, pm: Prepared, config: RegisterConfig) -> Candidate | None:
@@ -272,12 +278,10 @@ def search_mi(
     and the identity, feature-free ones first; the one with the highest MI wins."""
     order = sorted([*hyps, Hypothesis(Origin.IDENTITY, np.eye(3))], key=lambda h: h.origin is Origin.FEATURES)
     starts = distinct(order, pm.gray.shape, 0.5 * config.guided_radii[0] if config.guided_radii else 10.0)
-    empty, none = np.zeros((0, 2), np.float32), np.zeros(0, bool)
     found = []
     for start in starts[:MI_STARTS]:
         matrix, mi = refine_mi(pf.gray, pm.gray, pf.mask, pm.mask, start.matrix)
-        reach = agreeing(views, matrix, 2 * config.ransac_threshold)
-        found.append((mi, Candidate(start, Method.MUTUAL_INFORMATION, matrix, empty, empty, none, reach)))
+        found.append((mi, _by_mi(start, matrix, views, config)))
     found.sort(key=lambda c: c[0], reverse=True)
     return found[0][1], (found[1][1] if len(found) > 1 else None)
 

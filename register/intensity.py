@@ -3,6 +3,14 @@
 Used where features give no evidence (stain changes, sensors that share no local
 texture): an affine transform is optimised for the mutual information of the grey
 levels, coarse to fine, from each feature-free hypothesis.
+
+Each level's grey levels are flattened first (:func:`register.represent.flat_field`): a
+fundus camera's shading (darker towards the edge of its field, a flare at one side) is the
+same in both images and aligned at the identity, and mutual information of the raw grey
+levels follows it. Measured on ``skimage.data.retina`` cut twice 41-53 px apart with such a
+shading and a non-monotonic tone curve on one cut (``tests/register/test_register_intensity.py``),
+started 8.5 px from the truth: 43-56 px from the truth on raw grey levels (drawn towards the
+identity), 0.3-0.4 px flattened.
 """
 
 from __future__ import annotations
@@ -15,13 +23,19 @@ from scipy.optimize import minimize
 
 from .geometry import resize_matrix
 from .metrics import mi_codes, mutual_information_coded
+from .represent import flat_field
 
-__all__ = ["MI_GAIN", "MI_MODEL", "refine_mi"]
+__all__ = ["FLAT_PX", "MI_GAIN", "MI_MODEL", "flattened", "refine_mi"]
 
 #: Longer side (px) of the images at each pyramid level, coarse first.
 MI_LEVELS = (160, 320)
 #: Shortest side (px) an image may have at a level; levels below are skipped.
 MIN_SIDE = 8
+#: Sigma (px of each level) of the local mean that :func:`register.represent.flat_field`
+#: removes: 5 % of the coarse level's longer side, 2.5 % of the fine one's; vessels and
+#: tissue at these levels are a few pixels across. 6 and 12 gave the same results on the
+#: public pairs that reach mutual information (``docs/register.md``).
+FLAT_PX = 8.0
 #: Minimum overlap (share of the fixed image's content) an MI candidate must keep.
 MIN_OVERLAP = 0.3
 #: The motion model :func:`refine_mi` optimises (a name of :data:`register.models.MODELS`).
@@ -76,6 +90,28 @@ def _cost(
     return -mutual_information_coded(fixed_codes, warped, valid=valid)
 
 
+def flattened(gray: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``gray`` flattened as :func:`refine_mi`'s finest level sees it (its sigma scaled to
+    ``gray``'s size): the image on which MI results are compared.
+
+    Parameters
+    ----------
+    gray, mask : (H, W) uint8
+
+    Returns
+    -------
+    (H, W) uint8
+    """
+    return flat_field(gray, mask, FLAT_PX * max(1.0, max(gray.shape) / MI_LEVELS[-1]))
+
+
+def _level(image: np.ndarray, mask: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """One pyramid level of :func:`refine_mi`: the image resized, flattened and smoothed, and its mask."""
+    small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    inside = cv2.resize(mask, small.shape[::-1], interpolation=cv2.INTER_NEAREST)
+    return cv2.GaussianBlur(flat_field(small, inside, FLAT_PX), (0, 0), 1.0), inside
+
+
 def refine_mi(
     fixed: np.ndarray, moving: np.ndarray, fixed_mask: np.ndarray, moving_mask: np.ndarray, matrix: np.ndarray
 ) -> tuple[np.ndarray, float]:
@@ -105,14 +141,9 @@ def refine_mi(
         s_m = min(1.0, side / max(moving.shape))
         if min(min(fixed.shape) * s_f, min(moving.shape) * s_m) < MIN_SIDE:
             continue  # an image this elongated has no usable level at this size
-        f = cv2.GaussianBlur(
-            cv2.resize(fixed, None, fx=s_f, fy=s_f, interpolation=cv2.INTER_AREA), (0, 0), 1.0
-        )
-        mv = cv2.GaussianBlur(
-            cv2.resize(moving, None, fx=s_m, fy=s_m, interpolation=cv2.INTER_AREA), (0, 0), 1.0
-        )
-        fm = cv2.resize(fixed_mask, f.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0
-        mm = cv2.resize(moving_mask, mv.shape[::-1], interpolation=cv2.INTER_NEAREST)
+        f, fixed_inside = _level(fixed, fixed_mask, s_f)
+        mv, mm = _level(moving, moving_mask, s_m)
+        fm = fixed_inside > 0
         area = max(1, int(fm.sum()))
         sf, sm = resize_matrix(s_f), resize_matrix(s_m)
         level = sf @ m @ np.linalg.inv(sm)

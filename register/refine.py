@@ -24,10 +24,11 @@ from .config import RegisterConfig
 from .evaluate import Inliers, similarity
 from .geometry import corners, resize_matrix, transform_points
 from .guided import pairs_near
-from .intensity import MI_GAIN, MI_MODEL, refine_mi
+from .intensity import MI_GAIN, MI_MODEL, flattened, refine_mi
 from .local import LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
+from .metrics import overlap
 from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
-from .prepare import Prepared, View, represent
+from .prepare import Prepared, View, made_once, represent
 from .regions import region_hypothesis
 from .represent import SHARP
 from .search import (
@@ -53,6 +54,7 @@ __all__ = [
     "ecc_scale",
     "estimate",
     "fit_model",
+    "mi_overlap",
     "mi_wins",
     "polish_ecc",
     "polish_mi",
@@ -160,16 +162,25 @@ def polish_mi(
     pairs that follow the start and cannot localise it. Mutual information, smooth in the
     images, can. Measured on ``histology/lesions`` (H&E against proSPC,
     ``benchmarks/registration_pairs.py --perturb noise,shift``): 6.09 px, and 10.76 px under
-    +-1 grey level of noise, before; 5.72, 5.67 and 5.60 px (shifted by 0.25 px) refined so.
-    The other 66 pairs' results are unchanged.
+    +-1 grey level of noise, before; 5.72, 5.67 and 5.60 px (shifted by 0.25 px) refined so
+    (6.09, 5.90 and 5.84 px since MI runs on flattened grey levels, ``docs/register.md``).
     """
     matrix, mi = refine_mi(pf.gray, pm.gray, pf.mask, pm.mask, best.matrix)
     if mi <= 0:
         return None
-    before, after = similarity(pf, pm, best.matrix), similarity(pf, pm, matrix)
+    before, after = mi_overlap(pf, pm, best.matrix), mi_overlap(pf, pm, matrix)
     if after.mi <= before.mi or after.fraction < MI_KEEP_OVERLAP * before.fraction:
         return None
     return _by_mi(best.start, matrix, views, config)
+
+
+def mi_overlap(pf: Prepared, pm: Prepared, matrix: np.ndarray) -> Overlap:
+    """The overlap's similarity on the flattened grey levels that mutual information is refined on
+    (:func:`register.intensity.flattened`): how two of its results compare."""
+    fixed, moving = made_once(
+        "flattened", pf, pm, lambda: (flattened(pf.gray, pf.mask), flattened(pm.gray, pm.mask))
+    )
+    return overlap(fixed, moving, pf.mask, pm.mask, matrix)
 
 
 def _by_mi(start: Hypothesis, matrix: np.ndarray, views: Sequence[View], config: RegisterConfig) -> Candidate:
@@ -300,8 +311,8 @@ def mi_wins(
     apart = np.max(np.linalg.norm(shift, axis=1))
     if apart <= (config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold):
         return False
-    features = similarity(pf, pm, by_features.matrix)
-    mi = similarity(pf, pm, by_mi.matrix)
+    features = mi_overlap(pf, pm, by_features.matrix)
+    mi = mi_overlap(pf, pm, by_mi.matrix)
     # MI grows as the overlap shrinks (fewer, less varied samples; Studholme et al. 1999):
     # a candidate that gives up overlap to gain MI is not trusted.
     return mi.mi > MI_GAIN * features.mi and mi.fraction >= MI_KEEP_OVERLAP * features.fraction

@@ -32,6 +32,7 @@ __all__ = [
     "SHARP",
     "colour",
     "content_mask",
+    "flat_field",
     "grey_density",
     "luminance",
     "ridge_map",
@@ -125,6 +126,34 @@ def grey_density(gray: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray
     """
     light = np.maximum(gray.astype(np.float32) * np.float32(1 / 255), np.float32(_LEAST_LIGHT))
     return _stretch(-np.log(light), mask)
+
+
+def flat_field(gray: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
+    """The grey levels less their local mean inside ``mask``, stretched: the shading removed.
+
+    A fundus camera darkens its field towards the edge and may flare at one side, the same
+    way in every image it takes; at the identity this shading is aligned in any two of
+    them. The local mean is a Gaussian one by normalised convolution (Knutsson & Westin
+    1993), so the background outside ``mask`` does not darken the content's border.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+    mask : (H, W) uint8
+        Where the image has content (its values set the stretch).
+    sigma : float
+        Gaussian sigma of the local mean, px: larger than the structures to keep.
+
+    Returns
+    -------
+    (H, W) uint8
+        The difference, stretched between percentiles of the content (:data:`STRETCH_PERCENTILES`).
+    """
+    inside = (mask > 0).astype(np.float32)
+    values = gray.astype(np.float32) * inside
+    weight = cv2.GaussianBlur(inside, (0, 0), sigma)
+    mean = cv2.GaussianBlur(values, (0, 0), sigma) / np.maximum(weight, np.float32(1e-3))
+    return _stretch(values - mean, mask)
 
 
 def content_mask(gray: np.ndarray, margin: float = 0.02) -> np.ndarray:

@@ -7,7 +7,7 @@ model; :data:`register.local_models.LOCAL_MODELS` lists them, one module each. T
 pure functions here choose it by cross-validation (:func:`cross_validate`,
 :func:`local_wins`) and filter correspondences by their neighbours
 (:func:`consistent`); the pipeline stage that re-matches densely around the global
-model is :func:`register.refine.refine_local`. ``docs/register.md`` gives the reasons
+model is :func:`register.local_stage.refine_local`. ``docs/register.md`` gives the reasons
 and the measured numbers.
 """
 

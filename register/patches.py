@@ -321,7 +321,7 @@ def refit_transform(
 def _local(
     matrix: np.ndarray, src: np.ndarray, dst: np.ndarray, fixed_size: tuple[int, int], config: RegisterConfig
 ) -> tuple[LocalFit | None, str]:
-    """The local model on the patches' correspondences, as :func:`register.refine.refine_local`
+    """The local model on the patches' correspondences, as :func:`register.local_stage.refine_local`
     gates it (``local="on"``, or ``"auto"`` with ``model="auto"`` when cross-validation shows
     a field the global model leaves)."""
     opts = config.local_options

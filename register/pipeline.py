@@ -5,7 +5,7 @@ Stages: prepare (grey levels at matching resolution, content masks; :mod:`regist
 the one the most independent matches agree with; :mod:`register.search`) -> refinement
 (mutual information where features are thin, the final model by GRIC, ECC;
 :mod:`register.refine`) -> evaluation (NCC and MI before and after, status;
-:mod:`register.evaluate`) -> the local model (:func:`register.refine.refine_local`).
+:mod:`register.evaluate`) -> the local model (:func:`register.local_stage.refine_local`).
 ``docs/register.md`` gives the reasons and the measured numbers.
 """
 
@@ -24,10 +24,11 @@ from infra.timing import Timer
 from .config import RegisterConfig
 from .evaluate import Inliers, after_local, evaluate, full_resolution, overlaps
 from .local import LocalFit
+from .local_stage import local_stage
 from .metrics import tre_mapped
 from .observe import log_registration
 from .prepare import Prepared, View, check_pair, check_points, prepare
-from .refine import Estimate, estimate, local_stage, polish_ecc
+from .refine import Estimate, estimate, polish_ecc
 from .represent import BY_MODALITY
 from .search import search_views
 from .types import Overlap, Registration

@@ -1,5 +1,6 @@
 """Refinement of the search's winner: the final model, mutual information where the features are
-thin, ECC on the grey levels, and the local model on top of the global one.
+thin, and ECC on the grey levels (the local model on top of the global one:
+:mod:`register.local_stage`).
 
 Transforms map moving to fixed pixels, at matching resolution unless said otherwise.
 """
@@ -7,28 +8,21 @@ Transforms map moving to fixed pixels, at matching resolution unless said otherw
 from __future__ import annotations
 
 import dataclasses
-import functools
-import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-import ahfd
-from ahfd.config import AHFDConfig
-from ahfd.types import Features
 from infra.timing import Timer
 
 from .config import RegisterConfig
-from .evaluate import Inliers, similarity
+from .evaluate import similarity
 from .geometry import corners, resize_matrix, transform_points
-from .guided import pairs_near
 from .intensity import MI_GAIN, MI_MODEL, flattened, refine_mi
-from .local import LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
 from .metrics import overlap
 from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
-from .prepare import Prepared, View, made_once, represent
+from .prepare import Prepared, View, made_once
 from .regions import region_hypothesis
 from .represent import SHARP
 from .search import (
@@ -50,7 +44,6 @@ __all__ = [
     "MI_KEEP_OVERLAP",
     "MI_STARTS",
     "Estimate",
-    "dense_config",
     "ecc_scale",
     "estimate",
     "fit_model",
@@ -60,7 +53,6 @@ __all__ = [
     "polish_mi",
     "prefer_sharp",
     "refine_ecc",
-    "refine_local",
     "search_mi",
     "without_evidence",
 ]
@@ -74,9 +66,6 @@ MI_STARTS = 6
 #: the 67 public pairs (``benchmarks/registration_pairs.py --against``): every status the same, every
 #: TRE within 0.16 px (31 aerial pairs: per-pair time 0.87).
 ECC_MIN_SIDE = 128
-#: Where the dense re-matching of the local stage runs for a transform that no representation's
-#: features located (phase correlation, mask moments): the polarity-free ridge map.
-_DENSE_FALLBACK = "ridge"
 
 
 @dataclass(frozen=True, eq=False)
@@ -418,165 +407,3 @@ def polish_ecc(
         if sign * trial.ncc > sign * after.ncc + 1e-3 and moved < 2 * config.ransac_threshold:
             return dataclasses.replace(current, matrix=m), trial
     return current, after
-
-
-def local_stage(
-    pf: Prepared,
-    pm: Prepared,
-    best: Candidate | None,
-    inliers: Inliers,
-    status: str,
-    config: RegisterConfig,
-    timer: Timer,
-) -> LocalFit | None:
-    """:func:`refine_local` when it applies: a result that did not fail, found by features, with
-    ``local="on"``, or ``"auto"`` with the model chosen too (a model asked for is what the user
-    wants). None when not tried; a LocalFit without a warp, and its reason, when ``"auto"`` leaves
-    a ``low_confidence`` result global.
-
-    A local model is fitted to matches found around the global transform, so they cannot
-    tell whether that transform is right: on one in doubt, the spline would only make it look
-    better aligned where it may be wrong.
-    """
-    wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
-    if status == "failed" or best is None or best.method is Method.MUTUAL_INFORMATION or not wanted:
-        return None
-    if config.local == "auto" and status != "ok":
-        return LocalFit(None, f"the global result is {status}: no local model on top of a transform in doubt")
-    representation = best.representation if best.representation is not None else _DENSE_FALLBACK
-    with timer("local"):
-        return refine_local(
-            pf, pm, representation, inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config
-        )
-
-
-def refine_local(
-    fixed: Prepared,
-    moving: Prepared,
-    representation: str,
-    matrix: np.ndarray,
-    src: np.ndarray,
-    dst: np.ndarray,
-    config: RegisterConfig,
-) -> LocalFit:
-    """The local model ``config.local_model`` on top of ``matrix`` when
-    cross-validation on the inliers asks for one.
-
-    1. Gate (``local="auto"``): K-fold cross-validation of the inliers' residuals under
-       ``matrix``; the local model is used only when its held-out median beats the global
-       model's by both margins of :class:`~register.config.LocalConfig` (planar scenes keep
-       the global model).
-    2. Dense re-matching (:func:`dense_matches`): the inliers cover the scene's texture, not
-       all of it, and a local model is wrong far from its data.
-    3. The final smoothing is chosen by cross-validation on the dense matches.
-
-    Parameters
-    ----------
-    fixed, moving : Prepared
-    representation : str
-        Name in :data:`register.represent.REPRESENTATIONS` to re-detect on.
-    matrix : (3, 3)
-        The global model, moving -> fixed, full resolution.
-    src, dst : (N, 2)
-        Inlier correspondences (moving, fixed), full resolution.
-
-    Returns
-    -------
-    LocalFit
-    """
-    opts = config.local_options
-    kind = config.local_model.replace("_", " ")  # the model's name in the reasons
-    if len(src) < 5 * opts.folds:
-        return LocalFit(None, f"{len(src)} inliers, fewer than {5 * opts.folds} to cross-validate a {kind}")
-    scale = math.hypot(*fixed.size) / 100.0
-    cell = 100.0 / opts.cells
-    q = transform_points(matrix, src)
-    global_px, local_px = cross_validate(
-        q, dst - q, opts.smoothings, opts.folds, scale, cell, config.local_model, config.seed
-    )
-    guide = best_smoothing(local_px)
-    best_px = local_px[guide]
-    if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
-        reason = (
-            f"the global model explains the inliers (held-out {global_px:.2f} px, {kind} {best_px:.2f} px)"
-        )
-        return LocalFit(None, reason, global_px, best_px)
-    d_src, d_dst = dense_matches(fixed, moving, representation, matrix, guide, config)
-    if len(d_src) < 5 * opts.folds:
-        return LocalFit(None, f"{len(d_src)} dense matches, too few for a {kind}", global_px, best_px)
-    q = transform_points(matrix, d_src)
-    _, dense_px = cross_validate(
-        q, d_dst - q, opts.smoothings, opts.folds, scale, cell, config.local_model, config.seed
-    )
-    warp = LOCAL_MODELS[config.local_model].fit(matrix, q, d_dst - q, best_smoothing(dense_px), scale, cell)
-    reason = (
-        f"held-out residual of the inliers {global_px:.2f} -> {best_px:.2f} px with a {kind}; "
-        f"fitted to {len(d_src)} dense matches"
-    )
-    return LocalFit(warp, reason, global_px, best_px, len(d_src))
-
-
-def dense_config(config: RegisterConfig) -> AHFDConfig:
-    """The detector's settings for the local stage: its larger keypoint budget."""
-    opts = config.local_options
-    entropy = dataclasses.replace(
-        config.features.entropy,
-        keypoints_per_block=opts.keypoints_per_block,
-        max_keypoints=opts.max_keypoints,
-    )
-    return dataclasses.replace(config.features, entropy=entropy)
-
-
-def _dense_features(
-    fixed: Prepared, moving: Prepared, representation: str, config: RegisterConfig
-) -> tuple[Features, Features]:
-    """AHFD on ``representation`` (made as the search made it: :func:`register.prepare.represent`)
-    with the local stage's larger keypoint budget (:func:`dense_config`): (fixed, moving)."""
-    a, b = represent(representation, fixed, moving)
-    dense = dense_config(config)
-    return ahfd.extract(a, dense, fixed.mask), ahfd.extract(b, dense, moving.mask)
-
-
-def dense_matches(
-    fixed: Prepared,
-    moving: Prepared,
-    representation: str,
-    matrix: np.ndarray,
-    smoothing: float,
-    config: RegisterConfig,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Dense correspondences around the global model, for the local model.
-
-    AHFD is run again on ``representation`` with a larger keypoint budget and matched around
-    the current mapping (guided rounds of ``local_options.radii``, widest first), each round
-    keeping the matches that agree with their neighbours (:func:`register.local.consistent`)
-    and refitting the local model (with ``smoothing``) as the next round's mapping.
-
-    Returns
-    -------
-    src, dst : (K, 2) float64
-        Moving and fixed points, full resolution (empty when a round finds too few).
-    """
-    opts = config.local_options
-    ff, fm = _dense_features(fixed, moving, representation, config)
-    d_src = d_dst = np.zeros((0, 2))
-    if not len(ff):
-        return d_src, d_dst
-    scale = math.hypot(*fixed.size) / 100.0
-    cell = 100.0 / opts.cells
-    to_fixed = np.linalg.inv(resize_matrix(fixed.scale))
-    to_moving = np.linalg.inv(resize_matrix(moving.scale))
-    keypoints = transform_points(to_moving, fm.xy)
-    mapping: Callable[[np.ndarray], np.ndarray] = functools.partial(transform_points, matrix)
-    fit = LOCAL_MODELS[config.local_model].fit
-    for radius in opts.radii:
-        predicted = transform_points(resize_matrix(fixed.scale), mapping(keypoints))
-        s_m, s_f = pairs_near(fm, ff, predicted, radius)
-        s_m, s_f = transform_points(to_moving, s_m), transform_points(to_fixed, s_f)
-        if len(s_m) < 5 * opts.folds:
-            break
-        keep = consistent(s_m, s_f - mapping(s_m), opts.neighbours, opts.tolerance / fixed.scale)
-        d_src, d_dst = s_m[keep], s_f[keep]
-        q = transform_points(matrix, d_src)
-        mapping = fit(matrix, q, d_dst - q, smoothing, scale, cell).map_points
-    return d_src, d_dst

@@ -22,8 +22,8 @@ import ahfd
 import register
 from register.config import RegisterConfig
 from register.evaluate import MIN_COVERAGE, coverage, evaluate
+from register.local_stage import _dense_features, dense_config
 from register.prepare import Prepared, available, colour_layout, prepare
-from register.refine import _dense_features, dense_config
 from register.represent import BY_MODALITY, grey_density, stain_density
 from register.search import Candidate, Hypothesis, Method, Origin, stages
 from register.types import Overlap

@@ -91,8 +91,9 @@ def _cost(
 
 
 def flattened(gray: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """``gray`` flattened as :func:`refine_mi`'s finest level sees it (its sigma scaled to
-    ``gray``'s size): the image on which MI results are compared.
+    """``gray`` flattened at the sigma of :func:`refine_mi`'s finest level, scaled to ``gray``'s
+    size (without that level's resampling and smoothing): the image on which MI results are
+    compared.
 
     Parameters
     ----------

@@ -66,7 +66,8 @@ class Prepared:
         when tried); None otherwise.
     made : dict
         What was made from this (fixed) image and a moving one, by name (:func:`represent`,
-        :func:`register.search.hypotheses`): the moving image it was made with and the result.
+        :func:`register.search.hypotheses`, the flattened grey levels of
+        :func:`register.refine.mi_overlap`): the moving image it was made with and the result.
     """
 
     gray: np.ndarray

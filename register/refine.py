@@ -165,7 +165,20 @@ def polish_mi(
 
 def mi_overlap(pf: Prepared, pm: Prepared, matrix: np.ndarray) -> Overlap:
     """The overlap's similarity on the flattened grey levels that mutual information is refined on
-    (:func:`register.intensity.flattened`): how two of its results compare."""
+    (:func:`register.intensity.flattened`): how two of its results compare.
+
+    Parameters
+    ----------
+    pf, pm : Prepared
+        Fixed and moving images; the flattened pair is made once per pair (``pf.made``).
+    matrix : (3, 3)
+        Moving -> fixed, matching resolution.
+
+    Returns
+    -------
+    Overlap
+        NCC and MI of the flattened images where both have content, and the overlap's share.
+    """
     fixed, moving = made_once(
         "flattened", pf, pm, lambda: (flattened(pf.gray, pf.mask), flattened(pm.gray, pm.mask))
     )

@@ -85,11 +85,12 @@ def colour(image: np.ndarray) -> np.ndarray | None:
     return np.asarray(unit_float(bgr), np.float32)
 
 
-def _stretch(values: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
-    """``values`` stretched to 0-255 between :data:`STRETCH_PERCENTILES` of the content."""
+def _stretch(values: np.ndarray, mask: np.ndarray | None, least: float = 1e-6) -> np.ndarray:
+    """``values`` stretched to 0-255 between :data:`STRETCH_PERCENTILES` of the content (a range
+    below ``least`` is stretched as ``least``: it is not amplified into noise)."""
     inside = values[mask > 0] if mask is not None and np.any(mask) else values.ravel()
     lo, hi = np.percentile(inside, STRETCH_PERCENTILES)
-    out = (values - lo) * np.float32(255.0 / max(float(hi - lo), 1e-6))
+    out = (values - lo) * np.float32(255.0 / max(float(hi - lo), least))
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
@@ -153,7 +154,8 @@ def flat_field(gray: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
     values = gray.astype(np.float32) * inside
     weight = cv2.GaussianBlur(inside, (0, 0), sigma)
     mean = cv2.GaussianBlur(values, (0, 0), sigma) / np.maximum(weight, np.float32(1e-3))
-    return _stretch(values - mean, mask)
+    # A range under one grey level is the rounding of uniform content, not structure.
+    return _stretch(values - mean, mask, least=1.0)
 
 
 def content_mask(gray: np.ndarray, margin: float = 0.02) -> np.ndarray:

@@ -16,3 +16,10 @@ def camera() -> np.ndarray:
 @pytest.fixture(scope="session")
 def astronaut_bgr() -> np.ndarray:
     return cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR)
+
+
+@pytest.fixture(scope="session")
+def retina() -> np.ndarray:
+    """skimage's fundus photograph in grey levels, halved (705 px a side)."""
+    gray = cv2.cvtColor(data.retina(), cv2.COLOR_RGB2GRAY)
+    return cv2.resize(gray, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)

@@ -3,13 +3,10 @@ and under a camera's shading shared by both images."""
 
 from __future__ import annotations
 
-import math
-
 import cv2
 import numpy as np
 import pytest
-from register_cases import corner_error, make_moving
-from skimage import data
+from register_cases import corner_error, fundus_pair, make_moving
 
 from register.intensity import _affine, _params, refine_mi
 from register.represent import content_mask, flat_field
@@ -41,38 +38,12 @@ def test_degenerate_start_is_returned_with_zero_mi(camera):
     assert mi == 0.0
 
 
-def _fundus_camera(image: np.ndarray) -> np.ndarray:
-    """``image`` as a fundus camera shows it: black outside a disc, darker towards its edge, a flare
-    at the bottom (the same in every image the camera takes)."""
-    h, w = image.shape
-    yy, xx = np.mgrid[:h, :w].astype(np.float32)
-    r = np.hypot(xx - w / 2, yy - h / 2) / (0.48 * h)
-    flare = 90 * np.exp(-(((xx - w / 2) / (0.3 * w)) ** 2 + ((yy - 0.92 * h) / (0.06 * h)) ** 2))
-    out = image.astype(np.float32) * np.clip(1 - 0.6 * r**4, 0, 1) + flare
-    out[r > 1] = 0
-    return np.clip(out, 0, 255).astype(np.uint8)
-
-
-@pytest.fixture(scope="module")
-def retina() -> np.ndarray:
-    gray = cv2.cvtColor(data.retina(), cv2.COLOR_RGB2GRAY)
-    return cv2.resize(gray, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-
-
 @pytest.mark.parametrize("shift", [(25.1, 33.0), (-36.7, -38.7), (28.6, -37.3)])
 def test_mi_follows_the_content_not_the_camera_shading(retina, shift):
     """Two cuts of one fundus, ``shift`` px apart, under the same camera shading (aligned at the
     identity), one through a non-monotonic tone curve: refined from 8.5 px off, MI finds the cuts'
     shift. On the raw grey levels it was drawn 43-56 px away, towards the identity."""
-    x0, y0, h, w = 110, 140, 420, 480
-    fixed = _fundus_camera(retina[y0 : y0 + h, x0 : x0 + w])
-    (ix, fx), (iy, fy) = ((math.floor(s), s - math.floor(s)) for s in shift)
-    cut = retina[y0 + iy - 60 : y0 + iy + h + 60, x0 + ix - 60 : x0 + ix + w + 60]
-    sub = np.float32([[1, 0, 60 + fx], [0, 1, 60 + fy]])
-    other = cv2.warpAffine(cut, sub, (w, h), flags=cv2.WARP_INVERSE_MAP | cv2.INTER_LINEAR)
-    tone = (255 * np.sin(2.2 * np.arange(256) / 255) ** 2).astype(np.uint8)
-    moving = _fundus_camera(cv2.LUT(other, tone))
-    truth = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]], [0.0, 0.0, 1.0]])
+    fixed, moving, truth = fundus_pair(retina, shift)
     start = truth.copy()
     start[:2, 2] += (6.0, -6.0)
     m, _ = refine_mi(fixed, moving, content_mask(fixed), content_mask(moving), start)
@@ -107,7 +78,7 @@ def test_flat_field_removes_a_smooth_shading(camera):
 def test_flat_field_leaves_no_rim_at_the_content_border(camera):
     """The black outside the content does not enter the local mean: the content's border does not
     come out brighter than its inside (a rim the same in every image of a camera). A plain
-    Gaussian mean puts the border's median 115 levels above the inside's."""
+    Gaussian mean puts the border's median more than 100 levels above the inside's."""
     d, disc = _disc(camera.shape)
     radius = 0.45 * min(camera.shape)
     flat = flat_field(((0.5 * camera.astype(np.float32) + 60) * (disc > 0)).astype(np.uint8), disc, 8.0)
@@ -115,3 +86,16 @@ def test_flat_field_leaves_no_rim_at_the_content_border(camera):
     core = flat[d < radius - 20].astype(np.float64)
     q1, q3 = np.percentile(core, [25, 75])
     assert abs(np.median(band) - np.median(core)) < 0.25 * (q3 - q1)
+
+
+def test_flat_field_keeps_uniform_content_uniform(camera):
+    """Uniform content (a blank disc) flattens to one level: the rounding of its local mean is not
+    stretched into noise, and mutual information finds nothing in it (the mask inside the content's
+    edge, as :func:`register.represent.content_mask` erodes it)."""
+    d, disc = _disc(camera.shape)
+    blank = ((disc > 0) * 120).astype(np.uint8)
+    flat = flat_field(blank, disc, 8.0)
+    assert np.ptp(flat[disc > 0]) == 0
+    inner = ((d < 0.45 * min(camera.shape) - 8) * 255).astype(np.uint8)
+    _, mi = refine_mi(blank, blank, inner, inner, np.eye(3))
+    assert mi == pytest.approx(0.0, abs=1e-6)

@@ -5,17 +5,19 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from register_cases import KNOWN, corner_error, make_moving
+from register_cases import KNOWN, corner_error, fundus_pair, make_moving
 
 import register.refine
 from infra.timing import Timer
 from register.config import RegisterConfig
+from register.evaluate import similarity
 from register.models import MODELS
 from register.prepare import find_views, prepare
 from register.refine import (
     ECC_MIN_SIDE,
     ecc_scale,
     fit_model,
+    mi_overlap,
     mi_wins,
     polish_mi,
     refine_ecc,
@@ -150,6 +152,24 @@ def test_mutual_information_does_not_replace_features_that_put_the_image_in_the_
         0,
     )
     assert not mi_wins(by_mi, best, pf, pm, CONFIG)
+
+
+def test_the_camera_shading_does_not_make_mutual_information_replace_features(retina):
+    """Under a fundus camera's shading, shared by both images, the identity has 1.4-2x the raw grey
+    levels' MI of the true transform; on the flattened grey levels (:func:`mi_overlap`) it has
+    about a seventh of it, and an MI result at the identity does not replace features at the truth."""
+    fixed, moving, truth = fundus_pair(retina, (25.1, 33.0))
+    pf, pm = prepare(fixed, None, CONFIG, "fixed"), prepare(moving, None, CONFIG, "moving")
+    none, empty = np.zeros(0, bool), np.zeros((0, 2), np.float32)
+
+    def candidate(method: Method, matrix: np.ndarray) -> Candidate:
+        return Candidate(Hypothesis(Origin.PHASE, matrix), method, matrix, empty, empty, none, 0)
+
+    identity = np.eye(3)
+    assert similarity(pf, pm, identity).mi > 1.1 * similarity(pf, pm, truth).mi  # raw MI is fooled
+    assert mi_overlap(pf, pm, truth).mi > 3 * mi_overlap(pf, pm, identity).mi
+    by_mi = candidate(Method.MUTUAL_INFORMATION, identity)
+    assert not mi_wins(by_mi, candidate(Method.GUIDED, truth), pf, pm, CONFIG)
 
 
 def _thin(best: Candidate, matrix: np.ndarray) -> Candidate:

@@ -46,6 +46,7 @@ __all__ = [
     "Estimate",
     "ecc_scale",
     "estimate",
+    "final_pool",
     "fit_model",
     "mi_overlap",
     "mi_wins",
@@ -53,7 +54,9 @@ __all__ = [
     "polish_mi",
     "prefer_sharp",
     "refine_ecc",
+    "same_place",
     "search_mi",
+    "thin_twin",
     "without_evidence",
 ]
 
@@ -107,7 +110,8 @@ def estimate(
         return Estimate(working_model(config), np.eye(3), None, None)
     with timer("model"):
         best, used = prefer_sharp(best, views, working_model(config), config)
-        model, matrix, best, doubts = fit_model(best, used, config)
+        twin = runner_up if thin_twin(best, runner_up, pm.gray.shape, config) else None
+        model, matrix, best, doubts = fit_model(best, used, config, twin)
     return Estimate(model, matrix, best, runner_up, doubts)
 
 
@@ -239,7 +243,7 @@ def prefer_sharp(
 
 
 def fit_model(
-    best: Candidate, views: Sequence[View], config: RegisterConfig
+    best: Candidate, views: Sequence[View], config: RegisterConfig, twin: Candidate | None = None
 ) -> tuple[str, np.ndarray, Candidate, tuple[str, ...]]:
     """The final model (``config.model`` or the GRIC choice) fitted to the winner's inliers, and
     the doubts about a model asked for.
@@ -251,11 +255,11 @@ def fit_model(
     is fitted to the winner's inliers, and is doubted when GRIC chooses a more general one: the
     correspondences then show a motion it cannot follow (measured: 9 of 31 aerial pairs `ok`
     5-14 px off under ``--model affine``, every one of them with GRIC choosing the homography).
+    Under ``auto`` the round also collects around ``twin`` (:func:`thin_twin`), and the fit
+    takes both rounds' correspondences (:func:`final_pool`).
     """
     src, dst = best.src[best.inliers], best.dst[best.inliers]
-    radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
-    start = dataclasses.replace(best.start, matrix=best.matrix)
-    general = refine_guided(views, start, GENERAL, config.replace(guided_radii=(radius,)))
+    general = final_pool(best, twin if config.model == "auto" else None, views, config)
     pool = best if general is None else general
     model, m, inliers = select_model_gric(pool.src, pool.dst, config.ransac_threshold)
     if config.model != "auto":
@@ -266,6 +270,48 @@ def fit_model(
         model, m = select_model(src, dst)
         return model, m, best, ()
     return model, m, dataclasses.replace(best, matrix=m, src=pool.src, dst=pool.dst, inliers=inliers), ()
+
+
+def thin_twin(
+    best: Candidate, runner_up: Candidate | None, shape: tuple[int, int], config: RegisterConfig
+) -> bool:
+    """Whether ``runner_up`` is ``best``'s twin: ``best`` has fewer than ``confident_inliers``
+    agreeing ratio-test matches and the two put the moving image (``shape``) in the same place
+    (:func:`same_place`).
+
+    On such thin evidence the two are one hypothesis whose matrix the matches determine poorly,
+    and which of them wins flips with a change below the noise (``retina/65``: 14 agreeing
+    matches each; ``retina/60``: 15 each): a fit to the winner's correspondences alone moved
+    the result by more than 1 px. A winner with strong evidence is left alone, as a runner-up
+    may follow a second surface of the scene (``remote_sensing/32``, 101 agreeing matches,
+    became a wrong ``ok`` 12 px off with the two pooled).
+    """
+    return (
+        runner_up is not None
+        and best.agreeing < config.confident_inliers
+        and same_place(best.matrix, runner_up.matrix, shape, config)
+    )
+
+
+def final_pool(
+    best: Candidate, twin: Candidate | None, views: Sequence[View], config: RegisterConfig
+) -> Candidate | None:
+    """The correspondences of a last guided round with the most general model around ``best``,
+    and around ``twin`` too when there is one (each pair once, so that the fit does not depend on
+    which of the two won); None when the round around ``best`` finds too few."""
+    radius = config.guided_radii[-1] if config.guided_radii else 2 * config.ransac_threshold
+    last = config.replace(guided_radii=(radius,))
+    general = refine_guided(views, dataclasses.replace(best.start, matrix=best.matrix), GENERAL, last)
+    if general is None or twin is None:
+        return general
+    other = refine_guided(views, dataclasses.replace(twin.start, matrix=twin.matrix), GENERAL, last)
+    if other is None:
+        return general
+    pairs = np.unique(
+        np.hstack([np.vstack([general.src, other.src]), np.vstack([general.dst, other.dst])]), axis=0
+    )
+    src, dst = pairs[:, :2].astype(general.src.dtype), pairs[:, 2:].astype(general.dst.dtype)
+    return dataclasses.replace(general, src=src, dst=dst, inliers=np.ones(len(pairs), bool))
 
 
 def _asked_doubts(asked: str, chosen: str, inliers: np.ndarray) -> tuple[str, ...]:
@@ -299,6 +345,15 @@ def search_mi(
     return found[0][1], (found[1][1] if len(found) > 1 else None)
 
 
+def same_place(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], config: RegisterConfig) -> bool:
+    """Whether transforms ``a`` and ``b`` put every corner of an image of ``shape`` within the first
+    guided radius of each other (``4 x ransac_threshold`` without guided rounds): guided matching
+    from either would find the same correspondences."""
+    box = corners(shape)
+    apart = np.max(np.linalg.norm(transform_points(a, box) - transform_points(b, box), axis=1))
+    return bool(apart <= (config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold))
+
+
 def mi_wins(
     by_mi: Candidate, by_features: Candidate, pf: Prepared, pm: Prepared, config: RegisterConfig
 ) -> bool:
@@ -308,10 +363,7 @@ def mi_wins(
     nor unless it raises the overlap's MI by :data:`register.intensity.MI_GAIN` over the
     feature result's while keeping :data:`MI_KEEP_OVERLAP` of its overlap.
     """
-    box = corners(pm.gray.shape)
-    shift = transform_points(by_mi.matrix, box) - transform_points(by_features.matrix, box)
-    apart = np.max(np.linalg.norm(shift, axis=1))
-    if apart <= (config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold):
+    if same_place(by_mi.matrix, by_features.matrix, pm.gray.shape, config):
         return False
     features = mi_overlap(pf, pm, by_features.matrix)
     mi = mi_overlap(pf, pm, by_mi.matrix)

@@ -16,11 +16,13 @@ from register.prepare import find_views, prepare
 from register.refine import (
     ECC_MIN_SIDE,
     ecc_scale,
+    final_pool,
     fit_model,
     mi_overlap,
     mi_wins,
     polish_mi,
     refine_ecc,
+    thin_twin,
     without_evidence,
 )
 from register.search import Candidate, Found, Hypothesis, Method, Origin, hypotheses, refine_guided
@@ -139,6 +141,39 @@ def test_the_final_model_is_the_one_asked_for_or_the_gric_choice(winner, model):
     else:  # a model with less freedom than the shear needs is doubted, naming GRIC's choice
         (doubt,) = doubts
         assert f"call for the affine model (GRIC), which the {model} model asked for" in doubt
+
+
+def _moved(c: Candidate, dx: float, agreeing: int) -> Candidate:
+    """``c`` with its matrix shifted by ``dx`` px and ``agreeing`` agreeing matches."""
+    return Candidate(c.start, c.method, _shifted(c.matrix, dx), c.src, c.dst, c.inliers, agreeing)
+
+
+def test_a_thinly_supported_winner_and_a_runner_up_in_the_same_place_are_twins(winner):
+    _, pm, _, best = winner
+    thin = CONFIG.confident_inliers - 1
+    shape = pm.gray.shape
+    assert thin_twin(_moved(best, 0.0, thin), _moved(best, 3.0, thin), shape, CONFIG)
+    assert not thin_twin(_moved(best, 0.0, CONFIG.confident_inliers), _moved(best, 3.0, thin), shape, CONFIG)
+    assert not thin_twin(_moved(best, 0.0, thin), _moved(best, 50.0, thin), shape, CONFIG)
+    assert not thin_twin(_moved(best, 0.0, thin), None, shape, CONFIG)
+
+
+def test_twins_pool_their_correspondences_whichever_of_them_won(winner):
+    """The final round around two twins gives the same correspondences (each once) whichever of
+    the two is the winner, and the fit to them is the true transform."""
+    _, pm, views, best = winner
+    a, b = _moved(best, 0.0, 20), _moved(best, 2.5, 19)
+    ab, ba = final_pool(a, b, views, CONFIG), final_pool(b, a, views, CONFIG)
+    alone = final_pool(a, None, views, CONFIG)
+    assert ab is not None and ba is not None and alone is not None
+
+    def pairs(c: Candidate) -> set[tuple[float, ...]]:
+        return {tuple(row) for row in np.hstack([c.src, c.dst]).tolist()}
+
+    assert pairs(ab) == pairs(ba) and pairs(alone) <= pairs(ab)
+    assert len(pairs(ab)) == len(ab.src)  # each pair once
+    _, matrix, _, _ = fit_model(a, views, CONFIG, b)
+    assert corner_error(matrix, KNOWN, pm.gray.shape) < 1.0
 
 
 def test_mutual_information_does_not_replace_features_that_put_the_image_in_the_same_place(winner):

@@ -33,8 +33,8 @@ MI_LEVELS = (160, 320)
 MIN_SIDE = 8
 #: Sigma (px of each level) of the local mean that :func:`register.represent.flat_field`
 #: removes: 5 % of the coarse level's longer side, 2.5 % of the fine one's; vessels and
-#: tissue at these levels are a few pixels across. 6 and 12 gave the same results on the
-#: public pairs that reach mutual information (``docs/register.md``).
+#: tissue at these levels are a few pixels across. 6 and 12 gave the same statuses on the
+#: public pairs that reach mutual information, and TREs within 0.6 px (``docs/register.md``).
 FLAT_PX = 8.0
 #: Minimum overlap (share of the fixed image's content) an MI candidate must keep.
 MIN_OVERLAP = 0.3

@@ -347,8 +347,8 @@ def search_mi(
 
 def same_place(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], config: RegisterConfig) -> bool:
     """Whether transforms ``a`` and ``b`` put every corner of an image of ``shape`` within the first
-    guided radius of each other (``4 x ransac_threshold`` without guided rounds): guided matching
-    from either would find the same correspondences."""
+    guided radius of each other (``4 x ransac_threshold`` without guided rounds): the first guided
+    round from either reaches the other."""
     box = corners(shape)
     apart = np.max(np.linalg.norm(transform_points(a, box) - transform_points(b, box), axis=1))
     return bool(apart <= (config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold))

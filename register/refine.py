@@ -255,11 +255,11 @@ def fit_model(
     is fitted to the winner's inliers, and is doubted when GRIC chooses a more general one: the
     correspondences then show a motion it cannot follow (measured: 9 of 31 aerial pairs `ok`
     5-14 px off under ``--model affine``, every one of them with GRIC choosing the homography).
-    Under ``auto`` the round also collects around ``twin`` (:func:`thin_twin`), and the fit
-    takes both rounds' correspondences (:func:`final_pool`).
+    The round also collects around ``twin`` (:func:`thin_twin`), and the fit takes both rounds'
+    correspondences (:func:`final_pool`).
     """
     src, dst = best.src[best.inliers], best.dst[best.inliers]
-    general = final_pool(best, twin if config.model == "auto" else None, views, config)
+    general = final_pool(best, twin, views, config)
     pool = best if general is None else general
     model, m, inliers = select_model_gric(pool.src, pool.dst, config.ransac_threshold)
     if config.model != "auto":
@@ -275,9 +275,9 @@ def fit_model(
 def thin_twin(
     best: Candidate, runner_up: Candidate | None, shape: tuple[int, int], config: RegisterConfig
 ) -> bool:
-    """Whether ``runner_up`` is ``best``'s twin: ``best`` has fewer than ``confident_inliers``
-    agreeing ratio-test matches and the two put the moving image (``shape``) in the same place
-    (:func:`same_place`).
+    """Whether ``runner_up`` is ``best``'s twin: the model is chosen (``auto``), ``best`` has fewer
+    than ``confident_inliers`` agreeing ratio-test matches, and the two put the moving image
+    (``shape``) in the same place (:func:`same_place`).
 
     On such thin evidence the two are one hypothesis whose matrix the matches determine poorly,
     and which of them wins flips with a change below the noise (``retina/65``: 14 agreeing
@@ -288,6 +288,7 @@ def thin_twin(
     """
     return (
         runner_up is not None
+        and config.model == "auto"
         and best.agreeing < config.confident_inliers
         and same_place(best.matrix, runner_up.matrix, shape, config)
     )

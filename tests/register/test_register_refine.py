@@ -156,6 +156,8 @@ def test_a_thinly_supported_winner_and_a_runner_up_in_the_same_place_are_twins(w
     assert not thin_twin(_moved(best, 0.0, CONFIG.confident_inliers), _moved(best, 3.0, thin), shape, CONFIG)
     assert not thin_twin(_moved(best, 0.0, thin), _moved(best, 50.0, thin), shape, CONFIG)
     assert not thin_twin(_moved(best, 0.0, thin), None, shape, CONFIG)
+    asked = CONFIG.replace(model="affine")  # a model asked for is fitted to the winner alone
+    assert not thin_twin(_moved(best, 0.0, thin), _moved(best, 3.0, thin), shape, asked)
 
 
 def test_twins_pool_their_correspondences_whichever_of_them_won(winner):

@@ -29,6 +29,7 @@ __all__ = [
     "full_resolution",
     "overlaps",
     "plausible",
+    "rival",
     "similarity",
 ]
 
@@ -189,18 +190,30 @@ def _doubts(
         reasons.append(f"{n} inliers, fewer than confident_inliers={config.confident_inliers}")
     if best.agreeing < config.min_inliers:
         reasons.append(f"only {best.agreeing} ratio-test matches agree with the transform")
-    if runner_up is not None and runner_up.score[0] >= 0.8 * best.score[0] and best.score[0] > 0:
-        shift = np.median(residuals(runner_up.matrix, best.src[best.inliers], best.dst[best.inliers]))
-        if shift > 4 * config.ransac_threshold:
-            reasons.append(
-                f"a different transform ({runner_up.name}) is almost as well supported "
-                f"({runner_up.score[0]} vs {best.score[0]} agreeing matches)"
-            )
+    other = rival(best, runner_up, config)
+    if other is not None:
+        reasons.append(
+            f"a different transform ({other.name}) is almost as well supported "
+            f"({other.score[0]} vs {best.score[0]} agreeing matches)"
+        )
     if after.ncc < before.ncc - 0.05 and after.mi < before.mi:
         reasons.append(
             f"the overlap is less similar after than before (NCC {before.ncc:.3f} -> {after.ncc:.3f})"
         )
     return tuple(reasons)
+
+
+def rival(best: Candidate, runner_up: Candidate | None, config: RegisterConfig) -> Candidate | None:
+    """``runner_up`` when it is a different transform almost as well supported as ``best``: at
+    least 0.8 of its agreeing matches, and moving ``best``'s inliers by a median of more than
+    4 ``ransac_threshold``; None otherwise (and for a ``best`` without inliers, found by mutual
+    information)."""
+    if runner_up is None or best.score[0] <= 0 or not best.inliers.any():
+        return None
+    if runner_up.score[0] < 0.8 * best.score[0]:
+        return None
+    shift = np.median(residuals(runner_up.matrix, best.src[best.inliers], best.dst[best.inliers]))
+    return runner_up if shift > 4 * config.ransac_threshold else None
 
 
 def _evaluate_mi(

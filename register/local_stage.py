@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -23,14 +23,20 @@ from .evaluate import Inliers
 from .geometry import resize_matrix, transform_points
 from .guided import pairs_near
 from .local import LOCAL_MODELS, LocalFit, best_smoothing, consistent, cross_validate, local_wins
-from .prepare import Prepared, represent
+from .models import residuals
+from .prepare import Prepared, View, represent
 from .search import Candidate, Method
 
-__all__ = ["dense_config", "dense_matches", "local_stage", "refine_local"]
+__all__ = ["SURFACE_SHARE", "dense_config", "dense_matches", "local_stage", "refine_local", "second_surface"]
 
 #: Where the dense re-matching runs for a transform that no representation's features located
 #: (phase correlation, mask moments): the polarity-free ridge map.
 _DENSE_FALLBACK = "ridge"
+#: Least share of the matches that agree with the winner or with its rival that a local model
+#: must map as well for the two to be surfaces of one scene (:func:`second_surface`). Two
+#: surfaces give nearly all (a scene's relief: 224 of 225); two alternatives, such as a
+#: repeated pattern, at most the larger set's share, as one place cannot follow both.
+SURFACE_SHARE = 0.9
 
 
 def local_stage(
@@ -61,6 +67,54 @@ def local_stage(
         return refine_local(
             pf, pm, representation, inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config
         )
+
+
+def second_surface(
+    views: Sequence[View],
+    best: Candidate,
+    rival: Candidate,
+    local: LocalFit,
+    fixed: Prepared,
+    moving: Prepared,
+    config: RegisterConfig,
+) -> tuple[int, int]:
+    """How many of the ratio-test matches that agree with ``best`` or with ``rival`` the local
+    model maps as well (within 2 ``ransac_threshold``), and how many there are.
+
+    A scene with relief (a building above the ground, a canopy above the soil) gives two
+    homographies that are each almost as well supported: the rival is then not an alternative
+    to the winner but its second surface, which the local model on top of the winner follows
+    too (``docs/register.md``, step 10). With :data:`SURFACE_SHARE` of them mapped, the rival
+    is no reason for doubt.
+
+    Parameters
+    ----------
+    views : sequence of View
+        The search's representations; their matches are at matching resolution.
+    best, rival : Candidate
+        The winner and its rival (:func:`register.evaluate.rival`), moving -> fixed, matching
+        resolution.
+    local : LocalFit
+        The local model on top of ``best`` (full resolution); (0, n) without a warp.
+    fixed, moving : Prepared
+
+    Returns
+    -------
+    mapped, total : int
+    """
+    radius = 2 * config.ransac_threshold
+    to_moving = np.linalg.inv(resize_matrix(moving.scale))
+    mapped = total = 0
+    for view in views:
+        src, dst = view.putative()
+        either = (residuals(best.matrix, src, dst) <= radius) | (residuals(rival.matrix, src, dst) <= radius)
+        total += int(np.count_nonzero(either))
+        if local.warp is None or not either.any():
+            continue
+        mapped_full = local.warp.map_points(transform_points(to_moving, src[either]))
+        q = transform_points(resize_matrix(fixed.scale), mapped_full)
+        mapped += int(np.count_nonzero(np.linalg.norm(q - dst[either], axis=1) <= radius))
+    return mapped, total
 
 
 def refine_local(

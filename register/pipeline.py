@@ -22,9 +22,9 @@ from ahfd.parallel import single_threaded_blas
 from infra.timing import Timer
 
 from .config import RegisterConfig
-from .evaluate import Inliers, after_local, evaluate, full_resolution, overlaps
+from .evaluate import Inliers, after_local, evaluate, full_resolution, overlaps, rival
 from .local import LocalFit
-from .local_stage import local_stage
+from .local_stage import SURFACE_SHARE, local_stage, second_surface
 from .metrics import tre_mapped
 from .observe import log_registration
 from .prepare import Prepared, View, check_pair, check_points, prepare
@@ -119,7 +119,7 @@ def _stages(
         current.doubts,
     )
     inliers = full_resolution(pf, pm, current.best, current.matrix, status)
-    local = local_stage(pf, pm, current.best, inliers, status, config, timer)
+    local, (status, reasons) = _local(pf, pm, views, current, inliers, (status, reasons), config, timer)
     if local is not None:  # the similarity through the local model is the local stage's cost
         with timer("local"):
             after = after_local(pf, pm, local, after)
@@ -130,6 +130,42 @@ def _stages(
     if points is not None:
         result = dataclasses.replace(result, tre=tre_mapped(result.map_points(points[1]), points[0], pf.size))
     return result
+
+
+def _local(
+    pf: Prepared,
+    pm: Prepared,
+    views: Sequence[View],
+    current: Estimate,
+    inliers: Inliers,
+    verdict: tuple[str, tuple[str, ...]],
+    config: RegisterConfig,
+    timer: Timer,
+) -> tuple[LocalFit | None, tuple[str, tuple[str, ...]]]:
+    """The local stage, and the status and reasons after it: a rival that the local model
+    follows as the scene's second surface (:func:`register.local_stage.second_surface`) is no
+    longer a reason for doubt."""
+    status, reasons = verdict
+    best = current.best
+    other = None if best is None or len(reasons) != 1 else rival(best, current.runner_up, config)
+    if other is None or best is None or status != "low_confidence":
+        return local_stage(pf, pm, current.best, inliers, status, config, timer), verdict
+    # The rival is the only doubt, and whether it is one is what the local model tells.
+    local = local_stage(pf, pm, best, inliers, "ok", config, timer)
+    if local is None:
+        return None, verdict
+    mapped, total = second_surface(views, best, other, local, pf, pm, config)
+    if local.warp is not None and mapped >= SURFACE_SHARE * total:
+        note = (
+            f"; it maps {mapped} of the {total} matches that agree with this transform or with "
+            f"{other.name}'s: a second surface of the scene, not a rival"
+        )
+        return dataclasses.replace(local, reason=local.reason + note), ("ok", ())
+    if config.local == "on":
+        return local, verdict
+    why = local.reason if local.warp is None else f"it maps {mapped} of the {total} matches of both"
+    doubt = f"the global result is {status}, and a local model does not follow its rival ({why})"
+    return LocalFit(None, doubt), verdict
 
 
 def _modality(config: RegisterConfig, current: Estimate) -> str:

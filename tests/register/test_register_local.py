@@ -1,20 +1,32 @@
-"""The local refinement: its cross-validated choice, the consistency filter, and the pipeline stage."""
+"""The local refinement: its cross-validated choice, the consistency filter, the pipeline stage, and
+a scene's second surface."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import cv2
 import numpy as np
 import pytest
 from register_cases import KNOWN, make_moving
+from skimage import data
 
 import register
 from ahfd.errors import InvalidParameterError
+from infra.timing import Timer
+from register import pipeline
 from register.config import LocalConfig, RegisterConfig
+from register.evaluate import evaluate, full_resolution, overlaps, rival
 from register.geometry import transform_points
 from register.io import warp_moving, write_registration
-from register.local import _median_of_others, consistent, cross_validate, local_wins
+from register.local import LOCAL_MODELS, LocalFit, _median_of_others, consistent, cross_validate, local_wins
+from register.local_stage import SURFACE_SHARE, refine_local, second_surface
+from register.models import residuals
+from register.pipeline import _local
+from register.prepare import prepare, to_match
+from register.refine import Estimate
+from register.search import Hypothesis, Origin, refine_guided, search_views
 
 #: Amplitude (px) and wavelength (px) of the smooth displacement of the non-planar pair.
 WAVE_PX, WAVELENGTH = 4.0, 260.0
@@ -175,3 +187,101 @@ def test_median_of_others_is_nanmedian_without_the_point_itself():
     own[:40] = False  # rows whose point is not among its neighbours (duplicated positions)
     expected = np.nanmedian(np.where(own[..., None], np.nan, v), axis=1)
     np.testing.assert_allclose(_median_of_others(v, own), expected, rtol=0, atol=1e-12)
+
+
+# ------------------------------------------------------------------ a second surface
+
+#: Offset (px) between the two surfaces of the stepped pair, and the width (px) of the ramp
+#: between them.
+STEP_PX, RAMP_PX = 30.0, 15.0
+
+
+def step(q: np.ndarray) -> np.ndarray:
+    """The stepped pair's displacement in the fixed frame: 0 left of x = 256, STEP_PX right of it."""
+    return np.c_[STEP_PX / (1 + np.exp(-(q[:, 0] - 256.0) / RAMP_PX)), np.zeros(len(q))]
+
+
+@pytest.fixture(scope="module")
+def two_surfaces():
+    """A scene of two surfaces (a roof above the ground): the moving pixel x shows fixed(H x +
+    step(H x)). The guided fits around each surface's homography, the views, the true points."""
+    fixed = data.gravel()
+    h, w = fixed.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    q = transform_points(KNOWN, np.c_[xx.ravel(), yy.ravel()])
+    p = (q + step(q)).reshape(h, w, 2).astype(np.float32)
+    moving = cv2.remap(fixed, p[..., 0], p[..., 1], cv2.INTER_LINEAR)
+    config = RegisterConfig(local="on")
+    pf, pm = prepare(fixed, None, config, "fixed"), prepare(moving, None, config, "moving")
+    views, _ = search_views(pf, pm, config, Timer())
+    shifted = np.array([[1.0, 0.0, STEP_PX], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) @ KNOWN
+    ground, roof = (
+        refine_guided(views, Hypothesis(Origin.FEATURES, to_match(m, pf, pm), "gray"), "homography", config)
+        for m in (KNOWN, shifted)
+    )
+    assert ground is not None and roof is not None
+    gy, gx = np.mgrid[40 : h - 40 : 30, 40 : w - 40 : 30]
+    points_moving = np.c_[gx.ravel(), gy.ravel()].astype(np.float64)
+    qm = transform_points(KNOWN, points_moving)
+    return pf, pm, views, roof, ground, config, (qm + step(qm), points_moving)
+
+
+def _follows_one_surface(candidate, pf, pm, config) -> LocalFit:
+    """A 'local model' that is the candidate's homography itself (a spline of zero displacement)."""
+    inliers = full_resolution(pf, pm, candidate, candidate.matrix, "ok")
+    q = transform_points(inliers.matrix, inliers.moving_xy)
+    warp = LOCAL_MODELS[config.local_model].fit(inliers.matrix, q, np.zeros_like(q), 1.0, 7.0, None)
+    return LocalFit(warp, "held-out residual of the inliers 1.00 -> 0.50 px")
+
+
+def test_the_stepped_pair_has_two_almost_equally_supported_transforms(two_surfaces):
+    _, _, _, roof, ground, config, _ = two_surfaces
+    assert rival(roof, ground, config) is ground and rival(ground, roof, config) is roof
+
+
+def test_second_surface_counts_the_matches_a_local_model_follows(two_surfaces):
+    pf, pm, views, roof, ground, config, _ = two_surfaces
+    inliers = full_resolution(pf, pm, roof, roof.matrix, "ok")
+    spline = refine_local(pf, pm, "gray", inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config)
+    mapped, total = second_surface(views, roof, ground, spline, pf, pm, config)
+    assert total >= roof.agreeing + 0.5 * ground.agreeing  # the union: mostly each surface's own
+    assert mapped >= SURFACE_SHARE * total
+    one, total_one = second_surface(
+        views, roof, ground, _follows_one_surface(roof, pf, pm, config), pf, pm, config
+    )
+    assert total_one == total and one < 0.7 * total
+    assert second_surface(views, roof, ground, LocalFit(None, "none"), pf, pm, config) == (0, total)
+
+
+def test_a_rival_that_the_local_model_follows_is_no_doubt(two_surfaces):
+    pf, pm, views, roof, ground, config, (points_fixed, points_moving) = two_surfaces
+    current = Estimate("homography", roof.matrix, roof, ground)
+    before, after = overlaps(pf, pm, roof.matrix)
+    verdict = evaluate(pf, pm, roof, ground, roof.matrix, after, before, config)
+    assert verdict[0] == "low_confidence" and len(verdict[1]) == 1
+    assert "almost as well supported" in verdict[1][0]
+    inliers = full_resolution(pf, pm, roof, roof.matrix, verdict[0])
+    local, (status, reasons) = _local(pf, pm, views, current, inliers, verdict, config, Timer())
+    assert (status, reasons) == ("ok", ())
+    assert local is not None and local.warp is not None and "second surface" in local.reason
+    error = np.linalg.norm(local.warp.map_points(points_moving) - points_fixed, axis=1)
+    assert np.median(error) < 1.0  # both surfaces, where the homography leaves one 30 px off
+    assert np.median(residuals(inliers.matrix, points_moving, points_fixed)) > 10
+
+
+def test_a_rival_that_the_local_model_does_not_follow_stays_a_doubt(two_surfaces, monkeypatch):
+    pf, pm, views, roof, ground, config, _ = two_surfaces
+    current = Estimate("homography", roof.matrix, roof, ground)
+    before, after = overlaps(pf, pm, roof.matrix)
+    verdict = evaluate(pf, pm, roof, ground, roof.matrix, after, before, config)
+    inliers = full_resolution(pf, pm, roof, roof.matrix, verdict[0])
+    off = dataclasses.replace(config, local="off")
+    assert _local(pf, pm, views, current, inliers, verdict, off, Timer()) == (None, verdict)
+    one = _follows_one_surface(roof, pf, pm, config)
+    monkeypatch.setattr(pipeline, "local_stage", lambda *args: one)
+    auto = dataclasses.replace(config, local="auto")
+    local, kept = _local(pf, pm, views, current, inliers, verdict, auto, Timer())
+    assert kept == verdict and local is not None and local.warp is None
+    assert "does not follow its rival" in local.reason
+    local, kept = _local(pf, pm, views, current, inliers, verdict, config, Timer())
+    assert kept == verdict and local is one  # local="on": the spline asked for, and the doubt

@@ -10,6 +10,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,15 +28,23 @@ from .models import residuals
 from .prepare import Prepared, View, represent
 from .search import Candidate, Method
 
-__all__ = ["SURFACE_SHARE", "dense_config", "dense_matches", "local_stage", "refine_local", "second_surface"]
+__all__ = [
+    "SURFACE_SHARE",
+    "Followed",
+    "dense_config",
+    "dense_matches",
+    "local_stage",
+    "refine_local",
+    "second_surface",
+]
 
 #: Where the dense re-matching runs for a transform that no representation's features located
 #: (phase correlation, mask moments): the polarity-free ridge map.
 _DENSE_FALLBACK = "ridge"
-#: Least share of the matches that agree with the winner or with its rival that a local model
-#: must map as well for the two to be surfaces of one scene (:func:`second_surface`). Two
-#: surfaces give nearly all (a scene's relief: 224 of 225); two alternatives, such as a
-#: repeated pattern, at most the larger set's share, as one place cannot follow both.
+#: Least share of the winner's matches, and of those that agree with its rival alone, that a
+#: local model must map as well for the two to be surfaces of one scene (:func:`second_surface`).
+#: Two surfaces give nearly all (a scene's relief: 140 of 140 and 84 of 85); of two
+#: alternatives, such as a repeated pattern, a mapping that follows one maps few of the other's.
 SURFACE_SHARE = 0.9
 
 
@@ -69,6 +78,35 @@ def local_stage(
         )
 
 
+@dataclass(frozen=True)
+class Followed:
+    """What a local model follows of the ratio-test matches of a winner and of its rival
+    (:func:`second_surface`); a match agrees within 2 ``ransac_threshold``.
+
+    Attributes
+    ----------
+    winner, winner_mapped : int
+        The matches that agree with the winner, and how many of them the local model maps as well.
+    own, own_mapped : int
+        The matches that agree with the rival and not with the winner (the rival's own), and
+        how many of them the local model maps.
+    """
+
+    winner: int
+    winner_mapped: int
+    own: int
+    own_mapped: int
+
+    def both(self, least: int) -> bool:
+        """Whether the local model follows both transforms: :data:`SURFACE_SHARE` of each set,
+        with at least ``least`` matches of the rival's own."""
+        return (
+            self.own >= least
+            and self.own_mapped >= SURFACE_SHARE * self.own
+            and self.winner_mapped >= SURFACE_SHARE * self.winner
+        )
+
+
 def second_surface(
     views: Sequence[View],
     best: Candidate,
@@ -77,15 +115,14 @@ def second_surface(
     fixed: Prepared,
     moving: Prepared,
     config: RegisterConfig,
-) -> tuple[int, int]:
-    """How many of the ratio-test matches that agree with ``best`` or with ``rival`` the local
-    model maps as well (within 2 ``ransac_threshold``), and how many there are.
+) -> Followed:
+    """What the local model on top of ``best`` follows of the matches of ``best`` and ``rival``.
 
     A scene with relief (a building above the ground, a canopy above the soil) gives two
     homographies that are each almost as well supported: the rival is then not an alternative
     to the winner but its second surface, which the local model on top of the winner follows
-    too (``docs/register.md``, step 10). With :data:`SURFACE_SHARE` of them mapped, the rival
-    is no reason for doubt.
+    too (``docs/register.md``, step 10). When it maps :data:`SURFACE_SHARE` of the winner's
+    matches and of the rival's own (:meth:`Followed.both`), the rival is no reason for doubt.
 
     Parameters
     ----------
@@ -95,26 +132,28 @@ def second_surface(
         The winner and its rival (:func:`register.evaluate.rival`), moving -> fixed, matching
         resolution.
     local : LocalFit
-        The local model on top of ``best`` (full resolution); (0, n) without a warp.
+        The local model on top of ``best`` (full resolution); without a warp, nothing is mapped.
     fixed, moving : Prepared
 
     Returns
     -------
-    mapped, total : int
+    Followed
     """
     radius = 2 * config.ransac_threshold
     to_moving = np.linalg.inv(resize_matrix(moving.scale))
-    mapped = total = 0
+    counts = np.zeros(4, np.int64)  # winner, winner mapped, own, own mapped
     for view in views:
         src, dst = view.putative()
-        either = (residuals(best.matrix, src, dst) <= radius) | (residuals(rival.matrix, src, dst) <= radius)
-        total += int(np.count_nonzero(either))
-        if local.warp is None or not either.any():
-            continue
-        mapped_full = local.warp.map_points(transform_points(to_moving, src[either]))
-        q = transform_points(resize_matrix(fixed.scale), mapped_full)
-        mapped += int(np.count_nonzero(np.linalg.norm(q - dst[either], axis=1) <= radius))
-    return mapped, total
+        winner = residuals(best.matrix, src, dst) <= radius
+        own = (residuals(rival.matrix, src, dst) <= radius) & ~winner
+        mapped = np.zeros(len(src), bool)
+        if local.warp is not None and len(src):
+            q = transform_points(
+                resize_matrix(fixed.scale), local.warp.map_points(transform_points(to_moving, src))
+            )
+            mapped = np.linalg.norm(q - dst, axis=1) <= radius
+        counts += [winner.sum(), (winner & mapped).sum(), own.sum(), (own & mapped).sum()]
+    return Followed(*(int(c) for c in counts))
 
 
 def refine_local(

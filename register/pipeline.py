@@ -24,7 +24,7 @@ from infra.timing import Timer
 from .config import RegisterConfig
 from .evaluate import Inliers, after_local, evaluate, full_resolution, overlaps, rival
 from .local import LocalFit
-from .local_stage import SURFACE_SHARE, local_stage, second_surface
+from .local_stage import local_stage, second_surface
 from .metrics import tre_mapped
 from .observe import log_registration
 from .prepare import Prepared, View, check_pair, check_points, prepare
@@ -154,18 +154,22 @@ def _local(
     local = local_stage(pf, pm, best, inliers, "ok", config, timer)
     if local is None:
         return None, verdict
-    mapped, total = second_surface(views, best, other, local, pf, pm, config)
-    if local.warp is not None and mapped >= SURFACE_SHARE * total:
+    with timer("local"):
+        followed = second_surface(views, best, other, local, pf, pm, config)
+    if local.warp is not None and followed.both(config.min_inliers):
         note = (
-            f"; it maps {mapped} of the {total} matches that agree with this transform or with "
-            f"{other.name}'s: a second surface of the scene, not a rival"
+            f"; it maps {followed.winner_mapped} of the {followed.winner} matches that agree with "
+            f"this transform and {followed.own_mapped} of the {followed.own} that agree with its "
+            "rival alone: a second surface of the scene, not a rival"
         )
         return dataclasses.replace(local, reason=local.reason + note), ("ok", ())
     if config.local == "on":
         return local, verdict
-    why = local.reason if local.warp is None else f"it maps {mapped} of the {total} matches of both"
+    why = local.reason
+    if local.warp is not None:
+        why = f"it maps {followed.own_mapped} of the {followed.own} matches that agree with the rival alone"
     doubt = f"the global result is {status}, and a local model does not follow its rival ({why})"
-    return LocalFit(None, doubt), verdict
+    return dataclasses.replace(local, warp=None, reason=doubt, correspondences=0), verdict
 
 
 def _modality(config: RegisterConfig, current: Estimate) -> str:

@@ -15,7 +15,6 @@ from skimage import data
 import register
 from ahfd.errors import InvalidParameterError
 from infra.timing import Timer
-from register import pipeline
 from register.config import LocalConfig, RegisterConfig
 from register.evaluate import evaluate, full_resolution, overlaps, rival
 from register.geometry import transform_points
@@ -26,7 +25,7 @@ from register.models import residuals
 from register.pipeline import _local
 from register.prepare import prepare, to_match
 from register.refine import Estimate
-from register.search import Hypothesis, Origin, refine_guided, search_views
+from register.search import Hypothesis, Origin, agreeing, refine_guided, search_views
 
 #: Amplitude (px) and wavelength (px) of the smooth displacement of the non-planar pair.
 WAVE_PX, WAVELENGTH = 4.0, 260.0
@@ -191,39 +190,71 @@ def test_median_of_others_is_nanmedian_without_the_point_itself():
 
 # ------------------------------------------------------------------ a second surface
 
-#: Offset (px) between the two surfaces of the stepped pair, and the width (px) of the ramp
-#: between them.
-STEP_PX, RAMP_PX = 30.0, 15.0
+#: The stepped pairs: (upscaling of ``skimage.data.gravel()``, offset between the two surfaces
+#: px, width of the ramp between them px, ``match_megapix``). The second one is matched at
+#: about half its resolution.
+STEPPED = {"native": (1, 30.0, 15.0, 1.0), "resized": (2, 60.0, 30.0, 0.3)}
 
 
-def step(q: np.ndarray) -> np.ndarray:
-    """The stepped pair's displacement in the fixed frame: 0 left of x = 256, STEP_PX right of it."""
-    return np.c_[STEP_PX / (1 + np.exp(-(q[:, 0] - 256.0) / RAMP_PX)), np.zeros(len(q))]
+def _shift(px: float) -> np.ndarray:
+    return np.array([[1.0, 0.0, px], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _guided(views, pf, pm, matrix, config):
+    """The guided fit (homography) around a full-resolution transform."""
+    start = Hypothesis(Origin.FEATURES, to_match(matrix, pf, pm), "gray")
+    found = refine_guided(views, start, "homography", config)
+    assert found is not None
+    return found
+
+
+@pytest.fixture(scope="module", params=sorted(STEPPED))
+def two_surfaces(request):
+    """A scene of two surfaces (the ground, and a roof above it): the moving pixel x shows
+    fixed(H x + step(H x)), step a smooth step in x at the middle. The guided fits around each
+    surface's homography, the views, and true points on both surfaces (fixed, moving)."""
+    upscale, step_px, ramp_px, megapix = STEPPED[request.param]
+    fixed = data.gravel()
+    if upscale != 1:
+        fixed = cv2.resize(fixed, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_CUBIC)
+    h, w = fixed.shape
+    known = np.diag([upscale, upscale, 1.0]) @ KNOWN @ np.diag([1 / upscale, 1 / upscale, 1.0])
+
+    def step(q: np.ndarray) -> np.ndarray:
+        return np.c_[step_px / (1 + np.exp(-(q[:, 0] - w / 2) / ramp_px)), np.zeros(len(q))]
+
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    q = transform_points(known, np.c_[xx.ravel(), yy.ravel()])
+    p = (q + step(q)).reshape(h, w, 2).astype(np.float32)
+    moving = cv2.remap(fixed, p[..., 0], p[..., 1], cv2.INTER_LINEAR)
+    config = RegisterConfig(local="on", match_megapix=megapix)
+    pf, pm = prepare(fixed, None, config, "fixed"), prepare(moving, None, config, "moving")
+    views, _ = search_views(pf, pm, config, Timer())
+    ground, roof = (_guided(views, pf, pm, m, config) for m in (known, _shift(step_px) @ known))
+    gy, gx = np.mgrid[40 : h - 40 : 30 * upscale, 40 : w - 40 : 30 * upscale]
+    points_moving = np.c_[gx.ravel(), gy.ravel()].astype(np.float64)
+    qm = transform_points(known, points_moving)
+    return pf, pm, views, ground, roof, config, (qm + step(qm), points_moving)
 
 
 @pytest.fixture(scope="module")
-def two_surfaces():
-    """A scene of two surfaces (a roof above the ground): the moving pixel x shows fixed(H x +
-    step(H x)). The guided fits around each surface's homography, the views, the true points."""
+def patchwork():
+    """Two transforms 30 px apart in a checkerboard of 64 px squares of the moving image: two
+    alternatives in every part of it, which no smooth mapping follows both of."""
     fixed = data.gravel()
-    h, w = fixed.shape
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
-    q = transform_points(KNOWN, np.c_[xx.ravel(), yy.ravel()])
-    p = (q + step(q)).reshape(h, w, 2).astype(np.float32)
-    moving = cv2.remap(fixed, p[..., 0], p[..., 1], cv2.INTER_LINEAR)
+    a, b = make_moving(fixed, KNOWN), make_moving(fixed, _shift(30.0) @ KNOWN)
+    yy, xx = np.mgrid[0 : fixed.shape[0], 0 : fixed.shape[1]]
+    moving = np.where((yy // 64 + xx // 64) % 2 == 0, a, b)
     config = RegisterConfig(local="on")
     pf, pm = prepare(fixed, None, config, "fixed"), prepare(moving, None, config, "moving")
     views, _ = search_views(pf, pm, config, Timer())
-    shifted = np.array([[1.0, 0.0, STEP_PX], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) @ KNOWN
-    ground, roof = (
-        refine_guided(views, Hypothesis(Origin.FEATURES, to_match(m, pf, pm), "gray"), "homography", config)
-        for m in (KNOWN, shifted)
-    )
-    assert ground is not None and roof is not None
-    gy, gx = np.mgrid[40 : h - 40 : 30, 40 : w - 40 : 30]
-    points_moving = np.c_[gx.ravel(), gy.ravel()].astype(np.float64)
-    qm = transform_points(KNOWN, points_moving)
-    return pf, pm, views, roof, ground, config, (qm + step(qm), points_moving)
+    one, other = (_guided(views, pf, pm, m, config) for m in (KNOWN, _shift(30.0) @ KNOWN))
+    return pf, pm, views, one, other, config
+
+
+def _spline(pf, pm, best, config) -> LocalFit:
+    inliers = full_resolution(pf, pm, best, best.matrix, "ok")
+    return refine_local(pf, pm, "gray", inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config)
 
 
 def _follows_one_surface(candidate, pf, pm, config) -> LocalFit:
@@ -234,54 +265,89 @@ def _follows_one_surface(candidate, pf, pm, config) -> LocalFit:
     return LocalFit(warp, "held-out residual of the inliers 1.00 -> 0.50 px")
 
 
-def test_the_stepped_pair_has_two_almost_equally_supported_transforms(two_surfaces):
-    _, _, _, roof, ground, config, _ = two_surfaces
-    assert rival(roof, ground, config) is ground and rival(ground, roof, config) is roof
+def _in_doubt(pf, pm, best, other, config):
+    """The verdict on ``best`` with ``other`` as its runner-up, and its inliers."""
+    before, after = overlaps(pf, pm, best.matrix)
+    verdict = evaluate(pf, pm, best, other, best.matrix, after, before, config)
+    return verdict, full_resolution(pf, pm, best, best.matrix, verdict[0])
 
 
-def test_second_surface_counts_the_matches_a_local_model_follows(two_surfaces):
-    pf, pm, views, roof, ground, config, _ = two_surfaces
-    inliers = full_resolution(pf, pm, roof, roof.matrix, "ok")
-    spline = refine_local(pf, pm, "gray", inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config)
-    mapped, total = second_surface(views, roof, ground, spline, pf, pm, config)
-    assert total >= roof.agreeing + 0.5 * ground.agreeing  # the union: mostly each surface's own
-    assert mapped >= SURFACE_SHARE * total
-    one, total_one = second_surface(
-        views, roof, ground, _follows_one_surface(roof, pf, pm, config), pf, pm, config
+def test_each_pair_has_two_almost_equally_supported_transforms(two_surfaces, patchwork):
+    for _, _, _, one, other, config, *_ in (two_surfaces, patchwork):
+        assert rival(one, other, config) is other and rival(other, one, config) is one
+
+
+def test_a_spline_follows_both_surfaces_and_a_homography_one(two_surfaces):
+    pf, pm, views, ground, roof, config, _ = two_surfaces
+    followed = second_surface(views, ground, roof, _spline(pf, pm, ground, config), pf, pm, config)
+    assert followed.winner >= ground.agreeing - 5 and followed.own >= 0.5 * roof.agreeing
+    assert followed.both(config.min_inliers)
+    flat = second_surface(views, ground, roof, _follows_one_surface(ground, pf, pm, config), pf, pm, config)
+    assert (flat.winner, flat.own) == (followed.winner, followed.own)
+    assert flat.winner_mapped >= SURFACE_SHARE * flat.winner and flat.own_mapped < 0.2 * flat.own
+    assert not flat.both(config.min_inliers)
+    none = second_surface(views, ground, roof, LocalFit(None, "none"), pf, pm, config)
+    assert (none.winner_mapped, none.own_mapped) == (0, 0)
+
+
+def test_the_rivals_own_matches_are_those_the_winner_does_not_explain(two_surfaces):
+    pf, pm, views, ground, _, config, _ = two_surfaces
+    # A rival sheared about the middle row: it agrees with the winner's matches near that row.
+    h = pf.gray.shape[0]
+    shear = np.array([[1.0, 0.1, -0.05 * h], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    sheared = dataclasses.replace(ground, matrix=shear @ ground.matrix)
+    followed = second_surface(
+        views, ground, sheared, _follows_one_surface(ground, pf, pm, config), pf, pm, config
     )
-    assert total_one == total and one < 0.7 * total
-    assert second_surface(views, roof, ground, LocalFit(None, "none"), pf, pm, config) == (0, total)
+    shared = agreeing(views, sheared.matrix, 2 * config.ransac_threshold)
+    assert shared > 0.2 * followed.winner  # the two sets overlap ...
+    assert (
+        followed.own < 0.5 * shared and followed.own_mapped <= 2
+    )  # ... and the overlap is not the rival's own
+
+
+def test_no_spline_follows_both_alternatives_of_a_patchwork(patchwork):
+    pf, pm, views, one, other, config = patchwork
+    followed = second_surface(views, one, other, _spline(pf, pm, one, config), pf, pm, config)
+    assert followed.own >= 0.5 * other.agreeing and followed.own_mapped < 0.2 * followed.own
+    assert not followed.both(config.min_inliers)
 
 
 def test_a_rival_that_the_local_model_follows_is_no_doubt(two_surfaces):
-    pf, pm, views, roof, ground, config, (points_fixed, points_moving) = two_surfaces
-    current = Estimate("homography", roof.matrix, roof, ground)
-    before, after = overlaps(pf, pm, roof.matrix)
-    verdict = evaluate(pf, pm, roof, ground, roof.matrix, after, before, config)
+    pf, pm, views, ground, roof, config, (points_fixed, points_moving) = two_surfaces
+    verdict, inliers = _in_doubt(pf, pm, ground, roof, config)
     assert verdict[0] == "low_confidence" and len(verdict[1]) == 1
     assert "almost as well supported" in verdict[1][0]
-    inliers = full_resolution(pf, pm, roof, roof.matrix, verdict[0])
+    current = Estimate("homography", ground.matrix, ground, roof)
     local, (status, reasons) = _local(pf, pm, views, current, inliers, verdict, config, Timer())
     assert (status, reasons) == ("ok", ())
     assert local is not None and local.warp is not None and "second surface" in local.reason
     error = np.linalg.norm(local.warp.map_points(points_moving) - points_fixed, axis=1)
-    assert np.median(error) < 1.0  # both surfaces, where the homography leaves one 30 px off
-    assert np.median(residuals(inliers.matrix, points_moving, points_fixed)) > 10
+    assert np.median(error) < 1.0  # both surfaces, where the homography leaves one 30-60 px off
+    assert np.mean(residuals(inliers.matrix, points_moving, points_fixed) > 10) > 0.3
 
 
-def test_a_rival_that_the_local_model_does_not_follow_stays_a_doubt(two_surfaces, monkeypatch):
-    pf, pm, views, roof, ground, config, _ = two_surfaces
-    current = Estimate("homography", roof.matrix, roof, ground)
-    before, after = overlaps(pf, pm, roof.matrix)
-    verdict = evaluate(pf, pm, roof, ground, roof.matrix, after, before, config)
-    inliers = full_resolution(pf, pm, roof, roof.matrix, verdict[0])
+def test_a_rival_that_the_local_model_does_not_follow_stays_a_doubt(patchwork):
+    pf, pm, views, one, other, config = patchwork
+    verdict, inliers = _in_doubt(pf, pm, one, other, config)
+    assert verdict[0] == "low_confidence" and len(verdict[1]) == 1
+    current = Estimate("homography", one.matrix, one, other)
     off = dataclasses.replace(config, local="off")
     assert _local(pf, pm, views, current, inliers, verdict, off, Timer()) == (None, verdict)
-    one = _follows_one_surface(roof, pf, pm, config)
-    monkeypatch.setattr(pipeline, "local_stage", lambda *args: one)
     auto = dataclasses.replace(config, local="auto")
     local, kept = _local(pf, pm, views, current, inliers, verdict, auto, Timer())
     assert kept == verdict and local is not None and local.warp is None
-    assert "does not follow its rival" in local.reason
+    assert "does not follow its rival" in local.reason and np.isfinite(local.global_px)
     local, kept = _local(pf, pm, views, current, inliers, verdict, config, Timer())
-    assert kept == verdict and local is one  # local="on": the spline asked for, and the doubt
+    assert kept == verdict and local is not None and local.warp is not None  # on: the spline, and the doubt
+
+
+def test_the_local_model_answers_the_rival_only_when_it_is_the_only_doubt(two_surfaces):
+    pf, pm, views, ground, roof, config, _ = two_surfaces
+    verdict, inliers = _in_doubt(pf, pm, ground, roof, config)
+    two_doubts = ("low_confidence", (*verdict[1], "another doubt"))
+    current = Estimate("homography", ground.matrix, ground, roof)
+    auto = dataclasses.replace(config, local="auto")
+    local, kept = _local(pf, pm, views, current, inliers, two_doubts, auto, Timer())
+    assert kept == two_doubts and local is not None and local.warp is None
+    assert "in doubt" in local.reason

@@ -4,6 +4,7 @@ resolution, and the status with its reasons (thresholds in :class:`RegisterConfi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -135,7 +136,7 @@ def evaluate(
     fixed: Prepared,
     moving: Prepared,
     best: Candidate | None,
-    runner_up: Candidate | None,
+    others: Sequence[Candidate | None],
     matrix: np.ndarray,
     after: Overlap,
     before: Overlap,
@@ -145,9 +146,11 @@ def evaluate(
 ) -> tuple[str, tuple[str, ...]]:
     """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`).
 
-    ``upright``: the evidence includes upright descriptors (the search's fallback when the
-    rotation-invariant ones found none); such a transform is at best ``low_confidence``.
-    ``doubts``: what the model's choice found against the model (``register.refine.Estimate``);
+    ``others``: the other candidates (the runner-up, the leftovers' fits), among which a rival
+    (:func:`rival`) raises a doubt. ``upright``: the evidence includes upright descriptors (the
+    search's fallback when the rotation-invariant ones found none); such a transform is at best
+    ``low_confidence``. ``doubts``: what the model's choice found against the model
+    (``register.refine.Estimate``);
     any makes the transform at best ``low_confidence``.
     """
     if best is None:
@@ -161,7 +164,7 @@ def evaluate(
         return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
     if after.fraction < MIN_FRACTION:
         return "failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",)
-    reasons = _doubts(best, runner_up, n, after, before, config) + tuple(doubts)
+    reasons = _doubts(best, others, n, after, before, config) + tuple(doubts)
     if upright:
         reasons += (
             "the evidence comes from upright descriptors, tried because the rotation-invariant ones "
@@ -178,7 +181,7 @@ def evaluate(
 
 def _doubts(
     best: Candidate,
-    runner_up: Candidate | None,
+    others: Sequence[Candidate | None],
     n: int,
     after: Overlap,
     before: Overlap,
@@ -190,7 +193,7 @@ def _doubts(
         reasons.append(f"{n} inliers, fewer than confident_inliers={config.confident_inliers}")
     if best.agreeing < config.min_inliers:
         reasons.append(f"only {best.agreeing} ratio-test matches agree with the transform")
-    other = rival(best, runner_up, config)
+    other = rival(best, others, config)
     if other is not None:
         reasons.append(
             f"a different transform ({other.name}) is almost as well supported "
@@ -203,17 +206,20 @@ def _doubts(
     return tuple(reasons)
 
 
-def rival(best: Candidate, runner_up: Candidate | None, config: RegisterConfig) -> Candidate | None:
-    """``runner_up`` when it is a different transform almost as well supported as ``best``: at
-    least 0.8 of its agreeing matches, and moving ``best``'s inliers by a median of more than
-    4 ``ransac_threshold``; None otherwise (and for a ``best`` without inliers, found by mutual
-    information)."""
-    if runner_up is None or best.score[0] <= 0 or not best.inliers.any():
+def rival(best: Candidate, others: Sequence[Candidate | None], config: RegisterConfig) -> Candidate | None:
+    """The best supported of ``others`` that is a different transform almost as well supported
+    as ``best``: at least 0.8 of its agreeing matches, and moving ``best``'s inliers by a median
+    of more than 4 ``ransac_threshold``; None when there is none (and for a ``best`` without
+    inliers, found by mutual information)."""
+    if best.score[0] <= 0 or not best.inliers.any():
         return None
-    if runner_up.score[0] < 0.8 * best.score[0]:
-        return None
-    shift = np.median(residuals(runner_up.matrix, best.src[best.inliers], best.dst[best.inliers]))
-    return runner_up if shift > 4 * config.ransac_threshold else None
+    for other in sorted((o for o in others if o is not None), key=lambda o: o.score, reverse=True):
+        if other.score[0] < 0.8 * best.score[0]:
+            return None
+        shift = np.median(residuals(other.matrix, best.src[best.inliers], best.dst[best.inliers]))
+        if shift > 4 * config.ransac_threshold:
+            return other
+    return None
 
 
 def _evaluate_mi(

@@ -110,7 +110,7 @@ def _stages(
         pf,
         pm,
         current.best,
-        current.runner_up,
+        (current.runner_up, *current.leftovers),
         current.matrix,
         after,
         before,
@@ -147,11 +147,14 @@ def _local(
     longer a reason for doubt."""
     status, reasons = verdict
     best = current.best
-    other = None if best is None or len(reasons) != 1 else rival(best, current.runner_up, config)
-    if other is None or best is None or status != "low_confidence":
+    others = (current.runner_up, *current.leftovers)
+    other = None if best is None or len(reasons) != 1 else rival(best, others, config)
+    wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
+    if other is None or best is None or status != "low_confidence" or not wanted:
         return local_stage(pf, pm, current.best, inliers, status, config, timer), verdict
-    # The rival is the only doubt, and whether it is one is what the local model tells.
-    local = local_stage(pf, pm, best, inliers, "ok", config, timer)
+    # The rival is the only doubt, and whether it is one is what the local model tells: fitted
+    # without the gate, since the winner's inliers lie on one surface and cannot ask for it.
+    local = local_stage(pf, pm, best, inliers, "ok", dataclasses.replace(config, local="on"), timer)
     if local is None:
         return None, verdict
     with timer("local"):

@@ -37,6 +37,7 @@ from .search import (
     refine_guided,
     working_model,
 )
+from .surfaces import leftovers
 from .types import Overlap
 
 __all__ = [
@@ -86,6 +87,9 @@ class Estimate:
     doubts : tuple of str
         What the evidence says against ``model`` (:func:`fit_model`): reasons for
         :func:`register.evaluate.evaluate`.
+    leftovers : tuple of Candidate
+        Candidates fitted to the matches the winner leaves (:func:`register.surfaces.leftovers`):
+        a second surface, or an alternative.
     """
 
     model: str
@@ -93,6 +97,7 @@ class Estimate:
     best: Candidate | None
     runner_up: Candidate | None
     doubts: tuple[str, ...] = ()
+    leftovers: tuple[Candidate, ...] = ()
 
 
 def estimate(
@@ -110,9 +115,10 @@ def estimate(
         return Estimate(working_model(config), np.eye(3), None, None)
     with timer("model"):
         best, used = prefer_sharp(best, views, working_model(config), config)
+        others = leftovers(views, best, working_model(config), config)
         twin = runner_up if thin_twin(best, runner_up, pm.gray.shape, config) else None
         model, matrix, best, doubts = fit_model(best, used, config, twin)
-    return Estimate(model, matrix, best, runner_up, doubts)
+    return Estimate(model, matrix, best, runner_up, doubts, others)
 
 
 def without_evidence(

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
 
-__all__ = ["KNOWN", "corner_error", "fundus_camera", "fundus_pair", "make_moving"]
+__all__ = ["KNOWN", "corner_error", "displaced", "fundus_camera", "fundus_pair", "make_moving"]
 
 #: A similarity-plus-shear transform, moving -> fixed.
 KNOWN = np.array([[0.96, -0.12, 24.0], [0.10, 0.98, -12.0], [0.0, 0.0, 1.0]])
@@ -17,6 +18,27 @@ def make_moving(fixed: np.ndarray, matrix: np.ndarray, size: tuple[int, int] | N
     """The image whose pixel x shows fixed(matrix @ x): registering it onto ``fixed`` must give ``matrix``."""
     h, w = size or fixed.shape[:2]
     return cv2.warpPerspective(fixed, matrix, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+
+
+def displaced(
+    fixed: np.ndarray,
+    matrix: np.ndarray,
+    field: Callable[[np.ndarray], np.ndarray],
+    margin: int,
+    spacing: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A moving image whose pixel x shows fixed(q + field(q)), q = matrix @ x (``field`` maps (N, 2)
+    fixed-frame points to their displacements), and true point pairs on a grid of the moving
+    image (``spacing`` px apart, ``margin`` px from its edges): (moving, points fixed, points moving)."""
+    h, w = fixed.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    q = cv2.perspectiveTransform(np.c_[xx.ravel(), yy.ravel()][None], matrix)[0]
+    p = (q + field(q)).reshape(h, w, 2).astype(np.float32)
+    moving = cv2.remap(fixed, p[..., 0], p[..., 1], cv2.INTER_LINEAR)
+    gy, gx = np.mgrid[margin : h - margin : spacing, margin : w - margin : spacing]
+    points_moving = np.c_[gx.ravel(), gy.ravel()].astype(np.float64)
+    qm = cv2.perspectiveTransform(points_moving[None], matrix)[0]
+    return moving, qm + field(qm), points_moving
 
 
 def corner_error(found: np.ndarray, truth: np.ndarray, shape: tuple[int, int]) -> float:

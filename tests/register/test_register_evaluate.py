@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from register.config import RegisterConfig
-from register.evaluate import evaluate, full_resolution, plausible
+from register.evaluate import evaluate, full_resolution, plausible, rival
 from register.prepare import Prepared
 from register.search import Candidate, Hypothesis, Method, Origin
 from register.types import Overlap
@@ -46,15 +46,15 @@ def test_plausible_known_answers(matrix, expected):
 
 def test_status_ok_low_confidence_and_failed_with_reasons():
     pf, pm = _prepared(), _prepared()
-    ok = evaluate(pf, pm, _candidate(100, 100), None, np.eye(3), GOOD, SAME, CONFIG)
+    ok = evaluate(pf, pm, _candidate(100, 100), (), np.eye(3), GOOD, SAME, CONFIG)
     assert ok == ("ok", ())
-    status, reasons = evaluate(pf, pm, _candidate(20, 100), None, np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = evaluate(pf, pm, _candidate(20, 100), (), np.eye(3), GOOD, SAME, CONFIG)
     assert status == "low_confidence" and "confident_inliers=40" in reasons[0]
-    status, reasons = evaluate(pf, pm, _candidate(5, 100), None, np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = evaluate(pf, pm, _candidate(5, 100), (), np.eye(3), GOOD, SAME, CONFIG)
     assert status == "failed" and "min_inliers=12" in reasons[0]
-    status, reasons = evaluate(pf, pm, None, None, np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = evaluate(pf, pm, None, (), np.eye(3), GOOD, SAME, CONFIG)
     assert status == "failed" and "no hypothesis" in reasons[0]
-    status, _ = evaluate(pf, pm, _candidate(100, 100), None, np.eye(3), Overlap(0.01, 1, 1), SAME, CONFIG)
+    status, _ = evaluate(pf, pm, _candidate(100, 100), (), np.eye(3), Overlap(0.01, 1, 1), SAME, CONFIG)
     assert status == "failed"
 
 
@@ -62,16 +62,26 @@ def test_an_almost_as_well_supported_different_transform_is_a_doubt():
     pf, pm = _prepared(), _prepared()
     shifted = np.array([[1.0, 0, 50.0], [0, 1.0, 0], [0, 0, 1.0]])
     runner_up = _candidate(90, 90, matrix=shifted)
-    status, reasons = evaluate(pf, pm, _candidate(100, 100), runner_up, np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = evaluate(pf, pm, _candidate(100, 100), [runner_up], np.eye(3), GOOD, SAME, CONFIG)
     assert status == "low_confidence" and "(gray) is almost as well supported" in reasons[0]
+
+
+def test_the_rival_is_the_best_supported_different_transform_among_the_others():
+    best = _candidate(100, 100)
+    near_copy = _candidate(99, 99, matrix=np.array([[1.0, 0, 2.0], [0, 1.0, 0], [0, 0, 1.0]]))
+    shifted = _candidate(85, 85, matrix=np.array([[1.0, 0, 50.0], [0, 1.0, 0], [0, 0, 1.0]]))
+    weak = _candidate(50, 50, matrix=np.array([[1.0, 0, -50.0], [0, 1.0, 0], [0, 0, 1.0]]))
+    assert rival(best, [near_copy, None, shifted], CONFIG) is shifted  # the near-copy hides nothing
+    assert rival(best, [weak, near_copy], CONFIG) is None
+    assert rival(best, [], CONFIG) is None
 
 
 def test_mutual_information_alone_is_never_ok():
     pf, pm = _prepared(), _prepared()
     by_mi = _candidate(0, 3, Method.MUTUAL_INFORMATION)
-    status, reasons = evaluate(pf, pm, by_mi, None, np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = evaluate(pf, pm, by_mi, (), np.eye(3), GOOD, SAME, CONFIG)
     assert status == "low_confidence" and "mutual information alone" in reasons[0]
-    status, _ = evaluate(pf, pm, by_mi, None, np.eye(3), SAME, SAME, CONFIG)
+    status, _ = evaluate(pf, pm, by_mi, (), np.eye(3), SAME, SAME, CONFIG)
     assert status == "failed"
 
 

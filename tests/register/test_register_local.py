@@ -9,7 +9,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from register_cases import KNOWN, make_moving
+from register_cases import KNOWN, displaced, make_moving
 from skimage import data
 
 import register
@@ -38,15 +38,7 @@ def wave(q: np.ndarray) -> np.ndarray:
 
 def non_planar(fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A moving image whose pixel x shows fixed(H x + wave(H x)), and true point pairs (fixed, moving)."""
-    h, w = fixed.shape[:2]
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
-    q = transform_points(KNOWN, np.c_[xx.ravel(), yy.ravel()])
-    p = (q + wave(q)).reshape(h, w, 2).astype(np.float32)
-    moving = cv2.remap(fixed, p[..., 0], p[..., 1], cv2.INTER_LINEAR)
-    gy, gx = np.mgrid[60 : h - 60 : 40, 60 : w - 60 : 40]
-    pm = np.c_[gx.ravel(), gy.ravel()].astype(np.float64)
-    qm = transform_points(KNOWN, pm)
-    return moving, qm + wave(qm), pm
+    return displaced(fixed, KNOWN, wave, 60, 40)
 
 
 @pytest.fixture(scope="module")
@@ -217,24 +209,18 @@ def two_surfaces(request):
     fixed = data.gravel()
     if upscale != 1:
         fixed = cv2.resize(fixed, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_CUBIC)
-    h, w = fixed.shape
+    w = fixed.shape[1]
     known = np.diag([upscale, upscale, 1.0]) @ KNOWN @ np.diag([1 / upscale, 1 / upscale, 1.0])
 
     def step(q: np.ndarray) -> np.ndarray:
         return np.c_[step_px / (1 + np.exp(-(q[:, 0] - w / 2) / ramp_px)), np.zeros(len(q))]
 
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
-    q = transform_points(known, np.c_[xx.ravel(), yy.ravel()])
-    p = (q + step(q)).reshape(h, w, 2).astype(np.float32)
-    moving = cv2.remap(fixed, p[..., 0], p[..., 1], cv2.INTER_LINEAR)
+    moving, points_fixed, points_moving = displaced(fixed, known, step, 40, 30 * upscale)
     config = RegisterConfig(local="on", match_megapix=megapix)
     pf, pm = prepare(fixed, None, config, "fixed"), prepare(moving, None, config, "moving")
     views, _ = search_views(pf, pm, config, Timer())
     ground, roof = (_guided(views, pf, pm, m, config) for m in (known, _shift(step_px) @ known))
-    gy, gx = np.mgrid[40 : h - 40 : 30 * upscale, 40 : w - 40 : 30 * upscale]
-    points_moving = np.c_[gx.ravel(), gy.ravel()].astype(np.float64)
-    qm = transform_points(known, points_moving)
-    return pf, pm, views, ground, roof, config, (qm + step(qm), points_moving)
+    return pf, pm, views, ground, roof, config, (points_fixed, points_moving)
 
 
 @pytest.fixture(scope="module")
@@ -268,13 +254,13 @@ def _follows_one_surface(candidate, pf, pm, config) -> LocalFit:
 def _in_doubt(pf, pm, best, other, config):
     """The verdict on ``best`` with ``other`` as its runner-up, and its inliers."""
     before, after = overlaps(pf, pm, best.matrix)
-    verdict = evaluate(pf, pm, best, other, best.matrix, after, before, config)
+    verdict = evaluate(pf, pm, best, [other], best.matrix, after, before, config)
     return verdict, full_resolution(pf, pm, best, best.matrix, verdict[0])
 
 
 def test_each_pair_has_two_almost_equally_supported_transforms(two_surfaces, patchwork):
     for _, _, _, one, other, config, *_ in (two_surfaces, patchwork):
-        assert rival(one, other, config) is other and rival(other, one, config) is one
+        assert rival(one, [other], config) is other and rival(other, [one], config) is one
 
 
 def test_a_spline_follows_both_surfaces_and_a_homography_one(two_surfaces):

@@ -30,7 +30,7 @@ __all__ = [
     "full_resolution",
     "overlaps",
     "plausible",
-    "rival",
+    "rivals",
     "similarity",
 ]
 
@@ -147,7 +147,7 @@ def evaluate(
     """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`).
 
     ``others``: the other candidates (the runner-up, the leftovers' fits), among which a rival
-    (:func:`rival`) raises a doubt. ``upright``: the evidence includes upright descriptors (the
+    (:func:`rivals`) raise a doubt. ``upright``: the evidence includes upright descriptors (the
     search's fallback when the rotation-invariant ones found none); such a transform is at best
     ``low_confidence``. ``doubts``: what the model's choice found against the model
     (``register.refine.Estimate``);
@@ -193,11 +193,12 @@ def _doubts(
         reasons.append(f"{n} inliers, fewer than confident_inliers={config.confident_inliers}")
     if best.agreeing < config.min_inliers:
         reasons.append(f"only {best.agreeing} ratio-test matches agree with the transform")
-    other = rival(best, others, config)
-    if other is not None:
+    found = rivals(best, others, config)
+    if found:
+        more = f"; {len(found) - 1} more" if len(found) > 1 else ""
         reasons.append(
-            f"a different transform ({other.name}) is almost as well supported "
-            f"({other.score[0]} vs {best.score[0]} agreeing matches)"
+            f"a different transform ({found[0].name}) is almost as well supported "
+            f"({found[0].score[0]} vs {best.score[0]} agreeing matches{more})"
         )
     if after.ncc < before.ncc - 0.05 and after.mi < before.mi:
         reasons.append(
@@ -206,20 +207,23 @@ def _doubts(
     return tuple(reasons)
 
 
-def rival(best: Candidate, others: Sequence[Candidate | None], config: RegisterConfig) -> Candidate | None:
-    """The best supported of ``others`` that is a different transform almost as well supported
-    as ``best``: at least 0.8 of its agreeing matches, and moving ``best``'s inliers by a median
-    of more than 4 ``ransac_threshold``; None when there is none (and for a ``best`` without
-    inliers, found by mutual information)."""
+def rivals(
+    best: Candidate, others: Sequence[Candidate | None], config: RegisterConfig
+) -> tuple[Candidate, ...]:
+    """Those of ``others`` that are different transforms almost as well supported as ``best``,
+    the best supported first: at least 0.8 of its agreeing matches, and moving ``best``'s
+    inliers by a median of more than 4 ``ransac_threshold``. None for a ``best`` without
+    inliers (found by mutual information)."""
     if best.score[0] <= 0 or not best.inliers.any():
-        return None
+        return ()
+    found = []
     for other in sorted((o for o in others if o is not None), key=lambda o: o.score, reverse=True):
         if other.score[0] < 0.8 * best.score[0]:
-            return None
+            break
         shift = np.median(residuals(other.matrix, best.src[best.inliers], best.dst[best.inliers]))
         if shift > 4 * config.ransac_threshold:
-            return other
-    return None
+            found.append(other)
+    return tuple(found)
 
 
 def _evaluate_mi(

@@ -22,7 +22,7 @@ from ahfd.parallel import single_threaded_blas
 from infra.timing import Timer
 
 from .config import RegisterConfig
-from .evaluate import Inliers, after_local, evaluate, full_resolution, overlaps, rival
+from .evaluate import Inliers, after_local, evaluate, full_resolution, overlaps, rivals
 from .local import LocalFit
 from .local_stage import local_stage, second_surface
 from .metrics import tre_mapped
@@ -142,36 +142,38 @@ def _local(
     config: RegisterConfig,
     timer: Timer,
 ) -> tuple[LocalFit | None, tuple[str, tuple[str, ...]]]:
-    """The local stage, and the status and reasons after it: a rival that the local model
-    follows as the scene's second surface (:func:`register.local_stage.second_surface`) is no
-    longer a reason for doubt."""
+    """The local stage, and the status and reasons after it: rivals that the local model
+    follows as the scene's second surfaces (:func:`register.local_stage.second_surface`; every
+    one of them) are no longer a reason for doubt."""
     status, reasons = verdict
     best = current.best
     others = (current.runner_up, *current.leftovers)
-    other = None if best is None or len(reasons) != 1 else rival(best, others, config)
+    found = () if best is None or len(reasons) != 1 else rivals(best, others, config)
     wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
-    if other is None or best is None or status != "low_confidence" or not wanted:
+    if not found or best is None or status != "low_confidence" or not wanted:
         return local_stage(pf, pm, current.best, inliers, status, config, timer), verdict
-    # The rival is the only doubt, and whether it is one is what the local model tells: fitted
-    # without the gate, since the winner's inliers lie on one surface and cannot ask for it.
+    # The rivals are the only doubt, and whether they are one is what the local model tells:
+    # fitted without the gate, since the winner's inliers lie on one surface and cannot ask for it.
     local = local_stage(pf, pm, best, inliers, "ok", dataclasses.replace(config, local="on"), timer)
     if local is None:
         return None, verdict
     with timer("local"):
-        followed = second_surface(views, best, other, local, pf, pm, config)
-    if local.warp is not None and followed.both(config.min_inliers):
+        followed = [second_surface(views, best, other, local, pf, pm, config) for other in found]
+    if local.warp is not None and all(f.both(config.min_inliers) for f in followed):
         note = (
-            f"; it maps {followed.winner_mapped} of the {followed.winner} matches that agree with "
-            f"this transform and {followed.own_mapped} of the {followed.own} that agree with its "
-            "rival alone: a second surface of the scene, not a rival"
+            f"; it maps {followed[0].winner_mapped} of the {followed[0].winner} matches that agree "
+            f"with this transform and, of those that agree with a rival alone, "
+            + ", ".join(f"{f.own_mapped} of {f.own} ({o.name})" for f, o in zip(followed, found, strict=True))
+            + ": second surfaces of the scene, not rivals"
         )
         return dataclasses.replace(local, reason=local.reason + note), ("ok", ())
     if config.local == "on":
         return local, verdict
     why = local.reason
     if local.warp is not None:
-        why = f"it maps {followed.own_mapped} of the {followed.own} matches that agree with the rival alone"
-    doubt = f"the global result is {status}, and a local model does not follow its rival ({why})"
+        f, o = min(zip(followed, found, strict=True), key=lambda fo: fo[0].own_mapped / max(1, fo[0].own))
+        why = f"it maps {f.own_mapped} of the {f.own} matches that agree with {o.name} alone"
+    doubt = f"the global result is {status}, and a local model does not follow its rivals ({why})"
     return dataclasses.replace(local, warp=None, reason=doubt, correspondences=0), verdict
 
 

@@ -115,7 +115,7 @@ def estimate(
         return Estimate(working_model(config), np.eye(3), None, None)
     with timer("model"):
         best, used = prefer_sharp(best, views, working_model(config), config)
-        others = leftovers(views, best, working_model(config), config)
+        others = leftovers(used, best, working_model(config), config)  # support counted alike
         twin = runner_up if thin_twin(best, runner_up, pm.gray.shape, config) else None
         model, matrix, best, doubts = fit_model(best, used, config, twin)
     return Estimate(model, matrix, best, runner_up, doubts, others)

@@ -77,6 +77,9 @@ class Origin(enum.Enum):
     REGIONS = "regions"
     #: No motion: a start of the mutual-information search.
     IDENTITY = "identity"
+    #: A robust fit to the ratio-test matches that the winner leaves (:mod:`register.surfaces`),
+    #: named by the representation.
+    LEFTOVERS = "leftovers"
 
 
 class Method(enum.Enum):
@@ -118,11 +121,13 @@ class Hypothesis:
     @property
     def name(self) -> str:
         """``gray``, ``inverted``, ``ridge`` (``ridge/upright`` for upright descriptors,
-        ``gray/views`` for simulated views), ..., ``phase``, ``moments`` or ``identity``."""
+        ``gray/views`` for simulated views, ``leftovers:gray`` for a fit to what the winner
+        leaves), ..., ``phase``, ``moments`` or ``identity``."""
         if self.representation is None:
             return self.origin.value
         kind = ("/upright" if self.upright else "") + ("/views" if self.synthetic else "")
-        return self.representation + kind
+        prefix = "leftovers:" if self.origin is Origin.LEFTOVERS else ""
+        return prefix + self.representation + kind
 
 
 @dataclass(frozen=True, eq=False)

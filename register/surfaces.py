@@ -40,7 +40,7 @@ def leftovers(
     Parameters
     ----------
     views : sequence of View
-        The search's representations (matching resolution).
+        The representations the winner's support is counted on (matching resolution).
     best : Candidate
         The winner.
     model : str
@@ -52,12 +52,12 @@ def leftovers(
     tuple of Candidate
         Each view's robust homography of the matches more than 2 ``ransac_threshold`` from
         ``best``, refined by the guided rounds after the first (which would reach back to
-        ``best``); empty when the winner is thin or the leftovers have fewer than
-        ``min_inliers`` inliers.
+        ``best``); empty when the winner is thin, when there is one guided radius only, or
+        when the leftovers have fewer than ``min_inliers`` inliers.
     """
-    if best.agreeing < config.confident_inliers:
-        return ()
-    narrow = dataclasses.replace(config, guided_radii=config.guided_radii[1:] or config.guided_radii)
+    if best.agreeing < config.confident_inliers or len(config.guided_radii) < 2:
+        return ()  # with one guided radius, the refinement would reach back to ``best``
+    narrow = dataclasses.replace(config, guided_radii=config.guided_radii[1:])
     found = []
     for view in views:
         src, dst = view.putative()
@@ -68,7 +68,7 @@ def leftovers(
         matrix, inliers = fit_robust(src[rest], dst[rest], "homography", config.ransac_threshold)
         if matrix is None or np.count_nonzero(inliers) < config.min_inliers:
             continue
-        start = Hypothesis(Origin.FEATURES, matrix, view.name, view.upright, view.synthetic)
+        start = Hypothesis(Origin.LEFTOVERS, matrix, view.name, view.upright, view.synthetic)
         candidate = refine_guided(views, start, model, narrow)
         if candidate is not None:
             found.append(candidate)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from register.config import RegisterConfig
-from register.evaluate import evaluate, full_resolution, plausible, rival
+from register.evaluate import evaluate, full_resolution, plausible, rivals
 from register.prepare import Prepared
 from register.search import Candidate, Hypothesis, Method, Origin
 from register.types import Overlap
@@ -66,14 +66,15 @@ def test_an_almost_as_well_supported_different_transform_is_a_doubt():
     assert status == "low_confidence" and "(gray) is almost as well supported" in reasons[0]
 
 
-def test_the_rival_is_the_best_supported_different_transform_among_the_others():
+def test_the_rivals_are_the_different_transforms_almost_as_well_supported():
     best = _candidate(100, 100)
     near_copy = _candidate(99, 99, matrix=np.array([[1.0, 0, 2.0], [0, 1.0, 0], [0, 0, 1.0]]))
     shifted = _candidate(85, 85, matrix=np.array([[1.0, 0, 50.0], [0, 1.0, 0], [0, 0, 1.0]]))
     weak = _candidate(50, 50, matrix=np.array([[1.0, 0, -50.0], [0, 1.0, 0], [0, 0, 1.0]]))
-    assert rival(best, [near_copy, None, shifted], CONFIG) is shifted  # the near-copy hides nothing
-    assert rival(best, [weak, near_copy], CONFIG) is None
-    assert rival(best, [], CONFIG) is None
+    other = _candidate(82, 82, matrix=np.array([[1.0, 0, 0], [0, 1.0, 40.0], [0, 0, 1.0]]))
+    assert rivals(best, [other, near_copy, None, shifted], CONFIG) == (shifted, other)  # best supported first
+    assert rivals(best, [weak, near_copy], CONFIG) == ()
+    assert rivals(best, [], CONFIG) == ()
 
 
 def test_mutual_information_alone_is_never_ok():

@@ -16,7 +16,7 @@ import register
 from ahfd.errors import InvalidParameterError
 from infra.timing import Timer
 from register.config import LocalConfig, RegisterConfig
-from register.evaluate import evaluate, full_resolution, overlaps, rival
+from register.evaluate import evaluate, full_resolution, overlaps, rivals
 from register.geometry import transform_points
 from register.io import warp_moving, write_registration
 from register.local import LOCAL_MODELS, LocalFit, _median_of_others, consistent, cross_validate, local_wins
@@ -251,16 +251,16 @@ def _follows_one_surface(candidate, pf, pm, config) -> LocalFit:
     return LocalFit(warp, "held-out residual of the inliers 1.00 -> 0.50 px")
 
 
-def _in_doubt(pf, pm, best, other, config):
-    """The verdict on ``best`` with ``other`` as its runner-up, and its inliers."""
+def _in_doubt(pf, pm, best, others, config):
+    """The verdict on ``best`` with ``others`` as the other candidates, and its inliers."""
     before, after = overlaps(pf, pm, best.matrix)
-    verdict = evaluate(pf, pm, best, [other], best.matrix, after, before, config)
+    verdict = evaluate(pf, pm, best, others, best.matrix, after, before, config)
     return verdict, full_resolution(pf, pm, best, best.matrix, verdict[0])
 
 
 def test_each_pair_has_two_almost_equally_supported_transforms(two_surfaces, patchwork):
     for _, _, _, one, other, config, *_ in (two_surfaces, patchwork):
-        assert rival(one, [other], config) is other and rival(other, [one], config) is one
+        assert rivals(one, [other], config) == (other,) and rivals(other, [one], config) == (one,)
 
 
 def test_a_spline_follows_both_surfaces_and_a_homography_one(two_surfaces):
@@ -301,7 +301,7 @@ def test_no_spline_follows_both_alternatives_of_a_patchwork(patchwork):
 
 def test_a_rival_that_the_local_model_follows_is_no_doubt(two_surfaces):
     pf, pm, views, ground, roof, config, (points_fixed, points_moving) = two_surfaces
-    verdict, inliers = _in_doubt(pf, pm, ground, roof, config)
+    verdict, inliers = _in_doubt(pf, pm, ground, [roof], config)
     assert verdict[0] == "low_confidence" and len(verdict[1]) == 1
     assert "almost as well supported" in verdict[1][0]
     current = Estimate("homography", ground.matrix, ground, roof)
@@ -313,9 +313,26 @@ def test_a_rival_that_the_local_model_follows_is_no_doubt(two_surfaces):
     assert np.mean(residuals(inliers.matrix, points_moving, points_fixed) > 10) > 0.3
 
 
+def test_every_rival_must_be_followed(two_surfaces):
+    pf, pm, views, ground, roof, config, _ = two_surfaces
+    # An alternative 40 px away, as well supported as the roof but with no matches of its own.
+    away = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 40.0], [0.0, 0.0, 1.0]])
+    alternative = dataclasses.replace(ground, matrix=away @ ground.matrix, agreeing=roof.agreeing)
+    current = Estimate("homography", ground.matrix, ground, alternative, leftovers=(roof,))
+    verdict, inliers = _in_doubt(pf, pm, ground, [alternative, roof], config)
+    assert len(verdict[1]) == 1 and "1 more" in verdict[1][0]
+    local, kept = _local(
+        pf, pm, views, current, inliers, verdict, dataclasses.replace(config, local="auto"), Timer()
+    )
+    assert kept == verdict and local is not None and local.warp is None
+    current = Estimate("homography", ground.matrix, ground, None, leftovers=(roof,))
+    verdict, inliers = _in_doubt(pf, pm, ground, [roof], config)
+    assert _local(pf, pm, views, current, inliers, verdict, config, Timer())[1] == ("ok", ())
+
+
 def test_a_rival_that_the_local_model_does_not_follow_stays_a_doubt(patchwork):
     pf, pm, views, one, other, config = patchwork
-    verdict, inliers = _in_doubt(pf, pm, one, other, config)
+    verdict, inliers = _in_doubt(pf, pm, one, [other], config)
     assert verdict[0] == "low_confidence" and len(verdict[1]) == 1
     current = Estimate("homography", one.matrix, one, other)
     off = dataclasses.replace(config, local="off")
@@ -330,7 +347,7 @@ def test_a_rival_that_the_local_model_does_not_follow_stays_a_doubt(patchwork):
 
 def test_the_local_model_answers_the_rival_only_when_it_is_the_only_doubt(two_surfaces):
     pf, pm, views, ground, roof, config, _ = two_surfaces
-    verdict, inliers = _in_doubt(pf, pm, ground, roof, config)
+    verdict, inliers = _in_doubt(pf, pm, ground, [roof], config)
     two_doubts = ("low_confidence", (*verdict[1], "another doubt"))
     current = Estimate("homography", ground.matrix, ground, roof)
     auto = dataclasses.replace(config, local="auto")

@@ -146,7 +146,7 @@ def evaluate(
 ) -> tuple[str, tuple[str, ...]]:
     """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`).
 
-    ``others``: the other candidates (the runner-up, the leftovers' fits), among which a rival
+    ``others``: the other candidates (the runner-up, the leftovers' fits); rivals among them
     (:func:`rivals`) raise a doubt. ``upright``: the evidence includes upright descriptors (the
     search's fallback when the rotation-invariant ones found none); such a transform is at best
     ``low_confidence``. ``doubts``: what the model's choice found against the model
@@ -213,7 +213,7 @@ def rivals(
     """Those of ``others`` that are different transforms almost as well supported as ``best``,
     the best supported first: at least 0.8 of its agreeing matches, and moving ``best``'s
     inliers by a median of more than 4 ``ransac_threshold``. None for a ``best`` without
-    inliers (found by mutual information)."""
+    inliers (found by mutual information): an empty tuple."""
     if best.score[0] <= 0 or not best.inliers.any():
         return ()
     found = []

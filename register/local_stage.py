@@ -129,7 +129,7 @@ def second_surface(
     views : sequence of View
         The search's representations; their matches are at matching resolution.
     best, rival : Candidate
-        The winner and its rival (:func:`register.evaluate.rival`), moving -> fixed, matching
+        The winner and a rival (:func:`register.evaluate.rivals`), moving -> fixed, matching
         resolution.
     local : LocalFit
         The local model on top of ``best`` (full resolution); without a warp, nothing is mapped.

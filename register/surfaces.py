@@ -7,7 +7,7 @@ supported surface, so the second surface is seldom a candidate: on ``skimage.dat
 with a smooth 30 px step between its halves, every candidate lay on one half, and the result
 was ``ok`` with the other half 30 px off. Fitted to the matches the winner leaves and refined
 from the second radius on, the other half is a candidate; it then raises the doubt "a
-different transform is almost as well supported" (:func:`register.evaluate.rival`), which
+different transform is almost as well supported" (:func:`register.evaluate.rivals`), which
 the local model answers (:func:`register.local_stage.second_surface`).
 
 Transforms map moving to fixed pixels at matching resolution.

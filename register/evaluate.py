@@ -17,13 +17,15 @@ from .local import LocalFit
 from .metrics import overlap
 from .models import residuals
 from .prepare import Prepared, to_full, to_match
-from .search import Candidate, Method
+from .search import Candidate, Method, Origin
 from .types import Overlap
 from .warp import grid_step, remap_maps
 
 __all__ = [
+    "LEFTOVER_SHARE",
     "MIN_COVERAGE",
     "MI_FLOOR",
+    "RIVAL_SHARE",
     "Inliers",
     "coverage",
     "evaluate",
@@ -41,6 +43,11 @@ MIN_FRACTION = 0.02
 #: Least share of the overlap that the inliers' convex hull covers in an ``ok`` result: outside the
 #: hull the transform is extrapolated, and an error in its linear part grows with the distance.
 MIN_COVERAGE = 0.25
+#: Least share of the winner's agreeing matches that makes another candidate a rival
+#: (:func:`rivals`): the runner-up must be almost as well supported (which of the two is right
+#: is then in doubt); a fit to the matches that the winner leaves (:mod:`register.surfaces`)
+#: needs half (a surface of the scene that the transform does not follow, whichever is right).
+RIVAL_SHARE, LEFTOVER_SHARE = 0.8, 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,11 +202,15 @@ def _doubts(
         reasons.append(f"only {best.agreeing} ratio-test matches agree with the transform")
     found = rivals(best, others, config)
     if found:
-        more = f"; {len(found) - 1} more" if len(found) > 1 else ""
-        reasons.append(
-            f"a different transform ({found[0].name}) is almost as well supported "
-            f"({found[0].score[0]} vs {best.score[0]} agreeing matches{more})"
-        )
+        first, more = found[0], (f"; {len(found) - 1} more" if len(found) > 1 else "")
+        support = f"{first.score[0]} vs {best.score[0]} agreeing matches{more}"
+        if first.start.origin is Origin.LEFTOVERS:
+            reasons.append(
+                f"the matches this transform leaves fit another one ({first.name}, {support}): "
+                "a second surface of the scene that it does not follow"
+            )
+        else:
+            reasons.append(f"a different transform ({first.name}) is almost as well supported ({support})")
     if after.ncc < before.ncc - 0.05 and after.mi < before.mi:
         reasons.append(
             f"the overlap is less similar after than before (NCC {before.ncc:.3f} -> {after.ncc:.3f})"
@@ -210,16 +221,18 @@ def _doubts(
 def rivals(
     best: Candidate, others: Sequence[Candidate | None], config: RegisterConfig
 ) -> tuple[Candidate, ...]:
-    """Those of ``others`` that are different transforms almost as well supported as ``best``,
-    the best supported first: at least 0.8 of its agreeing matches, and moving ``best``'s
-    inliers by a median of more than 4 ``ransac_threshold``. None for a ``best`` without
-    inliers (found by mutual information): an empty tuple."""
+    """Those of ``others`` that are different transforms with a rival's support, the best
+    supported first: :data:`RIVAL_SHARE` of ``best``'s agreeing matches
+    (:data:`LEFTOVER_SHARE` for a fit to the matches it leaves), and moving ``best``'s inliers
+    by a median of more than 4 ``ransac_threshold``. None for a ``best`` without inliers (found
+    by mutual information): an empty tuple."""
     if best.score[0] <= 0 or not best.inliers.any():
         return ()
     found = []
     for other in sorted((o for o in others if o is not None), key=lambda o: o.score, reverse=True):
-        if other.score[0] < 0.8 * best.score[0]:
-            break
+        share = LEFTOVER_SHARE if other.start.origin is Origin.LEFTOVERS else RIVAL_SHARE
+        if other.score[0] < share * best.score[0]:
+            continue
         shift = np.median(residuals(other.matrix, best.src[best.inliers], best.dst[best.inliers]))
         if shift > 4 * config.ransac_threshold:
             found.append(other)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -75,6 +77,20 @@ def test_the_rivals_are_the_different_transforms_almost_as_well_supported():
     assert rivals(best, [other, near_copy, None, shifted], CONFIG) == (shifted, other)  # best supported first
     assert rivals(best, [weak, near_copy], CONFIG) == ()
     assert rivals(best, [], CONFIG) == ()
+
+
+def test_a_fit_to_what_the_winner_leaves_is_a_rival_with_half_its_support():
+    pf, pm = _prepared(), _prepared()
+    best = _candidate(100, 100)
+    shifted = np.array([[1.0, 0, 50.0], [0, 1.0, 0], [0, 0, 1.0]])
+    runner_up = _candidate(55, 55, matrix=shifted)
+    leftover = dataclasses.replace(
+        runner_up, start=dataclasses.replace(runner_up.start, origin=Origin.LEFTOVERS)
+    )
+    assert rivals(best, [runner_up], CONFIG) == () and rivals(best, [leftover], CONFIG) == (leftover,)
+    assert rivals(best, [dataclasses.replace(leftover, agreeing=45)], CONFIG) == ()
+    status, reasons = evaluate(pf, pm, best, [leftover], np.eye(3), GOOD, SAME, CONFIG)
+    assert status == "low_confidence" and "leftovers:gray" in reasons[0] and "second surface" in reasons[0]
 
 
 def test_mutual_information_alone_is_never_ok():

@@ -66,5 +66,20 @@ def test_a_scene_of_two_surfaces_is_registered_on_both(stepped):
     assert result.tre.median < 1.0  # the homography alone leaves one half 30 px off
     alone = register.register(fixed, moving, RegisterConfig(local="off"), points=points)
     assert alone.status == "low_confidence"
-    assert any("almost as well supported" in r for r in alone.reasons)
+    assert any("second surface" in r or "almost as well supported" in r for r in alone.reasons)
     assert np.mean(np.linalg.norm(alone.map_points(points[1]) - points[0], axis=1) > 10) > 0.3
+
+
+def test_a_sharp_step_that_no_spline_follows_is_in_doubt():
+    # Two planes 40 px apart, joined over 5 px: the better textured half has 0.57 of the matches.
+    fixed = data.camera()
+
+    def sharp(q: np.ndarray) -> np.ndarray:
+        return np.c_[40.0 / (1 + np.exp(-(q[:, 0] - 256.0) / 5.0)), np.zeros(len(q))]
+
+    moving, points_fixed, points_moving = displaced(fixed, KNOWN, sharp, 40, 30)
+    result = register.register(fixed, moving, points=(points_fixed, points_moving))
+    assert result.status == "low_confidence"
+    assert any("second surface" in r for r in result.reasons)
+    assert result.local is not None and "does not follow its rivals" in result.local.reason
+    assert np.mean(np.linalg.norm(result.map_points(points_moving) - points_fixed, axis=1) > 10) > 0.3

@@ -110,13 +110,13 @@ class Followed:
 def second_surface(
     views: Sequence[View],
     best: Candidate,
-    rival: Candidate,
+    rivals: Sequence[Candidate],
     local: LocalFit,
     fixed: Prepared,
     moving: Prepared,
     config: RegisterConfig,
-) -> Followed:
-    """What the local model on top of ``best`` follows of the matches of ``best`` and ``rival``.
+) -> tuple[Followed, ...]:
+    """What the local model on top of ``best`` follows of the matches of ``best`` and of each rival.
 
     A scene with relief (a building above the ground, a canopy above the soil) gives two
     homographies that are each almost as well supported: the rival is then not an alternative
@@ -128,32 +128,35 @@ def second_surface(
     ----------
     views : sequence of View
         The search's representations; their matches are at matching resolution.
-    best, rival : Candidate
-        The winner and a rival (:func:`register.evaluate.rivals`), moving -> fixed, matching
-        resolution.
+    best : Candidate
+        The winner, moving -> fixed, matching resolution.
+    rivals : sequence of Candidate
+        Its rivals (:func:`register.evaluate.rivals`), likewise.
     local : LocalFit
         The local model on top of ``best`` (full resolution); without a warp, nothing is mapped.
     fixed, moving : Prepared
 
     Returns
     -------
-    Followed
+    tuple of Followed
+        One per rival, in their order.
     """
     radius = 2 * config.ransac_threshold
     to_moving = np.linalg.inv(resize_matrix(moving.scale))
-    counts = np.zeros(4, np.int64)  # winner, winner mapped, own, own mapped
+    counts = np.zeros((len(rivals), 4), np.int64)  # winner, winner mapped, own, own mapped
     for view in views:
         src, dst = view.putative()
         winner = residuals(best.matrix, src, dst) <= radius
-        own = (residuals(rival.matrix, src, dst) <= radius) & ~winner
         mapped = np.zeros(len(src), bool)
         if local.warp is not None and len(src):
             q = transform_points(
                 resize_matrix(fixed.scale), local.warp.map_points(transform_points(to_moving, src))
             )
             mapped = np.linalg.norm(q - dst, axis=1) <= radius
-        counts += [winner.sum(), (winner & mapped).sum(), own.sum(), (own & mapped).sum()]
-    return Followed(*(int(c) for c in counts))
+        for row, rival in zip(counts, rivals, strict=True):
+            own = (residuals(rival.matrix, src, dst) <= radius) & ~winner
+            row += [winner.sum(), (winner & mapped).sum(), own.sum(), (own & mapped).sum()]
+    return tuple(Followed(*(int(c) for c in row)) for row in counts)
 
 
 def refine_local(

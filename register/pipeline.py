@@ -158,7 +158,7 @@ def _local(
     if local is None:
         return None, verdict
     with timer("local"):
-        followed = [second_surface(views, best, other, local, pf, pm, config) for other in found]
+        followed = second_surface(views, best, found, local, pf, pm, config)
     if local.warp is not None and all(f.both(config.min_inliers) for f in followed):
         note = (
             f"; it maps {followed[0].winner_mapped} of the {followed[0].winner} matches that agree "

@@ -265,14 +265,16 @@ def test_each_pair_has_two_almost_equally_supported_transforms(two_surfaces, pat
 
 def test_a_spline_follows_both_surfaces_and_a_homography_one(two_surfaces):
     pf, pm, views, ground, roof, config, _ = two_surfaces
-    followed = second_surface(views, ground, roof, _spline(pf, pm, ground, config), pf, pm, config)
+    (followed,) = second_surface(views, ground, [roof], _spline(pf, pm, ground, config), pf, pm, config)
     assert followed.winner >= ground.agreeing - 5 and followed.own >= 0.5 * roof.agreeing
     assert followed.both(config.min_inliers)
-    flat = second_surface(views, ground, roof, _follows_one_surface(ground, pf, pm, config), pf, pm, config)
+    (flat,) = second_surface(
+        views, ground, [roof], _follows_one_surface(ground, pf, pm, config), pf, pm, config
+    )
     assert (flat.winner, flat.own) == (followed.winner, followed.own)
     assert flat.winner_mapped >= SURFACE_SHARE * flat.winner and flat.own_mapped < 0.2 * flat.own
     assert not flat.both(config.min_inliers)
-    none = second_surface(views, ground, roof, LocalFit(None, "none"), pf, pm, config)
+    (none,) = second_surface(views, ground, [roof], LocalFit(None, "none"), pf, pm, config)
     assert (none.winner_mapped, none.own_mapped) == (0, 0)
 
 
@@ -282,8 +284,8 @@ def test_the_rivals_own_matches_are_those_the_winner_does_not_explain(two_surfac
     h = pf.gray.shape[0]
     shear = np.array([[1.0, 0.1, -0.05 * h], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     sheared = dataclasses.replace(ground, matrix=shear @ ground.matrix)
-    followed = second_surface(
-        views, ground, sheared, _follows_one_surface(ground, pf, pm, config), pf, pm, config
+    (followed,) = second_surface(
+        views, ground, [sheared], _follows_one_surface(ground, pf, pm, config), pf, pm, config
     )
     shared = agreeing(views, sheared.matrix, 2 * config.ransac_threshold)
     assert shared > 0.2 * followed.winner  # the two sets overlap ...
@@ -294,7 +296,7 @@ def test_the_rivals_own_matches_are_those_the_winner_does_not_explain(two_surfac
 
 def test_no_spline_follows_both_alternatives_of_a_patchwork(patchwork):
     pf, pm, views, one, other, config = patchwork
-    followed = second_surface(views, one, other, _spline(pf, pm, one, config), pf, pm, config)
+    (followed,) = second_surface(views, one, [other], _spline(pf, pm, one, config), pf, pm, config)
     assert followed.own >= 0.5 * other.agreeing and followed.own_mapped < 0.2 * followed.own
     assert not followed.both(config.min_inliers)
 

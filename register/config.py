@@ -305,6 +305,12 @@ class RegisterConfig:
             "give a register.config.LocalConfig",
         )
 
+    @property
+    def wants_local(self) -> bool:
+        """Whether a local model is wanted: ``local="on"``, or ``"auto"`` with the model chosen
+        too (a model asked for is what the user wants)."""
+        return self.local == "on" or (self.local == "auto" and self.model == "auto")
+
     def replace(self, **changes: Any) -> RegisterConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)

@@ -27,6 +27,7 @@ __all__ = [
     "MI_FLOOR",
     "RIVAL_SHARE",
     "Inliers",
+    "Verdict",
     "coverage",
     "evaluate",
     "full_resolution",
@@ -68,6 +69,31 @@ class Inliers:
     moving_xy: np.ndarray
     fixed_xy: np.ndarray
     rmse: float
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The status of a result and why (:func:`evaluate`).
+
+    Attributes
+    ----------
+    status : str
+        ``ok``, ``low_confidence`` or ``failed``.
+    reasons : tuple of str
+        The doubts (``low_confidence``) or the cause (``failed``); empty when ``ok``.
+    rivals : tuple of Candidate
+        The other candidates behind the rival doubt (:func:`rivals`), the best supported first;
+        empty when there is none.
+    """
+
+    status: str
+    reasons: tuple[str, ...]
+    rivals: tuple[Candidate, ...] = ()
+
+    @property
+    def only_rivals(self) -> bool:
+        """Whether the rivals are the result's only doubt."""
+        return bool(self.rivals) and len(self.reasons) == 1
 
 
 def similarity(
@@ -150,7 +176,7 @@ def evaluate(
     config: RegisterConfig,
     upright: bool = False,
     doubts: tuple[str, ...] = (),
-) -> tuple[str, tuple[str, ...]]:
+) -> Verdict:
     """Status and reasons from the evidence (thresholds in :class:`RegisterConfig`).
 
     ``others``: the other candidates (the runner-up, the leftovers' fits); rivals among them
@@ -161,17 +187,20 @@ def evaluate(
     any makes the transform at best ``low_confidence``.
     """
     if best is None:
-        return "failed", ("no hypothesis survived guided matching: the images share too little content",)
+        return Verdict(
+            "failed", ("no hypothesis survived guided matching: the images share too little content",)
+        )
     if best.method is Method.MUTUAL_INFORMATION:
         return _evaluate_mi(moving, best, matrix, after, before)
     n = int(np.count_nonzero(best.inliers))
     if n < config.min_inliers:
-        return "failed", (f"{n} inliers, fewer than min_inliers={config.min_inliers}",)
+        return Verdict("failed", (f"{n} inliers, fewer than min_inliers={config.min_inliers}",))
     if not plausible(matrix, moving.gray.shape):
-        return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
+        return Verdict("failed", ("the transform folds or scales the moving image beyond 1/8-8x",))
     if after.fraction < MIN_FRACTION:
-        return "failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",)
-    reasons = _doubts(best, others, n, after, before, config) + tuple(doubts)
+        return Verdict("failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",))
+    found = rivals(best, others, config)
+    reasons = _doubts(best, found, n, after, before, config) + tuple(doubts)
     if upright:
         reasons += (
             "the evidence comes from upright descriptors, tried because the rotation-invariant ones "
@@ -183,24 +212,24 @@ def evaluate(
             f"the inliers cover {cover:.0%} of the overlap (fewer than {MIN_COVERAGE:.0%}): "
             "the transform is extrapolated over the rest",
         )
-    return ("low_confidence" if reasons else "ok"), reasons
+    return Verdict("low_confidence" if reasons else "ok", reasons, found)
 
 
 def _doubts(
     best: Candidate,
-    others: Sequence[Candidate | None],
+    found: Sequence[Candidate],
     n: int,
     after: Overlap,
     before: Overlap,
     config: RegisterConfig,
 ) -> tuple[str, ...]:
-    """Why a transform with enough inliers is only ``low_confidence`` (empty: ``ok``)."""
+    """Why a transform with enough inliers is only ``low_confidence`` (empty: ``ok``); ``found``
+    are its rivals (:func:`rivals`)."""
     reasons = []
     if n < config.confident_inliers:
         reasons.append(f"{n} inliers, fewer than confident_inliers={config.confident_inliers}")
     if best.agreeing < config.min_inliers:
         reasons.append(f"only {best.agreeing} ratio-test matches agree with the transform")
-    found = rivals(best, others, config)
     if found:
         first, more = found[0], (f"; {len(found) - 1} more" if len(found) > 1 else "")
         support = f"{first.score[0]} vs {best.score[0]} agreeing matches{more}"
@@ -241,16 +270,22 @@ def rivals(
 
 def _evaluate_mi(
     moving: Prepared, best: Candidate, matrix: np.ndarray, after: Overlap, before: Overlap
-) -> tuple[str, tuple[str, ...]]:
+) -> Verdict:
     """Status of a transform found by mutual information alone: never ``ok`` (no feature evidence)."""
     if not plausible(matrix, moving.gray.shape):
-        return "failed", ("the transform folds or scales the moving image beyond 1/8-8x",)
+        return Verdict("failed", ("the transform folds or scales the moving image beyond 1/8-8x",))
     if after.fraction < MIN_FRACTION or after.mi <= max(before.mi * MI_GAIN, MI_FLOOR):
-        return "failed", (
-            f"no feature evidence, and mutual information does not rise enough "
-            f"({before.mi:.3f} -> {after.mi:.3f}, overlap {after.fraction:.0%})",
+        return Verdict(
+            "failed",
+            (
+                f"no feature evidence, and mutual information does not rise enough "
+                f"({before.mi:.3f} -> {after.mi:.3f}, overlap {after.fraction:.0%})",
+            ),
         )
-    return "low_confidence", (
-        f"no feature evidence ({best.agreeing} ratio-test matches agree): the transform rests on "
-        f"mutual information alone ({before.mi:.3f} -> {after.mi:.3f})",
+    return Verdict(
+        "low_confidence",
+        (
+            f"no feature evidence ({best.agreeing} ratio-test matches agree): the transform rests on "
+            f"mutual information alone ({before.mi:.3f} -> {after.mi:.3f})",
+        ),
     )

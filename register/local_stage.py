@@ -33,6 +33,7 @@ __all__ = [
     "Followed",
     "dense_config",
     "dense_matches",
+    "fit_local",
     "local_stage",
     "refine_local",
     "second_surface",
@@ -57,24 +58,45 @@ def local_stage(
     config: RegisterConfig,
     timer: Timer,
 ) -> LocalFit | None:
-    """:func:`refine_local` when it applies: a result that did not fail, found by features, with
-    ``local="on"``, or ``"auto"`` with the model chosen too (a model asked for is what the user
-    wants). None when not tried; a LocalFit without a warp, and its reason, when ``"auto"`` leaves
-    a ``low_confidence`` result global.
+    """:func:`refine_local` when it applies: a local model is wanted
+    (:attr:`~register.config.RegisterConfig.wants_local`) on a result that
+    did not fail, found by features; under ``"auto"``, behind the gate. None when not tried; a
+    LocalFit without a warp, and its reason, when ``"auto"`` leaves a ``low_confidence``
+    result global.
 
     A local model is fitted to matches found around the global transform, so they cannot
     tell whether that transform is right: on one in doubt, the spline would only make it look
     better aligned where it may be wrong.
     """
-    wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
-    if status == "failed" or best is None or best.method is Method.MUTUAL_INFORMATION or not wanted:
+    if (
+        status == "failed"
+        or best is None
+        or best.method is Method.MUTUAL_INFORMATION
+        or not config.wants_local
+    ):
         return None
     if config.local == "auto" and status != "ok":
         return LocalFit(None, f"the global result is {status}: no local model on top of a transform in doubt")
+    return fit_local(pf, pm, best, inliers, config, timer, gated=config.local == "auto")
+
+
+def fit_local(
+    pf: Prepared,
+    pm: Prepared,
+    best: Candidate,
+    inliers: Inliers,
+    config: RegisterConfig,
+    timer: Timer,
+    *,
+    gated: bool,
+) -> LocalFit:
+    """:func:`refine_local` on ``best``'s inliers, re-matched on its representation (the ridge
+    map for a transform that no representation's features located); ``gated``: behind the
+    cross-validation gate."""
     representation = best.representation if best.representation is not None else _DENSE_FALLBACK
     with timer("local"):
         return refine_local(
-            pf, pm, representation, inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config
+            pf, pm, representation, inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config, gated=gated
         )
 
 
@@ -167,11 +189,13 @@ def refine_local(
     src: np.ndarray,
     dst: np.ndarray,
     config: RegisterConfig,
+    *,
+    gated: bool,
 ) -> LocalFit:
-    """The local model ``config.local_model`` on top of ``matrix`` when
+    """The local model ``config.local_model`` on top of ``matrix``; ``gated``: only when
     cross-validation on the inliers asks for one.
 
-    1. Gate (``local="auto"``): K-fold cross-validation of the inliers' residuals under
+    1. Gate (``gated``): K-fold cross-validation of the inliers' residuals under
        ``matrix``; the local model is used only when its held-out median beats the global
        model's by both margins of :class:`~register.config.LocalConfig` (planar scenes keep
        the global model).
@@ -205,7 +229,7 @@ def refine_local(
     )
     guide = best_smoothing(local_px)
     best_px = local_px[guide]
-    if config.local == "auto" and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
+    if gated and not local_wins(global_px, local_px, opts.gate_relative, opts.gate_absolute):
         reason = (
             f"the global model explains the inliers (held-out {global_px:.2f} px, {kind} {best_px:.2f} px)"
         )

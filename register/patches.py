@@ -325,8 +325,7 @@ def _local(
     gates it (``local="on"``, or ``"auto"`` with ``model="auto"`` when cross-validation shows
     a field the global model leaves)."""
     opts = config.local_options
-    wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
-    if not wanted:
+    if not config.wants_local:
         return None, f"local={config.local}, model={config.model}: global model only"
     if len(src) < 5 * opts.folds:
         return None, f"{len(src)} patches, fewer than {5 * opts.folds} to cross-validate a spline"

@@ -22,15 +22,15 @@ from ahfd.parallel import single_threaded_blas
 from infra.timing import Timer
 
 from .config import RegisterConfig
-from .evaluate import Inliers, after_local, evaluate, full_resolution, overlaps, rivals
+from .evaluate import Inliers, Verdict, after_local, evaluate, full_resolution, overlaps
 from .local import LocalFit
-from .local_stage import local_stage, second_surface
+from .local_stage import fit_local, local_stage, second_surface
 from .metrics import tre_mapped
 from .observe import log_registration
 from .prepare import Prepared, View, check_pair, check_points, prepare
 from .refine import Estimate, estimate, polish_ecc
 from .represent import BY_MODALITY
-from .search import search_views
+from .search import Candidate, search_views
 from .types import Overlap, Registration
 
 __all__ = ["register"]
@@ -106,7 +106,7 @@ def _stages(
         before, after = overlaps(pf, pm, current.matrix)
     current, after = polish_ecc(pf, pm, current, after, config, timer)
     upright = any(v.upright for v in views)
-    status, reasons = evaluate(
+    verdict = evaluate(
         pf,
         pm,
         current.best,
@@ -118,12 +118,12 @@ def _stages(
         upright,
         current.doubts,
     )
-    inliers = full_resolution(pf, pm, current.best, current.matrix, status)
-    local, (status, reasons) = _local(pf, pm, views, current, inliers, (status, reasons), config, timer)
+    inliers = full_resolution(pf, pm, current.best, current.matrix, verdict.status)
+    local, verdict = _local(pf, pm, views, current.best, inliers, verdict, config, timer)
     if local is not None:  # the similarity through the local model is the local stage's cost
         with timer("local"):
             after = after_local(pf, pm, local, after)
-    evidence = (status, reasons, _modality(config, current))
+    evidence = (verdict.status, verdict.reasons, _modality(config, current))
     result = _result(pf, pm, views, current, inliers, evidence, (before, after), local, timer)
     if found.views is not None:
         result = dataclasses.replace(result, views=found.views)
@@ -136,44 +136,41 @@ def _local(
     pf: Prepared,
     pm: Prepared,
     views: Sequence[View],
-    current: Estimate,
+    best: Candidate | None,
     inliers: Inliers,
-    verdict: tuple[str, tuple[str, ...]],
+    verdict: Verdict,
     config: RegisterConfig,
     timer: Timer,
-) -> tuple[LocalFit | None, tuple[str, tuple[str, ...]]]:
-    """The local stage, and the status and reasons after it: rivals that the local model
-    follows as the scene's second surfaces (:func:`register.local_stage.second_surface`; every
-    one of them) are no longer a reason for doubt."""
-    status, reasons = verdict
-    best = current.best
-    others = (current.runner_up, *current.leftovers)
-    found = () if best is None or len(reasons) != 1 else rivals(best, others, config)
-    wanted = config.local == "on" or (config.local == "auto" and config.model == "auto")
-    if not found or best is None or status != "low_confidence" or not wanted:
-        return local_stage(pf, pm, current.best, inliers, status, config, timer), verdict
-    # The rivals are the only doubt, and whether they are one is what the local model tells:
-    # fitted without the gate, since the winner's inliers lie on one surface and cannot ask for it.
-    local = local_stage(pf, pm, best, inliers, "ok", dataclasses.replace(config, local="on"), timer)
-    if local is None:
-        return None, verdict
+) -> tuple[LocalFit | None, Verdict]:
+    """The local stage, and the verdict after it: rivals that the local model follows as the
+    scene's second surfaces (:func:`register.local_stage.second_surface`; every one of them)
+    are no longer a reason for doubt."""
+    if best is None or not verdict.only_rivals or not config.wants_local:
+        return local_stage(pf, pm, best, inliers, verdict.status, config, timer), verdict
+    # Whether the rivals are a doubt is what the local model tells: fitted without the gate,
+    # since the winner's inliers lie on one surface and cannot ask for it.
+    local = fit_local(pf, pm, best, inliers, config, timer, gated=False)
     with timer("local"):
-        followed = second_surface(views, best, found, local, pf, pm, config)
+        followed = second_surface(views, best, verdict.rivals, local, pf, pm, config)
     if local.warp is not None and all(f.both(config.min_inliers) for f in followed):
         note = (
             f"; it maps {followed[0].winner_mapped} of the {followed[0].winner} matches that agree "
             f"with this transform and, of those that agree with a rival alone, "
-            + ", ".join(f"{f.own_mapped} of {f.own} ({o.name})" for f, o in zip(followed, found, strict=True))
+            + ", ".join(
+                f"{f.own_mapped} of {f.own} ({o.name})" for f, o in zip(followed, verdict.rivals, strict=True)
+            )
             + ": second surfaces of the scene, not rivals"
         )
-        return dataclasses.replace(local, reason=local.reason + note), ("ok", ())
+        return dataclasses.replace(local, reason=local.reason + note), Verdict("ok", ())
     if config.local == "on":
         return local, verdict
     why = local.reason
     if local.warp is not None:
-        f, o = min(zip(followed, found, strict=True), key=lambda fo: fo[0].own_mapped / max(1, fo[0].own))
+        f, o = min(
+            zip(followed, verdict.rivals, strict=True), key=lambda fo: fo[0].own_mapped / max(1, fo[0].own)
+        )
         why = f"it maps {f.own_mapped} of the {f.own} matches that agree with {o.name} alone"
-    doubt = f"the global result is {status}, and a local model does not follow its rivals ({why})"
+    doubt = f"the global result is {verdict.status}, and a local model does not follow its rivals ({why})"
     return dataclasses.replace(local, warp=None, reason=doubt, correspondences=0), verdict
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from register.config import RegisterConfig
-from register.evaluate import evaluate, full_resolution, plausible, rivals
+from register.evaluate import Verdict, evaluate, full_resolution, plausible, rivals
 from register.prepare import Prepared
 from register.search import Candidate, Hypothesis, Method, Origin
 from register.types import Overlap
@@ -49,14 +49,18 @@ def test_plausible_known_answers(matrix, expected):
 def test_status_ok_low_confidence_and_failed_with_reasons():
     pf, pm = _prepared(), _prepared()
     ok = evaluate(pf, pm, _candidate(100, 100), (), np.eye(3), GOOD, SAME, CONFIG)
-    assert ok == ("ok", ())
-    status, reasons = evaluate(pf, pm, _candidate(20, 100), (), np.eye(3), GOOD, SAME, CONFIG)
+    assert ok == Verdict("ok", ())
+    verdict = evaluate(pf, pm, _candidate(20, 100), (), np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = verdict.status, verdict.reasons
     assert status == "low_confidence" and "confident_inliers=40" in reasons[0]
-    status, reasons = evaluate(pf, pm, _candidate(5, 100), (), np.eye(3), GOOD, SAME, CONFIG)
+    verdict = evaluate(pf, pm, _candidate(5, 100), (), np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = verdict.status, verdict.reasons
     assert status == "failed" and "min_inliers=12" in reasons[0]
-    status, reasons = evaluate(pf, pm, None, (), np.eye(3), GOOD, SAME, CONFIG)
+    verdict = evaluate(pf, pm, None, (), np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = verdict.status, verdict.reasons
     assert status == "failed" and "no hypothesis" in reasons[0]
-    status, _ = evaluate(pf, pm, _candidate(100, 100), (), np.eye(3), Overlap(0.01, 1, 1), SAME, CONFIG)
+    verdict = evaluate(pf, pm, _candidate(100, 100), (), np.eye(3), Overlap(0.01, 1, 1), SAME, CONFIG)
+    status, _ = verdict.status, verdict.reasons
     assert status == "failed"
 
 
@@ -64,8 +68,12 @@ def test_an_almost_as_well_supported_different_transform_is_a_doubt():
     pf, pm = _prepared(), _prepared()
     shifted = np.array([[1.0, 0, 50.0], [0, 1.0, 0], [0, 0, 1.0]])
     runner_up = _candidate(90, 90, matrix=shifted)
-    status, reasons = evaluate(pf, pm, _candidate(100, 100), [runner_up], np.eye(3), GOOD, SAME, CONFIG)
+    verdict = evaluate(pf, pm, _candidate(100, 100), [runner_up], np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = verdict.status, verdict.reasons
     assert status == "low_confidence" and "(gray) is almost as well supported" in reasons[0]
+    assert verdict.rivals == (runner_up,) and verdict.only_rivals
+    thin = evaluate(pf, pm, _candidate(20, 100), [runner_up], np.eye(3), GOOD, SAME, CONFIG)
+    assert thin.rivals == (runner_up,) and len(thin.reasons) == 2 and not thin.only_rivals
 
 
 def test_the_rivals_are_the_different_transforms_almost_as_well_supported():
@@ -89,16 +97,20 @@ def test_a_fit_to_what_the_winner_leaves_is_a_rival_with_half_its_support():
     )
     assert rivals(best, [runner_up], CONFIG) == () and rivals(best, [leftover], CONFIG) == (leftover,)
     assert rivals(best, [dataclasses.replace(leftover, agreeing=45)], CONFIG) == ()
-    status, reasons = evaluate(pf, pm, best, [leftover], np.eye(3), GOOD, SAME, CONFIG)
+    verdict = evaluate(pf, pm, best, [leftover], np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = verdict.status, verdict.reasons
     assert status == "low_confidence" and "leftovers:gray" in reasons[0] and "second surface" in reasons[0]
+    assert verdict.rivals == (leftover,)
 
 
 def test_mutual_information_alone_is_never_ok():
     pf, pm = _prepared(), _prepared()
     by_mi = _candidate(0, 3, Method.MUTUAL_INFORMATION)
-    status, reasons = evaluate(pf, pm, by_mi, (), np.eye(3), GOOD, SAME, CONFIG)
+    verdict = evaluate(pf, pm, by_mi, (), np.eye(3), GOOD, SAME, CONFIG)
+    status, reasons = verdict.status, verdict.reasons
     assert status == "low_confidence" and "mutual information alone" in reasons[0]
-    status, _ = evaluate(pf, pm, by_mi, (), np.eye(3), SAME, SAME, CONFIG)
+    verdict = evaluate(pf, pm, by_mi, (), np.eye(3), SAME, SAME, CONFIG)
+    status, _ = verdict.status, verdict.reasons
     assert status == "failed"
 
 

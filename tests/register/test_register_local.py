@@ -16,7 +16,7 @@ import register
 from ahfd.errors import InvalidParameterError
 from infra.timing import Timer
 from register.config import LocalConfig, RegisterConfig
-from register.evaluate import evaluate, full_resolution, overlaps, rivals
+from register.evaluate import Verdict, evaluate, full_resolution, overlaps, rivals
 from register.geometry import transform_points
 from register.io import warp_moving, write_registration
 from register.local import LOCAL_MODELS, LocalFit, _median_of_others, consistent, cross_validate, local_wins
@@ -24,7 +24,6 @@ from register.local_stage import SURFACE_SHARE, refine_local, second_surface
 from register.models import residuals
 from register.pipeline import _local
 from register.prepare import prepare, to_match
-from register.refine import Estimate
 from register.search import Hypothesis, Origin, agreeing, refine_guided, search_views
 
 #: Amplitude (px) and wavelength (px) of the smooth displacement of the non-planar pair.
@@ -240,7 +239,9 @@ def patchwork():
 
 def _spline(pf, pm, best, config) -> LocalFit:
     inliers = full_resolution(pf, pm, best, best.matrix, "ok")
-    return refine_local(pf, pm, "gray", inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config)
+    return refine_local(
+        pf, pm, "gray", inliers.matrix, inliers.moving_xy, inliers.fixed_xy, config, gated=False
+    )
 
 
 def _follows_one_surface(candidate, pf, pm, config) -> LocalFit:
@@ -255,7 +256,7 @@ def _in_doubt(pf, pm, best, others, config):
     """The verdict on ``best`` with ``others`` as the other candidates, and its inliers."""
     before, after = overlaps(pf, pm, best.matrix)
     verdict = evaluate(pf, pm, best, others, best.matrix, after, before, config)
-    return verdict, full_resolution(pf, pm, best, best.matrix, verdict[0])
+    return verdict, full_resolution(pf, pm, best, best.matrix, verdict.status)
 
 
 def test_each_pair_has_two_almost_equally_supported_transforms(two_surfaces, patchwork):
@@ -304,11 +305,10 @@ def test_no_spline_follows_both_alternatives_of_a_patchwork(patchwork):
 def test_a_rival_that_the_local_model_follows_is_no_doubt(two_surfaces):
     pf, pm, views, ground, roof, config, (points_fixed, points_moving) = two_surfaces
     verdict, inliers = _in_doubt(pf, pm, ground, [roof], config)
-    assert verdict[0] == "low_confidence" and len(verdict[1]) == 1
-    assert "almost as well supported" in verdict[1][0]
-    current = Estimate("homography", ground.matrix, ground, roof)
-    local, (status, reasons) = _local(pf, pm, views, current, inliers, verdict, config, Timer())
-    assert (status, reasons) == ("ok", ())
+    assert verdict.status == "low_confidence" and len(verdict.reasons) == 1
+    assert "almost as well supported" in verdict.reasons[0]
+    local, lifted = _local(pf, pm, views, ground, inliers, verdict, config, Timer())
+    assert lifted == Verdict("ok", ())
     assert local is not None and local.warp is not None and "second surface" in local.reason
     error = np.linalg.norm(local.warp.map_points(points_moving) - points_fixed, axis=1)
     assert np.median(error) < 1.0  # both surfaces, where the homography leaves one 30-60 px off
@@ -320,39 +320,35 @@ def test_every_rival_must_be_followed(two_surfaces):
     # An alternative 40 px away, as well supported as the roof but with no matches of its own.
     away = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 40.0], [0.0, 0.0, 1.0]])
     alternative = dataclasses.replace(ground, matrix=away @ ground.matrix, agreeing=roof.agreeing)
-    current = Estimate("homography", ground.matrix, ground, alternative, leftovers=(roof,))
     verdict, inliers = _in_doubt(pf, pm, ground, [alternative, roof], config)
-    assert len(verdict[1]) == 1 and "1 more" in verdict[1][0]
+    assert len(verdict.reasons) == 1 and "1 more" in verdict.reasons[0]
     local, kept = _local(
-        pf, pm, views, current, inliers, verdict, dataclasses.replace(config, local="auto"), Timer()
+        pf, pm, views, ground, inliers, verdict, dataclasses.replace(config, local="auto"), Timer()
     )
     assert kept == verdict and local is not None and local.warp is None
-    current = Estimate("homography", ground.matrix, ground, None, leftovers=(roof,))
     verdict, inliers = _in_doubt(pf, pm, ground, [roof], config)
-    assert _local(pf, pm, views, current, inliers, verdict, config, Timer())[1] == ("ok", ())
+    assert _local(pf, pm, views, ground, inliers, verdict, config, Timer())[1] == Verdict("ok", ())
 
 
 def test_a_rival_that_the_local_model_does_not_follow_stays_a_doubt(patchwork):
     pf, pm, views, one, other, config = patchwork
     verdict, inliers = _in_doubt(pf, pm, one, [other], config)
-    assert verdict[0] == "low_confidence" and len(verdict[1]) == 1
-    current = Estimate("homography", one.matrix, one, other)
+    assert verdict.status == "low_confidence" and len(verdict.reasons) == 1
     off = dataclasses.replace(config, local="off")
-    assert _local(pf, pm, views, current, inliers, verdict, off, Timer()) == (None, verdict)
+    assert _local(pf, pm, views, one, inliers, verdict, off, Timer()) == (None, verdict)
     auto = dataclasses.replace(config, local="auto")
-    local, kept = _local(pf, pm, views, current, inliers, verdict, auto, Timer())
+    local, kept = _local(pf, pm, views, one, inliers, verdict, auto, Timer())
     assert kept == verdict and local is not None and local.warp is None
     assert "does not follow its rival" in local.reason and np.isfinite(local.global_px)
-    local, kept = _local(pf, pm, views, current, inliers, verdict, config, Timer())
+    local, kept = _local(pf, pm, views, one, inliers, verdict, config, Timer())
     assert kept == verdict and local is not None and local.warp is not None  # on: the spline, and the doubt
 
 
 def test_the_local_model_answers_the_rival_only_when_it_is_the_only_doubt(two_surfaces):
     pf, pm, views, ground, roof, config, _ = two_surfaces
     verdict, inliers = _in_doubt(pf, pm, ground, [roof], config)
-    two_doubts = ("low_confidence", (*verdict[1], "another doubt"))
-    current = Estimate("homography", ground.matrix, ground, roof)
+    two_doubts = Verdict("low_confidence", (*verdict.reasons, "another doubt"), verdict.rivals)
     auto = dataclasses.replace(config, local="auto")
-    local, kept = _local(pf, pm, views, current, inliers, two_doubts, auto, Timer())
+    local, kept = _local(pf, pm, views, ground, inliers, two_doubts, auto, Timer())
     assert kept == two_doubts and local is not None and local.warp is None
     assert "in doubt" in local.reason

@@ -132,6 +132,9 @@ def test_inliers_in_a_corner_of_the_overlap_are_a_doubt():
     good = Overlap(0.9, 0.8, 0.5)
     corner, spread = candidate(40.0), candidate(190.0)
     assert coverage(pf, corner, good) < MIN_COVERAGE < coverage(pf, spread, good)
-    status, reasons = evaluate(pf, pf, corner, (), np.eye(3), good, Overlap(0.9, 0.3, 0.1), RegisterConfig())
+    verdict = evaluate(pf, pf, corner, (), np.eye(3), good, Overlap(0.9, 0.3, 0.1), RegisterConfig())
+    status, reasons = verdict.status, verdict.reasons
     assert status == "low_confidence" and "cover" in reasons[-1]
-    assert evaluate(pf, pf, spread, (), np.eye(3), good, Overlap(0.9, 0.3, 0.1), RegisterConfig())[0] == "ok"
+    assert (
+        evaluate(pf, pf, spread, (), np.eye(3), good, Overlap(0.9, 0.3, 0.1), RegisterConfig()).status == "ok"
+    )

@@ -9,7 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["corners", "resize_matrix", "transform_points"]
+__all__ = ["corner_distance", "corners", "resize_matrix", "transform_points"]
 
 
 def resize_matrix(scale: float) -> np.ndarray:
@@ -34,3 +34,10 @@ def corners(shape: tuple[int, int]) -> np.ndarray:
     clockwise from the top left."""
     h, w = shape
     return np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float64)
+
+
+def corner_distance(a: np.ndarray, b: np.ndarray, shape: tuple[int, int]) -> float:
+    """The largest distance (px) between the corners of an image of ``shape`` mapped by ``a`` and
+    by ``b``: how far apart two transforms put it."""
+    box = corners(shape)
+    return float(np.max(np.linalg.norm(transform_points(a, box) - transform_points(b, box), axis=1)))

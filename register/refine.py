@@ -18,7 +18,7 @@ from infra.timing import Timer
 
 from .config import RegisterConfig
 from .evaluate import similarity
-from .geometry import corners, resize_matrix, transform_points
+from .geometry import corner_distance, resize_matrix
 from .intensity import MI_GAIN, MI_MODEL, flattened, refine_mi
 from .metrics import overlap
 from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
@@ -356,9 +356,8 @@ def same_place(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], config: Reg
     """Whether transforms ``a`` and ``b`` put every corner of an image of ``shape`` within the first
     guided radius of each other (``4 x ransac_threshold`` without guided rounds): the first guided
     round from either reaches the other."""
-    box = corners(shape)
-    apart = np.max(np.linalg.norm(transform_points(a, box) - transform_points(b, box), axis=1))
-    return bool(apart <= (config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold))
+    reach = config.guided_radii[0] if config.guided_radii else 4 * config.ransac_threshold
+    return corner_distance(a, b, shape) <= reach
 
 
 def mi_wins(

@@ -19,7 +19,7 @@ from ahfd.parallel import pmap
 from infra.timing import Timer
 
 from .config import RegisterConfig
-from .geometry import corners, transform_points
+from .geometry import corner_distance, corners, transform_points
 from .guided import guided_pairs
 from .models import GENERAL, WORKING, fit_robust, residuals
 from .prepare import Prepared, View, available, find_views, made_once, represent
@@ -257,14 +257,13 @@ def distinct(hyps: Sequence[Hypothesis], shape: tuple[int, int], tol: float) -> 
     """Hypotheses without near-copies: a later one whose image corners all land within ``tol``
     px of an earlier one's is dropped (guided refinement would only repeat the work)."""
     box = corners(shape)
-    kept: list[tuple[Hypothesis, np.ndarray]] = []
+    kept: list[Hypothesis] = []
     for h in hyps:
-        c = transform_points(h.matrix, box)
-        if not np.all(np.isfinite(c)):
-            continue
-        if all(np.max(np.linalg.norm(c - other, axis=1)) > tol for _, other in kept):
-            kept.append((h, c))
-    return [h for h, _ in kept]
+        if np.all(np.isfinite(transform_points(h.matrix, box))) and all(
+            corner_distance(h.matrix, k.matrix, shape) > tol for k in kept
+        ):
+            kept.append(h)
+    return kept
 
 
 def agreeing(views: Sequence[View], matrix: np.ndarray, radius: float) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from register.geometry import corners, resize_matrix, transform_points
+from register.geometry import corner_distance, corners, resize_matrix, transform_points
 
 
 def test_transform_points_applies_the_projective_division():
@@ -29,3 +29,13 @@ def test_resize_matrix_follows_opencv_pixel_centres():
 
 def test_corners_are_the_corner_pixel_centres_clockwise():
     np.testing.assert_array_equal(corners((3, 5)), [[0, 0], [4, 0], [4, 2], [0, 2]])
+
+
+def test_corner_distance_is_the_farthest_corner_apart():
+    shape = (101, 201)  # corners (0, 0), (200, 0), (200, 100), (0, 100)
+    shift = np.array([[1.0, 0.0, 3.0], [0.0, 1.0, 4.0], [0.0, 0.0, 1.0]])
+    assert np.isclose(corner_distance(np.eye(3), shift, shape), 5.0)
+    # Scaling about the top left moves the bottom right corner farthest: 0.1 x its distance.
+    scale = np.diag([1.1, 1.1, 1.0])
+    assert np.isclose(corner_distance(np.eye(3), scale, shape), 0.1 * np.hypot(200, 100))
+    assert corner_distance(shift, shift, shape) == 0.0

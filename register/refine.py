@@ -270,7 +270,7 @@ def fit_model(
     model, m, inliers = select_model_gric(pool.src, pool.dst, config.ransac_threshold)
     if config.model != "auto":
         asked = fit_lsq(src, dst, config.model)
-        doubts = _asked_doubts(config.model, model, inliers)
+        doubts = _asked_doubts(config.model, model, inliers) or _unexplained(best, views, config)
         return config.model, (best.matrix if asked is None else asked), best, doubts
     if np.count_nonzero(inliers) < 4:
         model, m = select_model(src, dst)
@@ -319,6 +319,28 @@ def final_pool(
     )
     src, dst = pairs[:, :2].astype(general.src.dtype), pairs[:, 2:].astype(general.dst.dtype)
     return dataclasses.replace(general, src=src, dst=dst, inliers=np.ones(len(pairs), bool))
+
+
+def _unexplained(best: Candidate, views: Sequence[View], config: RegisterConfig) -> tuple[str, ...]:
+    """The doubt about the model asked for when the ratio-test matches follow a more general one
+    (GRIC on all of them), more of them than agree with ``best``.
+
+    The last guided round (:func:`fit_model`) collects around ``best``: when the model asked for
+    cannot follow the motion, ``best`` may lie where the true correspondences are not, and that
+    round's pairs are chance pairs among dense keypoints, which no model explains better than
+    another. The ratio-test matches carry the motion wherever the transform is.
+    """
+    src = np.concatenate([v.putative()[0] for v in views])
+    dst = np.concatenate([v.putative()[1] for v in views])
+    chosen, _, inliers = select_model_gric(src, dst, config.ransac_threshold)
+    followed = int(np.count_nonzero(inliers))
+    if MODELS[chosen].dof <= MODELS[config.model].dof or followed <= max(best.agreeing, config.min_inliers):
+        return ()
+    return (
+        f"{followed} ratio-test matches follow the {chosen} model (GRIC), {best.agreeing} agree with this "
+        f"{config.model} transform: the {config.model} model asked for cannot follow the motion; give "
+        "--model auto, or a model with more freedom",
+    )
 
 
 def _asked_doubts(asked: str, chosen: str, inliers: np.ndarray) -> tuple[str, ...]:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from register_cases import KNOWN, corner_error, fundus_pair, make_moving
 
+import register
 import register.refine
 from infra.timing import Timer
 from register.config import RegisterConfig
@@ -258,3 +259,31 @@ def test_mutual_information_does_not_replace_a_perspective_it_cannot_follow(came
     moving = make_moving(camera, truth)
     pf, pm = prepare(camera, None, CONFIG, "fixed"), prepare(moving, None, CONFIG, "moving")
     assert polish_mi(_thin(best, truth), views, pf, pm, CONFIG) is None
+
+
+def _zoomed(camera: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """``camera`` rotated by 10 degrees and zoomed by ``scale`` about its centre, shifted 5 px in x:
+    (moving, its moving -> fixed matrix)."""
+    t = np.radians(10.0)
+    c = camera.shape[1] / 2.0
+    a = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])
+    a[:2, :2] *= scale
+    a[:2, 2] = (c + 5.0, c) - a[:2, :2] @ (c, c)
+    return cv2.warpPerspective(camera, a, camera.shape[::-1]), np.linalg.inv(a)
+
+
+@pytest.mark.parametrize("scale", [1.1, 1.3, 1.5])
+def test_a_model_asked_for_that_cannot_follow_the_motion_is_never_ok(camera, scale):
+    # A rigid transform follows a zoom only near one point. At 1.3 the search's winner lies
+    # 50 px off (phase correlation), with chance pairs of the last guided round as its inliers,
+    # on which GRIC finds nothing more general; the ratio-test matches show the similarity.
+    moving, truth = _zoomed(camera, scale)
+    result = register.register(camera, moving, RegisterConfig(model="rigid"))
+    assert corner_error(result.matrix, truth, moving.shape) > 20 and result.status == "low_confidence"
+    assert any("similarity model" in r for r in result.reasons)
+
+
+def test_a_model_asked_for_is_followed_when_it_can_be(camera):
+    moving, truth = _zoomed(camera, 1.0)
+    kept = register.register(camera, moving, RegisterConfig(model="rigid"))
+    assert kept.status == "ok" and corner_error(kept.matrix, truth, moving.shape) < 1.0

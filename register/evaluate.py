@@ -25,12 +25,14 @@ __all__ = [
     "LEFTOVER_SHARE",
     "MIN_COVERAGE",
     "MI_FLOOR",
+    "NCC_MARGIN",
     "RIVAL_SHARE",
     "Inliers",
     "Verdict",
     "coverage",
     "evaluate",
     "full_resolution",
+    "more_alike",
     "overlaps",
     "plausible",
     "rivals",
@@ -49,6 +51,9 @@ MIN_COVERAGE = 0.25
 #: is then in doubt); a fit to the matches that the winner leaves (:mod:`register.surfaces`)
 #: needs half (a surface of the scene that the transform does not follow, whichever is right).
 RIVAL_SHARE, LEFTOVER_SHARE = 0.8, 0.5
+#: How much higher (NCC) one alignment's overlap must be than another's to count as more alike
+#: (with a higher MI too): the transform against the identity, another candidate against it.
+NCC_MARGIN = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,7 +205,16 @@ def evaluate(
     if after.fraction < MIN_FRACTION:
         return Verdict("failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",))
     found = rivals(best, others, config)
-    reasons = _doubts(best, found, n, after, before, config) + tuple(doubts)
+    reasons = _doubts(best, found, n, after, before, config)
+    alike = more_alike(fixed, moving, best, others, after, config)
+    if alike is not None:
+        other, overlap_ = alike
+        reasons += (
+            f"another transform ({other.name}, {other.score[0]} vs {best.score[0]} agreeing matches) makes "
+            f"the overlap more alike (NCC {after.ncc:.3f} -> {overlap_.ncc:.3f}): the images may repeat a "
+            "pattern, and this transform align the wrong repeat",
+        )
+    reasons += tuple(doubts)
     if upright:
         reasons += (
             "the evidence comes from upright descriptors, tried because the rotation-invariant ones "
@@ -240,7 +254,7 @@ def _doubts(
             )
         else:
             reasons.append(f"a different transform ({first.name}) is almost as well supported ({support})")
-    if after.ncc < before.ncc - 0.05 and after.mi < before.mi:
+    if _more_alike(before, after):
         reasons.append(
             f"the overlap is less similar after than before (NCC {before.ncc:.3f} -> {after.ncc:.3f})"
         )
@@ -260,12 +274,50 @@ def rivals(
     found = []
     for other in sorted((o for o in others if o is not None), key=lambda o: o.score, reverse=True):
         share = LEFTOVER_SHARE if other.start.origin is Origin.LEFTOVERS else RIVAL_SHARE
-        if other.score[0] < share * best.score[0]:
-            continue
-        shift = np.median(residuals(other.matrix, best.src[best.inliers], best.dst[best.inliers]))
-        if shift > 4 * config.ransac_threshold:
+        if other.score[0] >= share * best.score[0] and _elsewhere(other, best, config):
             found.append(other)
     return tuple(found)
+
+
+def _elsewhere(other: Candidate, best: Candidate, config: RegisterConfig) -> bool:
+    """Whether ``other`` is a different transform: it moves ``best``'s inliers by a median of more
+    than 4 ``ransac_threshold``."""
+    shift = np.median(residuals(other.matrix, best.src[best.inliers], best.dst[best.inliers]))
+    return bool(shift > 4 * config.ransac_threshold)
+
+
+def _more_alike(a: Overlap, b: Overlap) -> bool:
+    """Whether overlap ``a`` is more alike than ``b``: NCC higher by :data:`NCC_MARGIN`, and MI higher."""
+    return a.ncc > b.ncc + NCC_MARGIN and a.mi > b.mi
+
+
+def more_alike(
+    fixed: Prepared,
+    moving: Prepared,
+    best: Candidate,
+    others: Sequence[Candidate | None],
+    after: Overlap,
+    config: RegisterConfig,
+) -> tuple[Candidate, Overlap] | None:
+    """The one of ``others`` (whatever its support) that puts the moving image elsewhere and makes
+    the overlap more alike than ``best`` does (``after``), and its overlap; the most alike first,
+    None when there is none (and for a ``best`` without inliers).
+
+    The images of a repeated pattern with one landmark (tiles, a grid, a fabric) give many matches
+    at a transform off by one repeat, where every repeat but the landmark aligns, and few at the
+    true one (the landmark's); the matches that transform leaves fit the true one, which aligns
+    the landmark too.
+    """
+    if not best.inliers.any():
+        return None
+    found = []
+    for other in others:
+        if other is None or not _elsewhere(other, best, config):
+            continue
+        overlap_ = similarity(fixed, moving, other.matrix)
+        if _more_alike(overlap_, after):
+            found.append((other, overlap_))
+    return max(found, key=lambda f: f[1].ncc, default=None)
 
 
 def _evaluate_mi(

@@ -4,12 +4,24 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
+from skimage import data
 
+import register
 from register.config import RegisterConfig
-from register.evaluate import Verdict, evaluate, full_resolution, plausible, rivals
-from register.prepare import Prepared
+from register.evaluate import (
+    NCC_MARGIN,
+    Verdict,
+    evaluate,
+    full_resolution,
+    more_alike,
+    plausible,
+    rivals,
+    similarity,
+)
+from register.prepare import Prepared, prepare
 from register.search import Candidate, Hypothesis, Method, Origin
 from register.types import Overlap
 
@@ -124,3 +136,51 @@ def test_full_resolution_scales_back_and_a_failure_keeps_nothing():
     failed = full_resolution(pf, pm, best, np.diag([2.0, 2.0, 1.0]), "failed")
     assert np.array_equal(failed.matrix, np.eye(3)) and failed.moving_xy.shape == (0, 2)
     assert np.isnan(failed.rmse)
+
+
+def _repeats_with_landmark(landmark: int, shift: int) -> tuple[np.ndarray, np.ndarray]:
+    """Crops 512 px of a random 64 px tile repeated, with a patch of the camera as a landmark,
+    ``shift`` px apart in x: (fixed, moving), moving -> fixed is a shift by ``shift``."""
+    rng = np.random.default_rng(5)
+    tile = cv2.GaussianBlur(rng.uniform(0, 255, (64, 64)).astype(np.float32), (0, 0), 1.5)
+    canvas = np.tile(cv2.normalize(tile, None, 0, 255, cv2.NORM_MINMAX), (12, 12))
+    canvas[300 : 300 + landmark, 300 : 300 + landmark] = data.camera()[
+        200 : 200 + landmark, 200 : 200 + landmark
+    ]
+    canvas = canvas.astype(np.uint8)
+    return canvas[64:576, 64:576].copy(), canvas[64:576, 64 + shift : 576 + shift].copy()
+
+
+@pytest.mark.parametrize("landmark", [60, 120, 200])
+def test_a_transform_off_by_one_repeat_of_a_pattern_is_in_doubt(landmark):
+    # The detector finds the same keypoints in the repeats of both crops, so most matches agree
+    # with the identity, where every repeat but the landmark aligns; the landmark's matches fit
+    # the true shift, under which the crops are alike everywhere.
+    fixed, moving = _repeats_with_landmark(landmark, 64)
+    result = register.register(fixed, moving)
+    off = abs(result.matrix[0, 2] - 64) > 1
+    assert not (off and result.status == "ok")
+    assert not off or any("more alike" in r and "wrong repeat" in r for r in result.reasons)
+
+
+def test_a_candidate_is_more_alike_only_where_it_aligns_the_images_better():
+    fixed, moving = _repeats_with_landmark(120, 64)
+    config = RegisterConfig()
+    pf, pm = prepare(fixed, None, config, "fixed"), prepare(moving, None, config, "moving")
+    pts = np.random.default_rng(1).uniform(50, 450, (200, 2)).astype(np.float32)
+    start = Hypothesis(Origin.FEATURES, np.eye(3), "gray")
+
+    def at(dx: float) -> Candidate:
+        m = np.array([[1.0, 0.0, dx], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+        return Candidate(
+            start, Method.GUIDED, m, pts, pts + np.float32([dx, 0.0]), np.ones(len(pts), bool), 100
+        )
+
+    identity, truth, half = at(0.0), at(64.0), at(32.0)  # half a repeat: nothing aligns
+    after = similarity(pf, pm, identity.matrix)
+    found = more_alike(pf, pm, identity, [None, half, truth], after, config)
+    assert found is not None and found[0] is truth and found[1].ncc > after.ncc + NCC_MARGIN
+    assert more_alike(pf, pm, identity, [half], after, config) is None
+    assert more_alike(pf, pm, truth, [identity], similarity(pf, pm, truth.matrix), config) is None
+    verdict = evaluate(pf, pm, identity, [truth], identity.matrix, after, after, config)
+    assert verdict.status == "low_confidence" and "(gray, 100 vs 100 agreeing matches)" in verdict.reasons[-1]

@@ -45,6 +45,8 @@ __all__ = [
 DIRECTIONS = ("moving_to_fixed", "fixed_to_moving")
 #: The fields every transform file has.
 TRANSFORM_FIELDS = ("model", "matrix", "fixed_size", "moving_size")
+#: Fields of a registration report (``report.json``) that a transform file never has.
+_REPORT_FIELDS = ("reasons", "timings_s")
 #: Image dtypes :meth:`Transform.warp` keeps (float64 is resampled in float32, as OpenCV's maps are).
 IMAGE_DTYPES = (np.uint8, np.uint16, np.int16, np.float32, np.float64)
 #: Side of the tiles of the warped image remapped at once through a local model.
@@ -339,14 +341,16 @@ class Transform:
         Raises
         ------
         RegisterError
-            When it is not a transform (a field missing or malformed), its schema is newer than
-            this version reads, or its local model's ``kind`` is unknown.
+            When it is not a transform (a registration report, a field missing or malformed), its
+            schema is newer than this version reads, or its local model's ``kind`` is unknown.
         """
         if not isinstance(payload, Mapping):
             raise RegisterError(
                 f"{source}: not a transform (a JSON {type(payload).__name__}, not an object); {_FIX}"
             )
         _check_schema(payload, source)
+        if any(k in payload for k in _REPORT_FIELDS):
+            raise RegisterError(f"{source}: a registration report, not a transform file; {_FIX}")
         missing = [k for k in TRANSFORM_FIELDS if k not in payload]
         if missing:
             raise RegisterError(f"{source}: not a transform (no {', '.join(missing)}); {_FIX}")

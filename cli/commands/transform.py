@@ -17,13 +17,43 @@ from register.io import check_suffix
 from register.points import read_point_file
 from register.transform import Transform
 
-__all__ = ["SUBCOMMANDS", "apply", "export", "fit_sizes", "points"]
+__all__ = ["SUBCOMMANDS", "apply", "export", "fit_sizes", "load_transform", "points"]
 
 TransformArg = Annotated[
     Path, typer.Argument(help="transform.json, as ahfd register --transform writes it.", show_default=False)
 ]
 #: Relative difference of the width and height factors beyond which an image is not a resized copy.
 ASPECT_TOLERANCE = 0.01
+
+
+def load_transform(path: Path, use: str) -> Transform:
+    """The transform of ``path``, refused when its registration failed, with a warning when doubtful.
+
+    Parameters
+    ----------
+    path : Path
+        The transform file, as typed.
+    use : str
+        What the command does with it (``apply``, ``export``), for the message.
+
+    Returns
+    -------
+    Transform
+
+    Raises
+    ------
+    typer.Exit
+        When the file records a ``failed`` registration: its matrix is an identity stand-in.
+    """
+    t = Transform.load(path)
+    if t.status == "failed":
+        raise fail(
+            f"{path}: the registration failed (status failed), so there is no transform to {use}; "
+            "register the images again (ahfd register --help lists what to change)"
+        )
+    if t.status == "low_confidence":
+        warn(f"{path}: the registration is low_confidence; check the result before relying on it")
+    return t
 
 
 def fit_sizes(
@@ -83,7 +113,7 @@ def apply(
     check_outputs([(out, IMAGE)], [p for p in (transform, image, like) if p], force)
     with steps(3) as step:
         step(f"reading {image.name}")
-        t = Transform.load(transform)
+        t = load_transform(transform, "apply")
         t = t.inverse() if inverse else t
         moving = read_raster(image, level=level)
         target = read_raster(like) if like is not None else None
@@ -153,7 +183,7 @@ def points(
     check_outputs([(out, FILE)], [transform, source], force)
     if out.suffix.lower() != source.suffix.lower():
         raise fail(f"{out}: the points are written in the layout of {source}; give a {source.suffix} output")
-    t = Transform.load(transform)
+    t = load_transform(transform, "apply")
     found = read_point_file(source)
     xy = np.asarray(found.xy, np.float64)
     mapped = t.inverse_points(xy) if inverse else t.map_points(xy)
@@ -194,7 +224,7 @@ def export(
     force: ForceOpt = False,
 ) -> None:
     """Export TRANSFORM for other tools: ITK (.tfm: SimpleITK, ANTs, 3D Slicer) or OpenCV (.yml, .xml)."""
-    t = Transform.load(transform)
+    t = load_transform(transform, "export")
     outputs = [(out, FILE)]
     if out.suffix.lower() in (".tfm", ".txt") and not t.is_affine:  # a displacement field beside it
         outputs.append((field_path(out), FILE))

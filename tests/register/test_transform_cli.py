@@ -108,6 +108,44 @@ def test_points_refuse_another_layout_and_name_the_file(tmp_path: Path, register
     assert done.exit_code == 2 and "missing.json" in done.output
 
 
+# ------------------------------------------------------------------ what a transform file records
+
+
+@pytest.mark.parametrize("use", ["apply", "points", "export"])
+def test_a_failed_registration_has_no_transform_to_use(tmp_path: Path, use: str) -> None:
+    failed = tmp_path / "failed.json"
+    Transform(np.eye(3), "none", (64, 80), (64, 80), inliers=0, status="failed").save(failed)
+    cv2.imwrite(str(tmp_path / "m.png"), np.zeros((64, 80), np.uint8))
+    out = tmp_path / {"apply": "o.png", "points": "o.csv", "export": "o.tfm"}[use]
+    given = {"apply": [tmp_path / "m.png"], "points": [write_csv(tmp_path / "in.csv", PROBE)], "export": []}
+    done = invoke("transform", use, failed, *given[use], "-o", out)
+    assert done.exit_code == 2, done.output
+    assert done.stderr.startswith(f"ahfd: error: {failed}: the registration failed"), done.stderr
+    assert "no transform to" in done.stderr and "register the images again" in done.stderr
+    assert not out.exists()
+
+
+def test_a_low_confidence_transform_is_used_with_a_warning(tmp_path: Path, registered: Path) -> None:
+    doubtful = tmp_path / "doubtful.json"
+    payload = json.loads(registered.read_text(encoding="utf-8")) | {"status": "low_confidence"}
+    doubtful.write_text(json.dumps(payload), encoding="utf-8")
+    src = write_csv(tmp_path / "in.csv", PROBE)
+    done = invoke("transform", "points", doubtful, src, "-o", tmp_path / "out.csv")
+    assert done.exit_code == 0, done.output
+    assert f"ahfd: warning: {doubtful}: the registration is low_confidence" in done.stderr
+    np.testing.assert_allclose(read_csv(tmp_path / "out.csv"), transform_points(KNOWN, PROBE), atol=0.5)
+
+
+def test_a_registration_report_is_not_a_transform_file(tmp_path: Path, pair: tuple[Path, Path]) -> None:
+    report = tmp_path / "report.json"
+    done = invoke("register", *pair, "--report", report, "--local", "off")
+    assert done.exit_code == 0, done.output
+    done = invoke("transform", "apply", report, pair[1], "-o", tmp_path / "o.png")
+    assert done.exit_code == 2 and not (tmp_path / "o.png").exists()
+    said = f"ahfd: error: {report}: a registration report, not a transform file; give the transform.json"
+    assert done.stderr.startswith(said), done.stderr
+
+
 # ------------------------------------------------------------------ apply
 
 

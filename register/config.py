@@ -236,7 +236,8 @@ class RegisterConfig:
             self.channel is None or (isinstance(self.channel, int) and 0 <= self.channel < 4),
             "channel",
             self.channel,
-            "give 0-3 (0 = first channel; B of a BGR image) or None for luminance",
+            "give 0-3 (0 = first channel; B of a BGR image), or leave RegisterConfig.channel out "
+            "for luminance",
         )
         _check(
             isinstance(self.match_megapix, (int, float))

@@ -186,7 +186,7 @@ def prepare(image: np.ndarray, mask: np.ndarray | None, config: RegisterConfig, 
     if config.channel is not None and image.ndim == 3 and config.channel >= image.shape[2]:
         raise RegisterError(
             f"{name}: channel={config.channel} but the image has {image.shape[2]} channels; "
-            f"choose 0-{image.shape[2] - 1} or leave the channel unset for luminance"
+            f"choose 0-{image.shape[2] - 1}, or leave RegisterConfig.channel out for luminance"
         )
     gray = luminance(image, config.channel, name)
     size = (int(gray.shape[0]), int(gray.shape[1]))

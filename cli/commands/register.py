@@ -19,12 +19,12 @@ from infra.raster import lost_metadata, read_raster
 from infra.rerun_observer import RerunSink
 from register.batch import read_manifest, run_batch
 from register.config import OPTIONS
-from register.io import check_suffix, read_points, report_payload, transform_of, write_registration
+from register.io import check_suffix, report_payload, transform_of, write_registration
 from register.observe import batch_blueprint, register_blueprint
 from register.prepare import check_pair
 from register.shift import centre_shift
 
-from .register_tiled import TILED_ABOVE, TiledOutputs, needs_tiles, register_tiled
+from .register_tiled import TILED_ABOVE, TiledOutputs, needs_tiles, read_point_pair, register_tiled
 
 __all__ = ["REGISTER_FLAGS", "REGISTER_OPTIONS", "register", "register_batch", "registration_summary"]
 
@@ -43,12 +43,46 @@ REGISTER_OPTIONS = OptionGroup(
 )
 
 
-def read_mask(path: Path | None) -> np.ndarray | None:
-    """A mask image (non-zero = use; the first channel of a colour image), or None."""
+def read_mask(path: Path | None, flag: str, image: np.ndarray, image_path: Path) -> np.ndarray | None:
+    """The mask of ``--fixed-mask`` or ``--moving-mask`` (non-zero = use; the first channel of a
+    colour image), or None.
+
+    Parameters
+    ----------
+    path : Path or None
+        The mask file, as typed.
+    flag : str
+        The option that gave it, for the message.
+    image : ndarray
+        The image it masks (its height and width are the mask's).
+    image_path : Path
+        That image's file, as typed.
+
+    Returns
+    -------
+    ndarray or None
+
+    Raises
+    ------
+    typer.Exit
+        When the mask's size is not the image's, or it covers nothing.
+    """
     if path is None:
         return None
     mask = read_image(path)
-    return mask if mask.ndim == 2 else mask[:, :, 0]
+    mask = mask if mask.ndim == 2 else mask[:, :, 0]
+    (mh, mw), (h, w) = mask.shape[:2], image.shape[:2]
+    if (mh, mw) != (h, w):
+        raise fail(
+            f"{flag} {path}: {mw}x{mh} px, but the image it masks, {image_path}, is {w}x{h} px; "
+            "give a mask of the image's width and height"
+        )
+    if not np.any(mask):
+        raise fail(
+            f"{flag} {path}: covers nothing (every pixel is 0); give a mask that is non-zero "
+            "where the image may be matched"
+        )
+    return mask
 
 
 def warn_unread(metas: dict[Path, ImageMeta]) -> None:
@@ -150,9 +184,11 @@ def register(
         given |= {"--moving-mask": moving_mask, "--rerun": rerun, "--level": level}
         unsupported = [flag for flag, value in given.items() if value]
         if unsupported:
+            why = "--tiled on" if tiled == "on" else f"an image exceeds {TILED_ABOVE / 1e6:.0f} MP"
+            them = "it" if len(unsupported) == 1 else "them"
             raise fail(
-                f"{', '.join(unsupported)}: not available tile by tile (the images are over "
-                f"{TILED_ABOVE / 1e6:.0f} MP); leave them out, or give --tiled off to read the images whole"
+                f"{', '.join(unsupported)}: not available tile by tile ({why}); "
+                f"leave {them} out, or give --tiled off to read the images whole"
             )
         pair = None if points_fixed is None or points_moving is None else (points_fixed, points_moving)
         written_ = TiledOutputs(out, transform, report)
@@ -173,16 +209,20 @@ def register(
         check_suffix(out, moving_image)  # before the work: no silent 16-to-8-bit or float loss
         for lost in lost_metadata(out, fixed_raster.meta):
             warn(f"{out}: loses the fixed image's {lost.removeprefix('the ')}")
+    masks = (
+        read_mask(fixed_mask, "--fixed-mask", fixed_image, fixed),
+        read_mask(moving_mask, "--moving-mask", moving_image, moving),
+    )
     points = None
     if points_fixed is not None and points_moving is not None:
-        points = (read_points(points_fixed), read_points(points_moving))
+        points = read_point_pair(points_fixed, points_moving)
     with observing(rerun, images=(), blueprint=register_blueprint) as observer:
         result = registration.register(
             fixed_image,
             moving_image,
             reg_config,
-            fixed_mask=read_mask(fixed_mask),
-            moving_mask=read_mask(moving_mask),
+            fixed_mask=masks[0],
+            moving_mask=masks[1],
             points=points,
             observer=observer,
         )

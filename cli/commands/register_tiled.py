@@ -27,7 +27,7 @@ from register.pyramid import PyramidRegistration, register_pyramid
 from register.shift import centre_shift
 from register.tiled import write_warped
 
-__all__ = ["TILED_ABOVE", "TiledOutputs", "needs_tiles", "register_tiled"]
+__all__ = ["TILED_ABOVE", "TiledOutputs", "needs_tiles", "read_point_pair", "register_tiled"]
 
 #: Images above this many pixels (either of the two) are registered tile by tile by default.
 TILED_ABOVE = 100e6
@@ -50,6 +50,23 @@ def needs_tiles(fixed: Path, moving: Path, tiled: str) -> bool:
             if h * w > TILED_ABOVE:
                 return True
     return False
+
+
+def read_point_pair(fixed: Path, moving: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The points of ``--points-fixed`` and ``--points-moving``, as many in both files.
+
+    Raises
+    ------
+    typer.Exit
+        When the files hold different numbers of points, naming both as typed.
+    """
+    pf, pm = read_points(fixed), read_points(moving)
+    if len(pf) != len(pm):
+        raise fail(
+            f"--points-fixed {fixed}: {len(pf)} points, but --points-moving {moving} has {len(pm)}; "
+            "row i of both files must be the same point"
+        )
+    return pf, pm
 
 
 @dataclass(frozen=True)
@@ -85,7 +102,7 @@ def register_tiled(
             check_space(out, fp.levels[0], mp.dtype, mp.channels, fp.meta)  # before the work
             for lost in lost_metadata(out, fp.meta):
                 warn(f"{out}: loses the fixed image's {lost.removeprefix('the ')}")
-        known = None if points is None else (read_points(points[0]), read_points(points[1]))
+        known = None if points is None else read_point_pair(*points)
         with counter("patches") as progress:
             result = register_pyramid(
                 fp, mp, config, points=known, progress=lambda stage, done, total: progress(done, total)

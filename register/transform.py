@@ -418,8 +418,11 @@ def _check_matrix(value: Any, name: str) -> np.ndarray:
         matrix = np.asarray(value, np.float64)
     except (TypeError, ValueError):
         raise RegisterError(f"{name} is not a 3x3 matrix of numbers") from None
-    if matrix.shape != (3, 3) or not np.isfinite(matrix).all():
+    if matrix.shape != (3, 3):
         raise RegisterError(f"{name} of shape {matrix.shape}: it must be a 3x3 matrix of finite numbers")
+    if not np.isfinite(matrix).all():
+        bad = ", ".join(f"[{i}][{j}] = {matrix[i, j]}" for i, j in np.argwhere(~np.isfinite(matrix)))
+        raise RegisterError(f"{name} contains a non-finite value ({bad}); it must hold finite numbers only")
     if abs(np.linalg.det(matrix)) < 1e-12:
         raise RegisterError(f"{name} is singular; it must be invertible")
     return matrix

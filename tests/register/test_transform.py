@@ -154,6 +154,10 @@ GOOD = Transform(KNOWN, "affine", SIZE, SIZE).to_dict()
         ),
         (json.dumps({**GOOD, "matrix": [[1, 0], [0, 1]]}).encode(), "3x3"),
         (json.dumps({**GOOD, "matrix": np.zeros((3, 3)).tolist()}).encode(), "singular"),
+        (
+            json.dumps({**GOOD, "matrix": [[float("nan"), 0, 0], [0, 1, 0], [0, 0, 1]]}).encode(),
+            r"matrix contains a non-finite value \(\[0\]\[0\] = nan\)",
+        ),
         (json.dumps({**GOOD, "fixed_size": [0, 5]}).encode(), "fixed_size"),
         (json.dumps({**GOOD, "model": "quadratic"}).encode(), "unknown"),
         (json.dumps({**GOOD, "direction": "sideways"}).encode(), "direction"),

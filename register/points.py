@@ -64,6 +64,10 @@ class PointFile(Protocol):
         ...
 
 
+#: How much of a CSV's first line an error shows (a one-line GeoJSON is the whole file).
+_SHOWN = 80
+
+
 def _text(path: Path, what: str) -> str:
     """The file's text (UTF-8, with or without a byte-order mark)."""
     if not path.is_file():
@@ -118,13 +122,14 @@ class CsvPoints:
         """Raises RegisterError (naming the file and line) for a file that is missing, not UTF-8,
         without ``x`` and ``y`` columns or rows, or with values that are not finite numbers."""
         path = Path(path)
-        reader = csv.reader(io.StringIO(_text(path, "CSV"), newline=""))
+        text = _text(path, "CSV")
+        reader = csv.reader(io.StringIO(text, newline=""))
         fields = next(reader, [])
         cols = [c.strip().lower() for c in fields]
         if "x" not in cols or "y" not in cols:
-            raise RegisterError(
-                f"{path}: columns {cols or 'none'}; the first line must name the columns x and y"
-            )
+            first = text.splitlines()[0] if text.strip() else ""
+            shown = repr(first if len(first) <= _SHOWN else first[:_SHOWN] + "...") if first else "empty"
+            raise RegisterError(f"{path}: first line {shown}; the first line must name the columns x and y")
         xi, yi = cols.index("x"), cols.index("y")
         rows, xy = [], []
         for row in reader:

@@ -108,6 +108,15 @@ def test_points_refuse_another_layout_and_name_the_file(tmp_path: Path, register
     assert done.exit_code == 2 and "missing.json" in done.output
 
 
+def test_a_geojson_saved_as_csv_shows_its_first_line_as_written(tmp_path: Path, registered: Path) -> None:
+    src = tmp_path / "cells.csv"
+    src.write_text('{"type":"FeatureCollection","features":[]}', encoding="utf-8")
+    done = invoke("transform", "points", registered, src, "-o", tmp_path / "o.csv")
+    assert done.exit_code == 2 and not (tmp_path / "o.csv").exists()
+    said = f"ahfd: error: {src}: first line '{src.read_text(encoding='utf-8')}'; the first line must name"
+    assert done.stderr.startswith(said), done.stderr
+
+
 # ------------------------------------------------------------------ what a transform file records
 
 

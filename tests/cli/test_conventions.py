@@ -207,6 +207,16 @@ def test_a_warning_status_exits_1_and_still_writes(tmp_path: Path) -> None:
     assert one_error_line(result).startswith("ahfd: error: no verified homography")
 
 
+def test_the_docs_say_what_line_a_warning_status_ends_with() -> None:
+    """Exit 1 ends with one ``ahfd: error:`` line (``console.fail``), as docs/cli.md says."""
+    docs = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+    row = next(line for line in docs.splitlines() if line.strip().startswith("| `1` |"))
+    assert "ends with one `ahfd: error:` line that names the status" in row
+    assert "Every exit other than 0 ends with exactly one such line, exit 1 included" in " ".join(
+        docs.split()
+    )
+
+
 # ---------------------------------------------------------------------------- - is standard output
 
 

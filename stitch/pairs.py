@@ -210,8 +210,15 @@ def groups(
     return list(groups.values())
 
 
-def _no_overlap(names: Sequence[str], fits: Sequence[PairFit], confidence_threshold: float) -> str:
-    """Why no two images can be stitched: copies of one view, or the best pair's confidence."""
+def _no_overlap(
+    names: Sequence[str],
+    fits: Sequence[PairFit],
+    confidence_threshold: float,
+    mode: str = "panorama",
+    range_width: int | None = None,
+) -> str:
+    """Why no two images can be stitched: copies of one view, or the best pair's confidence; the
+    remedies offered are those not already given (``--mode scans``, every pair matched)."""
     copies = [f for f in fits if f.duplicate and f.confidence >= confidence_threshold]
     if copies:  # every confident pair was a copy: that is all that overlaps
         same = "; ".join(f"{names[f.j]} is the same view as {names[f.i]}" for f in copies)
@@ -223,10 +230,13 @@ def _no_overlap(names: Sequence[str], fits: Sequence[PairFit], confidence_thresh
         if best is not None
         else ""
     )
-    return (
-        f"no two of the images {', '.join(names)} overlap enough to stitch{detail}; check they overlap "
-        "(by 20% or more), try --mode scans for flat documents, or omit --range-width to match all pairs"
-    )
+    remedies = ["check they overlap (by 20% or more)"]
+    if mode != "scans":
+        remedies.append("try --mode scans for flat documents")
+    if range_width is not None:
+        remedies.append("omit --range-width to match all pairs")
+    remedy = remedies[0] if len(remedies) == 1 else f"{', '.join(remedies[:-1])}, or {remedies[-1]}"
+    return f"no two of the images {', '.join(names)} overlap enough to stitch{detail}; {remedy}"
 
 
 def duplicates(fits: Sequence[PairFit]) -> dict[int, int]:
@@ -240,11 +250,17 @@ def duplicates(fits: Sequence[PairFit]) -> dict[int, int]:
 
 
 def largest_component(
-    n: int, fits: Sequence[PairFit], names: Sequence[str], confidence_threshold: float
+    n: int,
+    fits: Sequence[PairFit],
+    names: Sequence[str],
+    confidence_threshold: float,
+    mode: str = "panorama",
+    range_width: int | None = None,
 ) -> tuple[list[int], list[Dropped]]:
     """Images of the largest group joined by confident pairs, and the others with reasons.
 
-    Of two duplicates the later is dropped first.
+    Of two duplicates the later is dropped first. ``mode`` and ``range_width`` (the stitch's
+    settings) keep the error from suggesting what was already given.
 
     Raises
     ------
@@ -257,7 +273,7 @@ def largest_component(
     }
     keep = max(groups(n, fits, confidence_threshold, frozenset(dropped)), key=len)
     if len(keep) < 2:
-        raise StitchError(_no_overlap(names, fits, confidence_threshold))
+        raise StitchError(_no_overlap(names, fits, confidence_threshold, mode, range_width))
     kept = ", ".join(names[k] for k in keep)
     for k in range(n):
         if k not in keep and k not in dropped:

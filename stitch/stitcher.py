@@ -291,7 +291,7 @@ class Stitcher:
         if observer.enabled:
             log_pairs(observer, names, fits, retries)
         with timer("graph"):
-            keep, dropped = largest_component(len(names), fits, names, threshold)
+            keep, dropped = largest_component(len(names), fits, names, threshold, c.mode, c.range_width)
             kept = [names[k] for k in keep]
             feats = image_features([features[k] for k in keep])
             infos = matches_info(keep, fits, threshold)
@@ -429,7 +429,12 @@ class Stitcher:
         )  # fmt: skip
         if plan.doubt is None:
             return report
-        why = f"{plan.doubt}; check the panorama, or try --mode scans or --warper plane"
+        others = [
+            f
+            for f, given in (("--mode scans", c.mode == "scans"), ("--warper plane", c.warper == "plane"))
+            if not given
+        ]
+        why = f"{plan.doubt}; check the panorama" + (f", or try {' or '.join(others)}" if others else "")
         return dataclasses.replace(report, status="doubtful", warnings=(*report.warnings, why))
 
 

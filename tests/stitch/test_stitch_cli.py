@@ -154,3 +154,24 @@ def test_transparent_inputs_give_a_panorama_with_alpha_or_a_warning(tmp_path: Pa
     result = invoke("stitch", *paths, "--mode", "scans", "-o", tmp_path / "p.jpg")
     assert result.exit_code == 0 and "no alpha channel" in result.output
     assert cv2.imread(str(tmp_path / "p.jpg"), cv2.IMREAD_UNCHANGED).shape[2] == 3
+
+
+def test_images_that_do_not_overlap_get_only_remedies_not_already_given(tmp_path: Path) -> None:
+    import skimage.data
+
+    wide = cv2.resize(cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR), (1200, 500))
+    left, right = tmp_path / "left.png", tmp_path / "right.png"
+    cv2.imwrite(str(left), wide[:, :450])
+    cv2.imwrite(str(right), wide[:, 600:1050])  # 150 px apart
+    scans, every_pair = "try --mode scans", "omit --range-width"
+    cases = {  # extra flags: (remedies offered, remedies withheld)
+        (): ([scans], [every_pair]),
+        ("--mode", "scans"): ([], [scans, every_pair]),
+        ("--mode", "scans", "--range-width", "1"): ([every_pair], [scans]),
+    }
+    for extra, (offered, withheld) in cases.items():
+        result = invoke("stitch", left, right, "-o", tmp_path / "p.png", *extra)
+        assert result.exit_code == 2 and "overlap enough to stitch" in result.stderr, result.output
+        assert "check they overlap" in result.stderr, result.stderr
+        assert all(r in result.stderr for r in offered), (extra, result.stderr)
+        assert not any(r in result.stderr for r in withheld), (extra, result.stderr)

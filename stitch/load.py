@@ -102,6 +102,9 @@ class Loaded:
         What each file says beside its pixels (pixel size, ...); empty metadata for arrays.
     notes : tuple of str
         What was changed on the way in, for the report's warnings (float images made 16-bit).
+    labels : tuple of str
+        How messages name each image: the names given, else a file as its path was given (the
+        report and the viewer use ``names``, file names by default).
     """
 
     names: tuple[str, ...]
@@ -115,6 +118,7 @@ class Loaded:
     full: tuple[np.ndarray | None, ...]
     metas: tuple[ImageMeta, ...] = ()
     notes: tuple[str, ...] = ()
+    labels: tuple[str, ...] = ()
 
 
 def to_bgr8(image: np.ndarray) -> np.ndarray:
@@ -329,27 +333,33 @@ def resize(image: np.ndarray, scale: float, interpolation: int = cv2.INTER_AREA)
 
 def _checked(
     images: Sequence[ImageInput], masks: Sequence[ImageInput | None] | None, names: Sequence[str] | None
-) -> tuple[tuple[str, ...], list[ImageInput | None]]:
-    """The images' names (file names or ``image<k>`` by default) and one mask entry per image.
+) -> tuple[tuple[str, ...], tuple[str, ...], list[ImageInput | None]]:
+    """The images' names (file names or ``image<k>`` by default), their labels in messages (the
+    names given, else a path as given) and one mask entry per image.
 
     Raises
     ------
     StitchError
         For fewer than two images or a mask count that is not the image count.
     """
+    labels = None if names is None else tuple(str(n) for n in names)
     if names is None:
         names = [
             Path(x).name if isinstance(x, (str, Path)) else f"image{k + 1}" for k, x in enumerate(images)
         ]
     names = tuple(str(n) for n in names)
+    if labels is None:
+        labels = tuple(
+            str(x) if isinstance(x, (str, Path)) else n for x, n in zip(images, names, strict=True)
+        )
     if len(images) < 2:
-        given = ", ".join(names) or "none"
+        given = ", ".join(labels) or "none"
         raise StitchError(
             f"stitching needs at least two overlapping images (given: {given}); add more images"
         )
     if masks is not None and len(masks) != len(images):
         raise StitchError(f"{len(masks)} masks for {len(images)} images; give one mask per image (or none)")
-    return names, list(masks) if masks is not None else [None] * len(images)
+    return names, labels, list(masks) if masks is not None else [None] * len(images)
 
 
 def load(
@@ -374,19 +384,19 @@ def load(
         For fewer than two images, an unreadable or empty file, a mask that does not fit.
     """
     images = list(images)
-    names, mask_list = _checked(images, masks, names)
-    first = _open_input(images[0], names[0], lambda size: _need(scales_for(size, *megapix)))
+    names, labels, mask_list = _checked(images, masks, names)
+    first = _open_input(images[0], labels[0], lambda size: _need(scales_for(size, *megapix)))
     scales = scales_for(first.size, *megapix)
     keep_files = len(images) * first.size[0] * first.size[1] <= keep_megapix * 1e6
 
     def prepare(k: int) -> tuple[Any, ...]:
-        given = first if k == 0 else _open_input(images[k], names[k], lambda size: _need(scales))
+        given = first if k == 0 else _open_input(images[k], labels[k], lambda size: _need(scales))
         work = to_bgr8(given.at(scales.work))
         seam = _seam_image(given, work, scales)
         source = mask_list[k]
         mask = None
         if source is not None:
-            mask = resize(read_mask(source, names[k], given.size), scales.work, cv2.INTER_NEAREST)
+            mask = resize(read_mask(source, labels[k], given.size), scales.work, cv2.INTER_NEAREST)
         mask = _work_mask(given, mask, scales.work)
         whole = given.level_scale == 1.0
         kept = given.image if whole and (keep_files or not isinstance(images[k], (str, Path))) else None
@@ -406,6 +416,7 @@ def load(
         full=full,
         metas=metas,
         notes=tuple(n for n in notes if n),
+        labels=labels,
     )
 
 
@@ -413,7 +424,7 @@ def full_image(loaded: Loaded, k: int) -> np.ndarray:
     """Image ``k`` at full resolution and the panorama's depth (read again if not kept)."""
     img = loaded.full[k]
     if img is None:
-        img = read_input(loaded.sources[k], loaded.names[k])
+        img = read_input(loaded.sources[k], (loaded.labels or loaded.names)[k])
     if img.dtype != loaded.depth:  # an 8-bit image among 16-bit ones
         img = img.astype(np.uint16) * np.uint16(257)
     return img

@@ -256,11 +256,13 @@ def largest_component(
     confidence_threshold: float,
     mode: str = "panorama",
     range_width: int | None = None,
+    labels: Sequence[str] | None = None,
 ) -> tuple[list[int], list[Dropped]]:
     """Images of the largest group joined by confident pairs, and the others with reasons.
 
     Of two duplicates the later is dropped first. ``mode`` and ``range_width`` (the stitch's
-    settings) keep the error from suggesting what was already given.
+    settings) keep the error from suggesting what was already given; ``labels`` name the images
+    in it (``names``, which the reasons use, by default).
 
     Raises
     ------
@@ -273,7 +275,7 @@ def largest_component(
     }
     keep = max(groups(n, fits, confidence_threshold, frozenset(dropped)), key=len)
     if len(keep) < 2:
-        raise StitchError(_no_overlap(names, fits, confidence_threshold, mode, range_width))
+        raise StitchError(_no_overlap(labels or names, fits, confidence_threshold, mode, range_width))
     kept = ", ".join(names[k] for k in keep)
     for k in range(n):
         if k not in keep and k not in dropped:

@@ -291,7 +291,9 @@ class Stitcher:
         if observer.enabled:
             log_pairs(observer, names, fits, retries)
         with timer("graph"):
-            keep, dropped = largest_component(len(names), fits, names, threshold, c.mode, c.range_width)
+            keep, dropped = largest_component(
+                len(names), fits, names, threshold, c.mode, c.range_width, loaded.labels
+            )
             kept = [names[k] for k in keep]
             feats = image_features([features[k] for k in keep])
             infos = matches_info(keep, fits, threshold)

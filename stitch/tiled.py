@@ -203,6 +203,10 @@ class Sources:
         self._decoded: list[int] = []
         self._lock = threading.Lock()  # the pyramids' reads are thread-safe (infra.pyramid)
 
+    def _label(self, k: int) -> str:
+        """How messages name image ``k`` (:attr:`stitch.load.Loaded.labels`)."""
+        return (self.loaded.labels or self.loaded.names)[k]
+
     def alpha(self, k: int) -> bool:
         seam = self.loaded.seam[k]
         return seam.ndim == 3 and seam.shape[2] == 4
@@ -213,12 +217,12 @@ class Sources:
             if pyramid is None:
                 source = self.loaded.sources[k]
                 if not isinstance(source, (str, Path)):  # arrays are kept at load time
-                    raise StitchError(f"{self.loaded.names[k]}: its pixels were not kept")
+                    raise StitchError(f"{self._label(k)}: its pixels were not kept")
                 try:
                     pyramid = open_pyramid(source)
                 except Exception as exc:  # the file changed since it was loaded
                     raise StitchError(
-                        f"{self.loaded.names[k]}: cannot be read again to compose it ({exc})"
+                        f"{self._label(k)}: cannot be read again to compose it ({exc})"
                     ) from None
                 self._open[k] = pyramid
                 if pyramid.path is not None and pyramid.path.suffix.lower() not in (".tif", ".tiff"):
@@ -234,7 +238,7 @@ class Sources:
         pixels = full[y0:y1, x0:x1] if full is not None else self._pyramid(k).read(0, window)
         if self.alpha(k):
             if pixels.ndim == 2 or pixels.shape[2] != 4:
-                raise StitchError(f"{self.loaded.names[k]}: its transparency changed since it was loaded")
+                raise StitchError(f"{self._label(k)}: its transparency changed since it was loaded")
         else:
             pixels = to_bgr(pixels if pixels.ndim == 2 or pixels.shape[2] != 4 else pixels[:, :, :3])
         if pixels.dtype != self.loaded.depth:
@@ -437,7 +441,7 @@ class TiledComposer:
                 rows = np.s_[y0 - roi[1] : y1 - roi[1], x0 - roi[0] : x1 - roi[0]]
                 return xmap[rows] + np.float32(sx0), ymap[rows] + np.float32(sy0)
         raise StitchError(
-            f"{self.sources.loaded.names[self.keep[n]]}: its projection cannot be composed tile by tile"
+            f"{self.sources._label(self.keep[n])}: its projection cannot be composed tile by tile"
         )
 
 

@@ -175,3 +175,24 @@ def test_images_that_do_not_overlap_get_only_remedies_not_already_given(tmp_path
         assert "check they overlap" in result.stderr, result.stderr
         assert all(r in result.stderr for r in offered), (extra, result.stderr)
         assert not any(r in result.stderr for r in withheld), (extra, result.stderr)
+
+
+def test_errors_name_images_as_typed_like_the_given_twice_error(tmp_path: Path, monkeypatch: Any) -> None:
+    import skimage.data
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "shots").mkdir()
+    wide = cv2.resize(cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2BGR), (1200, 500))
+    cv2.imwrite("shots/left.png", wide[:, :450])
+    cv2.imwrite("shots/right.png", wide[:, 600:1050])  # 150 px apart
+    (tmp_path / "shots" / "broken.png").write_bytes(b"not an image")
+    said = {
+        ("shots/left.png", "shots/left.png"): "ahfd: error: shots/left.png: given twice",
+        ("shots/left.png",): "(given: shots/left.png)",
+        ("shots/left.png", "shots/right.png"): "no two of the images shots/left.png, shots/right.png",
+        ("shots/left.png", "shots/broken.png"): "; or leave shots/broken.png out",
+    }
+    for images, words in said.items():
+        result = invoke("stitch", *images, "-o", "p.png")
+        assert result.exit_code == 2 and words in result.stderr, (images, result.stderr)
+    # the report keeps file names: test_stitch_folder_writes_panorama_and_report

@@ -282,4 +282,6 @@ def stitch(
     if result.status == "doubtful":
         raise fail("the panorama is doubtful; see the warning above", EXIT_WARNING)
     if result.status != "ok":
-        raise fail("not every image is in the panorama; see the reasons above", EXIT_WARNING)
+        typed = dict(zip(names, map(str, paths), strict=True))
+        left = "; ".join(f"{typed.get(d.image, d.image)}: {d.reason}" for d in result.images_dropped)
+        raise fail(f"not every image is in the panorama (left out: {left})", EXIT_WARNING)

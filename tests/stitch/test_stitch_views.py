@@ -154,6 +154,10 @@ def test_the_cli_retries_unless_told_not_to_and_says_what_it_found(slanted, tmp_
     assert json.loads(report.read_text())["views"][0]["verified"] is True
     result = runner.invoke(cli.app, [*args, "--no-views", "--force"])
     assert result.exit_code == 1 and "view synthesis" not in result.output
+    # Quiet, the one line printed says which image was left out, and why.
+    quiet = runner.invoke(cli.app, [*args, "--no-views", "--force", "-q"])
+    assert quiet.exit_code == 1 and quiet.stdout == "", quiet.output
+    assert f"not every image is in the panorama (left out: {paths[2]}: " in quiet.stderr, quiet.stderr
     assert json.loads(report.read_text())["views"] == []
 
 

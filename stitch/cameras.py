@@ -25,6 +25,7 @@ from .types import Camera, ControlPoints, PairFit
 __all__ = [
     "MODES",
     "Mode",
+    "affine_cameras",
     "bundle_adjust",
     "control_points",
     "describe_cameras",
@@ -33,6 +34,7 @@ __all__ = [
     "image_features",
     "matches_info",
     "reprojection_error",
+    "solve_cameras",
     "wave_correct",
 ]
 
@@ -46,10 +48,11 @@ class Mode:
     model : {"homography", "affine"}
         Pairwise motion fitted: a homography (rotating camera) or a partial affine
         transform (rotation, uniform scale, shift: a flat scene under a moving scanner).
-    estimator : str
-        ``cv2.detail`` estimator class that turns pairwise motions into cameras.
-    adjuster : str
-        ``cv2.detail`` bundle adjuster class that refines them.
+    estimator : str or None
+        ``cv2.detail`` estimator class that turns pairwise motions into cameras; None: one
+        least-squares fit (:func:`affine_cameras`) both estimates and adjusts them.
+    adjuster : str or None
+        ``cv2.detail`` bundle adjuster class that refines them (None with the estimator).
     warper : str
         Default projection surface (a key of :data:`stitch.warp.SURFACES`).
     wave_correct : bool
@@ -57,8 +60,8 @@ class Mode:
     """
 
     model: str
-    estimator: str
-    adjuster: str
+    estimator: str | None
+    adjuster: str | None
     warper: str
     wave_correct: bool
 
@@ -66,7 +69,7 @@ class Mode:
 #: Stitching modes by name.
 MODES: dict[str, Mode] = {
     "panorama": Mode("homography", "HomographyBasedEstimator", "BundleAdjusterRay", "spherical", True),
-    "scans": Mode("affine", "AffineBasedEstimator", "BundleAdjusterAffinePartial", "affine", False),
+    "scans": Mode("affine", None, None, "affine", False),
 }
 
 
@@ -118,14 +121,98 @@ def matches_info(
     return infos
 
 
+def affine_cameras(
+    keep: Sequence[int], fits: Sequence[PairFit], features: Sequence[Features], confidence_threshold: float
+) -> list[cv2.detail.CameraParams]:
+    """Affine cameras of scans by one linear least-squares fit to every confident pair's inliers.
+
+    Each kept image k gets a similarity ``S_k`` (rotation, uniform scale, shift) to the panorama,
+    the image of most confident pairs fixed at the identity; every inlier match (x_i, x_j)
+    asks ``S_i x_i = S_j x_j``, which is linear in the similarities' four numbers. The camera is
+    ``R_k = S_k^-1`` (the panorama into the image: ``x_j ~ R_j R_i^-1 x_i``, as
+    :func:`reprojection_error` and the affine warper read it).
+
+    OpenCV's ``AffineBasedEstimator`` chains the pairwise motions as ``R_to = R_from H`` where
+    this convention needs ``H R_from``, and ``BundleAdjusterAffinePartial`` refines towards the
+    same reading: the two orders agree for shifts, not for rotations. Measured on six crops of
+    one image rotated by up to 3 degrees (a 3 x 2 grid): 10-37 px misplaced, reprojection error
+    8.8 px, with OpenCV's pair; 0.1 px and 0.34 px so (``docs/stitch.md``).
+
+    Parameters
+    ----------
+    keep : sequence of int
+        Indices (into ``features``) of the images to place, in the cameras' order.
+    fits : sequence of PairFit
+        Pairwise fits; those with ``confidence >= confidence_threshold`` between kept images count.
+    features : sequence of Features
+        Every image's keypoints, work pixels.
+
+    Returns
+    -------
+    list of cv2.detail.CameraParams
+        One per kept image: ``R`` (3, 3) float32, focal 1, principal point (0, 0).
+    """
+    index = {k: n for n, k in enumerate(keep)}
+    n = len(keep)
+    centres = [np.array(features[k].image_size[::-1], np.float64) / 2.0 for k in keep]
+    normal = np.zeros((4 * n, 4 * n))
+    degree = np.zeros(n)
+    for f in fits:
+        if f.i not in index or f.j not in index or f.hom is None or f.confidence < confidence_threshold:
+            continue
+        a, b = index[f.i], index[f.j]
+        rows = np.hstack(
+            [
+                _similarity_rows(features[f.i].xy[f.query] - centres[a]),
+                -_similarity_rows(features[f.j].xy[f.train] - centres[b]),
+            ]
+        )
+        cols = np.r_[4 * a : 4 * a + 4, 4 * b : 4 * b + 4]
+        normal[np.ix_(cols, cols)] += rows.T @ rows
+        degree[[a, b]] += f.confidence
+    # The gauge: the best connected image stays as it is (the identity in its centred frame).
+    root = int(np.argmax(degree))
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    free = np.ones(4 * n, bool)
+    free[4 * root : 4 * root + 4] = False
+    params = np.zeros(4 * n)
+    params[~free] = identity
+    system = normal[np.ix_(free, free)]
+    if np.linalg.matrix_rank(system) < len(system):  # largest_component keeps a joined set
+        raise StitchError("camera estimation failed: the scans are not all joined by confident pairs")
+    rhs = -normal[np.ix_(free, ~free)] @ identity
+    params[free] = np.linalg.solve(system, rhs)
+    cameras = []
+    for k in range(n):
+        a_, b_, tx, ty = params[4 * k : 4 * k + 4]
+        to_panorama = np.array([[a_, -b_, tx], [b_, a_, ty], [0.0, 0.0, 1.0]])
+        centring = np.array([[1.0, 0.0, -centres[k][0]], [0.0, 1.0, -centres[k][1]], [0.0, 0.0, 1.0]])
+        camera = cv2.detail.CameraParams()
+        camera.R = np.linalg.inv(to_panorama @ centring).astype(np.float32)
+        camera.focal, camera.aspect, camera.ppx, camera.ppy = 1.0, 1.0, 0.0, 0.0
+        cameras.append(camera)
+    return cameras
+
+
+def _similarity_rows(xy: np.ndarray) -> np.ndarray:
+    """The rows of ``S x`` for points ``xy`` (K, 2) in the four numbers (a, b, tx, ty) of a
+    similarity ``S = [[a, -b, tx], [b, a, ty]]``: (2K, 4), x rows then y rows interleaved."""
+    x, y = xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64)
+    one, zero = np.ones(len(xy)), np.zeros(len(xy))
+    rows = np.empty((2 * len(xy), 4))
+    rows[0::2] = np.stack([x, -y, one, zero], axis=1)
+    rows[1::2] = np.stack([y, x, zero, one], axis=1)
+    return rows
+
+
 def estimate_cameras(
     feats: list[cv2.detail.ImageFeatures],
     infos: list[cv2.detail.MatchesInfo],
     names: Sequence[str],
-    mode: Mode,
+    estimator_name: str,
 ) -> list[cv2.detail.CameraParams]:
-    """Initial cameras from the pairwise motions (the mode's estimator)."""
-    estimator = getattr(cv2.detail, mode.estimator)()
+    """Initial cameras from the pairwise motions (``estimator_name``: a ``cv2.detail`` estimator)."""
+    estimator = getattr(cv2.detail, estimator_name)()
     ok, cameras = estimator.apply(feats, infos, None)
     if not ok:
         raise StitchError(
@@ -141,11 +228,12 @@ def bundle_adjust(
     infos: list[cv2.detail.MatchesInfo],
     cameras: list[cv2.detail.CameraParams],
     names: Sequence[str],
-    mode: Mode,
+    adjuster_name: str,
     confidence_threshold: float,
 ) -> list[cv2.detail.CameraParams]:
-    """Refine all cameras jointly (the mode's bundle adjuster): focal, skew, principal point, aspect."""
-    adjuster = getattr(cv2.detail, mode.adjuster)()
+    """Refine all cameras jointly (``adjuster_name``: a ``cv2.detail`` bundle adjuster): focal,
+    skew, principal point, aspect."""
+    adjuster = getattr(cv2.detail, adjuster_name)()
     adjuster.setConfThresh(confidence_threshold)
     refine = np.zeros((3, 3), np.uint8)
     refine[0, 0] = refine[0, 1] = refine[0, 2] = refine[1, 1] = refine[1, 2] = 1
@@ -159,6 +247,24 @@ def bundle_adjust(
     for cam in adjusted:
         cam.R = cam.R.astype(np.float32)
     return list(adjusted)
+
+
+def solve_cameras(
+    mode: Mode,
+    opencv: tuple[list[cv2.detail.ImageFeatures], list[cv2.detail.MatchesInfo]],
+    pairs: tuple[Sequence[int], Sequence[PairFit], Sequence[Features]],
+    names: Sequence[str],
+    confidence_threshold: float,
+) -> list[cv2.detail.CameraParams]:
+    """The kept images' cameras: the mode's estimator and bundle adjuster for a rotating camera
+    (``opencv``: :func:`image_features` and :func:`matches_info` of the kept images), one
+    least-squares fit for scans (:func:`affine_cameras`; ``pairs``: the kept indices, the fits
+    and every image's features). ``names`` are the kept images' names, for the errors."""
+    if mode.estimator is None or mode.adjuster is None:
+        return affine_cameras(*pairs, confidence_threshold)
+    feats, infos = opencv
+    cameras = estimate_cameras(feats, infos, names, mode.estimator)
+    return bundle_adjust(feats, infos, cameras, names, mode.adjuster, confidence_threshold)
 
 
 def wave_correct(

@@ -31,13 +31,12 @@ from infra.raster import write_raster
 from infra.timing import Timer
 
 from .cameras import (
-    bundle_adjust,
     control_points,
     describe_cameras,
-    estimate_cameras,
     image_features,
     matches_info,
     reprojection_error,
+    solve_cameras,
     wave_correct,
 )
 from .compose import compose
@@ -298,9 +297,7 @@ class Stitcher:
             feats = image_features([features[k] for k in keep])
             infos = matches_info(keep, fits, threshold)
         with timer("estimate"):
-            cameras = estimate_cameras(feats, infos, kept, mode)
-        with timer("adjust"):
-            cameras = bundle_adjust(feats, infos, cameras, kept, mode, threshold)
+            cameras = solve_cameras(mode, (feats, infos), (keep, fits, features), kept, threshold)
         with timer("wave_correct"):
             cameras = wave_correct(cameras, mode, surface)
             error = reprojection_error(cameras, features, keep, fits, mode, threshold) / scales.work

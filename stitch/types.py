@@ -143,8 +143,8 @@ class Camera:
     A pixel ``x`` of the input image (OpenCV's convention: integers at pixel centres) looks along
     the ray ``R @ inv(K) @ [x, y, 1]`` of the panorama's frame (x right, y down, z forward), with
     ``K = [[f, 0, cx], [0, f * aspect, cy], [0, 0, 1]]``; :class:`Canvas` places rays on the
-    panorama. In scans mode ``R`` is the affine camera of ``cv2.detail.AffineBasedEstimator``
-    (not a rotation) and there are no angles.
+    panorama. In scans mode ``R`` is an affine camera (not a rotation; :func:`stitch.cameras.affine_cameras`),
+    which maps the panorama into the image, and there are no angles.
 
     Attributes
     ----------

@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from stitch.cameras import MODES, matches_info, reprojection_error, wave_correct
+from stitch.cameras import MODES, affine_cameras, matches_info, reprojection_error, wave_correct
+from stitch.errors import StitchError
 from stitch.types import PairFit
 from stitch.warp import SURFACES
 
@@ -19,7 +20,11 @@ from stitch.warp import SURFACES
 def test_every_mode_names_opencv_classes_and_a_surface(name: str) -> None:
     mode = MODES[name]
     assert mode.model in ("homography", "affine") and mode.warper in SURFACES
-    assert callable(getattr(cv2.detail, mode.estimator)) and callable(getattr(cv2.detail, mode.adjuster))
+    if mode.estimator is None:  # one least-squares fit of its own (affine_cameras)
+        assert mode.adjuster is None and mode.model == "affine"
+    else:
+        assert mode.adjuster is not None
+        assert callable(getattr(cv2.detail, mode.estimator)) and callable(getattr(cv2.detail, mode.adjuster))
 
 
 def camera(focal: float, yaw: float) -> cv2.detail.CameraParams:
@@ -29,9 +34,9 @@ def camera(focal: float, yaw: float) -> cv2.detail.CameraParams:
     return cam
 
 
-def features(xy: np.ndarray) -> Any:
-    """What the reprojection error reads of ``ahfd.types.Features``: the keypoints."""
-    return SimpleNamespace(xy=xy.astype(np.float32))
+def features(xy: np.ndarray, size: tuple[int, int] = (0, 0)) -> Any:
+    """What the cameras read of ``ahfd.types.Features``: the keypoints and the image's (h, w)."""
+    return SimpleNamespace(xy=xy.astype(np.float32), image_size=size)
 
 
 def test_reprojection_error_known_answer() -> None:
@@ -75,3 +80,49 @@ def test_wave_correction_levels_a_rolled_panorama_and_skips_scans() -> None:
     levelled = wave_correct(cams, MODES["panorama"], "spherical")
     ups = np.array([c.R[:, 1] for c in levelled])  # each camera's y axis in the panorama's frame
     assert np.abs(ups - ups[0]).max() < 1e-3
+
+
+def _similarity(angle_deg: float, scale: float, shift: tuple[float, float]) -> np.ndarray:
+    t = np.radians(angle_deg)
+    c, s_ = scale * np.cos(t), scale * np.sin(t)
+    return np.array([[c, -s_, shift[0]], [s_, c, shift[1]], [0.0, 0.0, 1.0]])
+
+
+def test_affine_cameras_place_a_chain_of_rotated_scans_exactly() -> None:
+    """Four scans, each placed by a known similarity (image -> panorama), matched in a chain
+    0-1-2-3 (pairs two and three steps from the best connected image: the order in which the
+    pairwise motions compose matters once they rotate). The cameras map the panorama into each
+    image, up to one common similarity: every image's corners land where the truth puts them."""
+    size = (300, 400)  # (h, w)
+    truth = [
+        _similarity(0.0, 1.0, (0.0, 0.0)),
+        _similarity(3.0, 1.0, (300.0, 10.0)),
+        _similarity(-2.0, 1.02, (590.0, -15.0)),
+        _similarity(4.0, 0.98, (880.0, 20.0)),
+    ]
+    rng = np.random.default_rng(0)
+    panorama = rng.uniform(-50, 1300, (4000, 2))
+    xy = []
+    for s_ in truth:  # each image's keypoints: the panorama points it sees
+        p = cv2.perspectiveTransform(panorama[None], np.linalg.inv(s_))[0]
+        xy.append(p)
+    inside = [(p[:, 0] >= 0) & (p[:, 0] < size[1]) & (p[:, 1] >= 0) & (p[:, 1] < size[0]) for p in xy]
+    feats = [features(p, size) for p in xy]
+    fits = []
+    for i in range(3):
+        both = np.flatnonzero(inside[i] & inside[i + 1]).astype(np.int32)
+        hom = np.linalg.inv(truth[i + 1]) @ truth[i]
+        fits.append(PairFit(i, i + 1, hom, both, both, len(both), 2.0))
+    cameras = affine_cameras([0, 1, 2, 3], fits, feats, 1.0)
+    found = [np.linalg.inv(c.R.astype(np.float64)) for c in cameras]  # image -> panorama
+    common = truth[0] @ np.linalg.inv(found[0])  # the gauge: the panorama's frame is free
+    box = np.float64([[0, 0], [size[1] - 1, 0], [size[1] - 1, size[0] - 1], [0, size[0] - 1]])[None]
+    for f, t in zip(found, truth, strict=True):
+        placed, true = cv2.perspectiveTransform(box, common @ f), cv2.perspectiveTransform(box, t)
+        error = np.linalg.norm(placed - true, axis=2)
+        assert error.max() < 1e-3  # the keypoints are float32
+    assert reprojection_error(cameras, feats, [0, 1, 2, 3], fits, MODES["scans"], 1.0) < 1e-3
+    # A pair below the confidence threshold does not count: image 3 is then joined to no one.
+    weak = [*fits[:2], PairFit(2, 3, fits[2].hom, fits[2].query, fits[2].train, len(fits[2].query), 0.5)]
+    with pytest.raises(StitchError, match="not all joined"):
+        affine_cameras([0, 1, 2, 3], weak, feats, 1.0)

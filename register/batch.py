@@ -4,7 +4,7 @@ Layout of ``out``: ``<pair name>/`` holds ``warped.png`` (``.tif`` for float ima
 for a fixed image with a pixel size or georeference, ``.ome.tif`` for an OME-TIFF one),
 ``transform.json`` and ``report.json``; ``summary.json`` and ``summary.md`` list every
 pair. A pair is finished, and not redone, when its ``report.json`` has a status other
-than ``error``, records the same options, input files, input contents (a cheap
+than ``error``, records the same options, input files, input contents and times (a cheap
 fingerprint: :func:`fingerprint`) and ``ahfd`` version as this run's, and its outputs
 exist and read back; so an interrupted run resumes where it stopped, and a replaced
 input or a deleted or truncated output is redone.
@@ -167,11 +167,18 @@ def _folder_name(raw: str, where: str) -> str:
 
 
 def fingerprint(path: Path) -> str | None:
-    """A cheap fingerprint of a file's content: its size and :data:`FINGERPRINT_BLOCKS` blocks spread
-    over it (the whole file when small), hashed; None when it cannot be read."""
+    """A cheap fingerprint of a file: its size, its modification time and :data:`FINGERPRINT_BLOCKS`
+    blocks of its content spread over it (the whole file when small), hashed; None when it cannot
+    be read.
+
+    The time catches an edit in place that keeps the size and misses the blocks (an uncompressed
+    TIFF rewritten with other content: found by an adversarial sweep, the old result was kept); a
+    file moved keeps its time, a file copied without it (``cp`` without ``-p``) is redone.
+    """
     try:
-        size = path.stat().st_size
-        digest = hashlib.blake2b(str(size).encode(), digest_size=16)
+        stat = path.stat()
+        size = stat.st_size
+        digest = hashlib.blake2b(f"{size} {stat.st_mtime_ns}".encode(), digest_size=16)
         with path.open("rb") as fh:
             if size <= FINGERPRINT_BLOCKS * FINGERPRINT_BLOCK:
                 digest.update(fh.read())

@@ -182,16 +182,29 @@ def test_resume_redoes_a_pair_done_by_another_version(manifest, tmp_path, monkey
     assert not row.get("resumed")
 
 
-def test_fingerprint_follows_content_not_the_path(tmp_path):
+def test_fingerprint_follows_content_and_time_not_the_path(tmp_path):
+    import os
+    import shutil
+
     from register.batch import FINGERPRINT_BLOCK, FINGERPRINT_BLOCKS, fingerprint
 
     big = np.random.default_rng(1).integers(0, 256, FINGERPRINT_BLOCKS * FINGERPRINT_BLOCK * 3, np.uint8)
     (tmp_path / "a").write_bytes(big.tobytes())
-    (tmp_path / "b").write_bytes(big.tobytes())
+    shutil.copy2(tmp_path / "a", tmp_path / "b")  # a copy that keeps the time, or a move
     assert fingerprint(tmp_path / "a") == fingerprint(tmp_path / "b")
     big[0] ^= 1
     (tmp_path / "b").write_bytes(big.tobytes())
-    assert fingerprint(tmp_path / "a") != fingerprint(tmp_path / "b")
+    os.utime(tmp_path / "b", ns=(os.stat(tmp_path / "a").st_atime_ns, os.stat(tmp_path / "a").st_mtime_ns))
+    assert fingerprint(tmp_path / "a") != fingerprint(tmp_path / "b")  # the content, at the same time
+    # An edit in place between the blocks read, the size kept: the time tells.
+    edited = big.copy()
+    edited[FINGERPRINT_BLOCK + 7] ^= 1
+    (tmp_path / "e").write_bytes(big.tobytes())
+    before = fingerprint(tmp_path / "e")
+    stamp = os.stat(tmp_path / "e").st_mtime_ns
+    (tmp_path / "e").write_bytes(edited.tobytes())
+    os.utime(tmp_path / "e", ns=(stamp + 10**9, stamp + 10**9))
+    assert fingerprint(tmp_path / "e") != before
     (tmp_path / "c").write_bytes(big.tobytes()[:-1])  # one byte shorter: the size differs
     assert fingerprint(tmp_path / "c") != fingerprint(tmp_path / "b")
     assert fingerprint(tmp_path / "none") is None

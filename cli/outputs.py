@@ -53,6 +53,11 @@ def _same_file(a: Path, b: Path) -> bool:
     return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
 
 
+#: Suffixes of other tools' formats that a JSON output must not be given (another tool would
+#: then fail on it, or read it as what it is not): ITK and OpenCV transforms, tables, Hugin projects.
+OTHER_FORMATS = frozenset({".tfm", ".txt", ".yml", ".yaml", ".xml", ".mat", ".h5", ".hdf5", ".csv", ".pto"})
+
+
 def check_outputs(
     outputs: Sequence[tuple[Path | str | None, str]], inputs: Sequence[Path], force: bool
 ) -> None:
@@ -112,6 +117,11 @@ def _check_one(path: Path, kind: str, earlier: Sequence[Path], inputs: Sequence[
         raise OutputError(f"{path}: OpenCV cannot write {path.suffix or 'files without a suffix'}; use .png")
     if kind == JSON and path.suffix and cv2.haveImageWriter(str(path)):
         raise OutputError(f"{path}: this output is a JSON document, not an image; give a .json name")
+    if kind == JSON and path.suffix.lower() in OTHER_FORMATS:
+        raise OutputError(
+            f"{path}: this output is a JSON document, not a {path.suffix} file; give a .json name "
+            "(ahfd transform export writes a transform for ITK or OpenCV)"
+        )
     if kind == NPY and path.suffix != ".npy":
         raise OutputError(f"{path}: descriptors are saved as NumPy arrays; use a .npy file name")
 

@@ -74,6 +74,11 @@ def test_usage_errors_are_one_line_naming_the_flag_as_typed(args: tuple, says: s
     [
         (("detect", IMAGE1, "-o", "{tmp}/d.png"), "d.png: this output is a JSON document, not an image"),
         (("match", IMAGE1, IMAGE1, "-o", "{tmp}/m.jpg"), "m.jpg: this output is a JSON document"),
+        (
+            ("register", IMAGE1, IMAGE1, "--transform", "{tmp}/t.tfm"),
+            "t.tfm: this output is a JSON document, not a .tfm file; give a .json name (ahfd transform",
+        ),
+        (("register", IMAGE1, IMAGE1, "--report", "{tmp}/r.YML"), "r.YML: this output is a JSON document"),
         (("detect", IMAGE1, "--sigma", "nan"), "--sigma nan is invalid: give a finite number"),
         (("detect", IMAGE1, "--hessian-threshold", "inf"), "--hessian-threshold inf is invalid: give a"),
         (("stitch", IMAGE1, IMAGE1, "-o", "{tmp}/p.png"), "image1.png: given twice; give each image once"),

@@ -29,6 +29,7 @@ __all__ = [
     "RIVAL_SHARE",
     "Inliers",
     "Verdict",
+    "aligns_better",
     "coverage",
     "evaluate",
     "full_resolution",
@@ -205,16 +206,8 @@ def evaluate(
     if after.fraction < MIN_FRACTION:
         return Verdict("failed", (f"the images overlap on {after.fraction:.1%} of the fixed image only",))
     found = rivals(best, others, config)
-    reasons = _doubts(best, found, n, after, before, config)
     alike = more_alike(fixed, moving, best, others, after, config)
-    if alike is not None:
-        other, overlap_ = alike
-        reasons += (
-            f"another transform ({other.name}, {other.score[0]} vs {best.score[0]} agreeing matches) makes "
-            f"the overlap more alike (NCC {after.ncc:.3f} -> {overlap_.ncc:.3f}): the images may repeat a "
-            "pattern, and this transform align the wrong repeat",
-        )
-    reasons += tuple(doubts)
+    reasons = _doubts(best, (found, alike), n, after, before, config) + tuple(doubts)
     if upright:
         reasons += (
             "the evidence comes from upright descriptors, tried because the rotation-invariant ones "
@@ -231,14 +224,16 @@ def evaluate(
 
 def _doubts(
     best: Candidate,
-    found: Sequence[Candidate],
+    others: tuple[Sequence[Candidate], tuple[Candidate, Overlap] | None],
     n: int,
     after: Overlap,
     before: Overlap,
     config: RegisterConfig,
 ) -> tuple[str, ...]:
-    """Why a transform with enough inliers is only ``low_confidence`` (empty: ``ok``); ``found``
-    are its rivals (:func:`rivals`)."""
+    """Why a transform with enough inliers is only ``low_confidence`` (empty: ``ok``); ``others``
+    are its rivals (:func:`rivals`) and the candidate that aligns the images better
+    (:func:`more_alike`), with its overlap."""
+    found, alike = others
     reasons = []
     if n < config.confident_inliers:
         reasons.append(f"{n} inliers, fewer than confident_inliers={config.confident_inliers}")
@@ -254,7 +249,14 @@ def _doubts(
             )
         else:
             reasons.append(f"a different transform ({first.name}) is almost as well supported ({support})")
-    if _more_alike(before, after):
+    if alike is not None:
+        other, overlap_ = alike
+        reasons.append(
+            f"another transform ({other.name}, {other.score[0]} vs {best.score[0]} agreeing matches) makes "
+            f"the overlap more alike (|NCC| {abs(after.ncc):.3f} -> {abs(overlap_.ncc):.3f}): the images may "
+            "repeat a pattern, and this transform align the wrong repeat"
+        )
+    if before.ncc > after.ncc + NCC_MARGIN and before.mi > after.mi:
         reasons.append(
             f"the overlap is less similar after than before (NCC {before.ncc:.3f} -> {after.ncc:.3f})"
         )
@@ -286,9 +288,12 @@ def _elsewhere(other: Candidate, best: Candidate, config: RegisterConfig) -> boo
     return bool(shift > 4 * config.ransac_threshold)
 
 
-def _more_alike(a: Overlap, b: Overlap) -> bool:
-    """Whether overlap ``a`` is more alike than ``b``: NCC higher by :data:`NCC_MARGIN`, and MI higher."""
-    return a.ncc > b.ncc + NCC_MARGIN and a.mi > b.mi
+def aligns_better(a: Overlap, b: Overlap) -> bool:
+    """Whether overlap ``a`` (of one transform of a pair) aligns the images better than ``b`` (of
+    another): ``|NCC|`` higher by :data:`NCC_MARGIN` (an inverted pair correlates negatively under
+    either), MI higher, and an overlap of at least ``MIN_FRACTION`` of the fixed image (a sliver
+    correlates by chance)."""
+    return a.fraction >= MIN_FRACTION and abs(a.ncc) > abs(b.ncc) + NCC_MARGIN and a.mi > b.mi
 
 
 def more_alike(
@@ -300,8 +305,9 @@ def more_alike(
     config: RegisterConfig,
 ) -> tuple[Candidate, Overlap] | None:
     """The one of ``others`` (whatever its support) that puts the moving image elsewhere and makes
-    the overlap more alike than ``best`` does (``after``), and its overlap; the most alike first,
-    None when there is none (and for a ``best`` without inliers).
+    the overlap more alike than ``best`` does (``after``; :func:`aligns_better`), and its overlap:
+    the most alike (highest ``|NCC|``) of them; None when there is none (and for a ``best`` without
+    inliers).
 
     The images of a repeated pattern with one landmark (tiles, a grid, a fabric) give many matches
     at a transform off by one repeat, where every repeat but the landmark aligns, and few at the
@@ -315,9 +321,9 @@ def more_alike(
         if other is None or not _elsewhere(other, best, config):
             continue
         overlap_ = similarity(fixed, moving, other.matrix)
-        if _more_alike(overlap_, after):
+        if aligns_better(overlap_, after):
             found.append((other, overlap_))
-    return max(found, key=lambda f: f[1].ncc, default=None)
+    return max(found, key=lambda f: abs(f[1].ncc), default=None)
 
 
 def _evaluate_mi(

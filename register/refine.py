@@ -332,6 +332,7 @@ def _unexplained(best: Candidate, views: Sequence[View], config: RegisterConfig)
     """
     src = np.concatenate([v.putative()[0] for v in views])
     dst = np.concatenate([v.putative()[1] for v in views])
+    cv2.setRNGSeed(config.seed)  # OpenCV's RNG is per thread: seed it where the fits run
     chosen, _, inliers = select_model_gric(src, dst, config.ransac_threshold)
     followed = int(np.count_nonzero(inliers))
     if MODELS[chosen].dof <= MODELS[config.model].dof or followed <= max(best.agreeing, config.min_inliers):

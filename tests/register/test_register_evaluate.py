@@ -14,6 +14,7 @@ from register.config import RegisterConfig
 from register.evaluate import (
     NCC_MARGIN,
     Verdict,
+    aligns_better,
     evaluate,
     full_resolution,
     more_alike,
@@ -151,12 +152,13 @@ def _repeats_with_landmark(landmark: int, shift: int) -> tuple[np.ndarray, np.nd
     return canvas[64:576, 64:576].copy(), canvas[64:576, 64 + shift : 576 + shift].copy()
 
 
-@pytest.mark.parametrize("landmark", [60, 120, 200])
-def test_a_transform_off_by_one_repeat_of_a_pattern_is_in_doubt(landmark):
+@pytest.mark.parametrize(("landmark", "inverted"), [(60, False), (120, False), (200, False), (120, True)])
+def test_a_transform_off_by_one_repeat_of_a_pattern_is_in_doubt(landmark, inverted):
     # The detector finds the same keypoints in the repeats of both crops, so most matches agree
     # with the identity, where every repeat but the landmark aligns; the landmark's matches fit
-    # the true shift, under which the crops are alike everywhere.
+    # the true shift, under which the crops are alike everywhere (|NCC| 1, negative when inverted).
     fixed, moving = _repeats_with_landmark(landmark, 64)
+    moving = 255 - moving if inverted else moving
     result = register.register(fixed, moving)
     off = abs(result.matrix[0, 2] - 64) > 1
     assert not (off and result.status == "ok")
@@ -184,3 +186,13 @@ def test_a_candidate_is_more_alike_only_where_it_aligns_the_images_better():
     assert more_alike(pf, pm, truth, [identity], similarity(pf, pm, truth.matrix), config) is None
     verdict = evaluate(pf, pm, identity, [truth], identity.matrix, after, after, config)
     assert verdict.status == "low_confidence" and "(gray, 100 vs 100 agreeing matches)" in verdict.reasons[-1]
+
+
+def test_aligning_better_needs_the_margin_a_higher_mi_and_an_overlap():
+    base = Overlap(0.9, 0.70, 1.00)
+    assert aligns_better(Overlap(0.9, 0.80, 1.10), base)
+    assert aligns_better(Overlap(0.9, -0.80, 1.10), Overlap(0.9, -0.70, 1.00))  # inverted contrast
+    assert not aligns_better(Overlap(0.9, 0.73, 1.10), base)  # within the margin
+    assert not aligns_better(Overlap(0.9, 0.80, 0.95), base)  # MI lower
+    assert not aligns_better(Overlap(0.01, 0.99, 2.00), base)  # a sliver of overlap
+    assert not aligns_better(base, base)

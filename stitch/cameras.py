@@ -24,6 +24,7 @@ from .types import Camera, ControlPoints, PairFit
 
 __all__ = [
     "MODES",
+    "SCAN_SCALE_LIMIT",
     "Mode",
     "affine_cameras",
     "bundle_adjust",
@@ -65,6 +66,11 @@ class Mode:
     warper: str
     wave_correct: bool
 
+
+#: Largest believable ratio of one scan's scale to the others' median (scans share a resolution;
+#: a camera moved towards a flat scene changes it a little). Contradicting pairwise fits (a
+#: repeated pattern) gave 0.09-0.43.
+SCAN_SCALE_LIMIT = 2.0
 
 #: Stitching modes by name.
 MODES: dict[str, Mode] = {
@@ -261,10 +267,27 @@ def solve_cameras(
     least-squares fit for scans (:func:`affine_cameras`; ``pairs``: the kept indices, the fits
     and every image's features). ``names`` are the kept images' names, for the errors."""
     if mode.estimator is None or mode.adjuster is None:
-        return affine_cameras(*pairs, confidence_threshold)
+        cameras = affine_cameras(*pairs, confidence_threshold)
+        _check_scales(cameras, names)
+        return cameras
     feats, infos = opencv
     cameras = estimate_cameras(feats, infos, names, mode.estimator)
     return bundle_adjust(feats, infos, cameras, names, mode.adjuster, confidence_threshold)
+
+
+def _check_scales(cameras: Sequence[cv2.detail.CameraParams], names: Sequence[str]) -> None:
+    """Refuse scans' cameras that scale an image beyond :data:`SCAN_SCALE_LIMIT` of the others'
+    median: pairwise fits that contradict each other (a repeated pattern matched at the wrong
+    repeat) make the least-squares fit shrink the images it cannot reconcile."""
+    scales = np.array([1.0 / math.sqrt(abs(np.linalg.det(c.R[:2, :2].astype(np.float64)))) for c in cameras])
+    ratio = scales / np.median(scales)
+    k = int(np.argmax(np.maximum(ratio, 1.0 / ratio)))
+    if max(ratio[k], 1.0 / ratio[k]) > SCAN_SCALE_LIMIT:
+        raise StitchError(
+            f"the scans' cameras scale {names[k]} by {ratio[k]:.2f} against the others: the pairs' matches "
+            "contradict each other (a repeated pattern matched at the wrong repeat?); stitch fewer images "
+            "at a time, or try --mode panorama"
+        )
 
 
 def wave_correct(

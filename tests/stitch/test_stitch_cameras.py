@@ -10,7 +10,14 @@ import cv2
 import numpy as np
 import pytest
 
-from stitch.cameras import MODES, affine_cameras, matches_info, reprojection_error, wave_correct
+from stitch.cameras import (
+    MODES,
+    affine_cameras,
+    matches_info,
+    reprojection_error,
+    solve_cameras,
+    wave_correct,
+)
 from stitch.errors import StitchError
 from stitch.types import PairFit
 from stitch.warp import SURFACES
@@ -126,3 +133,19 @@ def test_affine_cameras_place_a_chain_of_rotated_scans_exactly() -> None:
     weak = [*fits[:2], PairFit(2, 3, fits[2].hom, fits[2].query, fits[2].train, len(fits[2].query), 0.5)]
     with pytest.raises(StitchError, match="not all joined"):
         affine_cameras([0, 1, 2, 3], weak, feats, 1.0)
+
+
+def test_scans_whose_pairs_contradict_each_other_are_refused() -> None:
+    """Matches that no set of similarities reconciles (unrelated points paired up, as a repeated
+    pattern matched at the wrong repeats gives) make the least-squares fit shrink the images it
+    cannot place; such cameras are refused, naming an image, before they are used."""
+    size = (300, 400)
+    rng = np.random.default_rng(0)
+    feats = [features(rng.uniform(0, 300, (300, 2)), size) for _ in range(3)]
+    index = np.arange(300, dtype=np.int32)
+    fits = [PairFit(i, j, np.eye(3), index, index, 300, 2.0) for i, j in ((0, 1), (1, 2), (0, 2))]
+    cameras = affine_cameras([0, 1, 2], fits, feats, 1.0)
+    scales = [1 / np.sqrt(abs(np.linalg.det(c.R[:2, :2]))) for c in cameras]
+    assert max(scales) / min(scales) > 10  # the collapse the check is for
+    with pytest.raises(StitchError, match=r"scale (a|b|c)\.png by .* contradict each other"):
+        solve_cameras(MODES["scans"], ([], []), ([0, 1, 2], fits, feats), ["a.png", "b.png", "c.png"], 1.0)

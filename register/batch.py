@@ -119,7 +119,23 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
                 None if pm is None else root / pm,
             )
         )
+    _check_nesting([spec.name for spec in specs], typed)
     return specs
+
+
+def _check_nesting(names: list[str], typed: Path) -> None:
+    """Refuse a pair name inside another pair's folder (``x`` and ``x/warped.png``): its folder
+    would take the place of the other pair's outputs, or hold them."""
+    entry = {name: i for i, name in enumerate(names)}
+    for b, name in enumerate(names):
+        parents = ("/".join(name.split("/")[:k]) for k in range(1, name.count("/") + 1))
+        parent = next((p for p in parents if p in entry), None)
+        if parent is not None:
+            a = entry[parent]
+            raise RegisterError(
+                f"{typed}: entry {b}: the name {name!r} lies in the folder of the pair {parent!r} "
+                f"(entry {a}), which holds that pair's outputs; give the pairs folders side by side"
+            )
 
 
 def _read_entries(path: Path, typed: Path) -> list[Any]:

@@ -149,6 +149,13 @@ def test_names_are_normalised_and_reserved_names_refused(tmp_path):
     path.write_text("[]")
     with pytest.raises(register.RegisterError, match="no pairs"):
         read_manifest(path)
+    # A pair inside another pair's folder, whichever comes first; folders side by side are fine.
+    for names in (["x", "x/warped.png"], ["a/b/c", "a-b", "a/b"]):
+        path.write_text(json.dumps([{"name": n, **base} for n in names]))
+        with pytest.raises(register.RegisterError, match=r"lies in the folder of the pair '(x|a/b)'"):
+            read_manifest(path)
+    path.write_text(json.dumps([{"name": n, **base} for n in ("a/b", "a/c", "ab", "a-b")]))
+    assert [s.name for s in read_manifest(path)] == ["a/b", "a/c", "ab", "a-b"]
 
 
 def test_resume_redoes_a_replaced_input_and_a_missing_or_truncated_output(manifest, tmp_path, camera):

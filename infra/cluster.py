@@ -50,7 +50,10 @@ def open_client(workers: int, scheduler: str | None, tasks: int) -> tuple[Any | 
         threads_per_worker=1,
         processes=True,
         dashboard_address=None,
-        silence_logs=logging.ERROR,
+        # A task's failure reaches the batch as its future's exception (map_completed); what the
+        # workers log besides (a heartbeat that fails while the scheduler closes, with its
+        # traceback: seen in 1 of 7 runs of a 2-worker batch) is not the user's to read.
+        silence_logs=logging.CRITICAL,
     )
     return Client(cluster), cluster
 

@@ -156,10 +156,16 @@ def _report(result: PyramidRegistration, fixed: Pyramid, moving: Pyramid) -> dic
 def _summary(name: str, result: PyramidRegistration, fixed: Pyramid, moving: Pyramid) -> list[str]:
     t = result.transform
     (fh, fw), (mh, mw) = fixed.levels[result.levels[0]], moving.levels[result.levels[1]]
+    rounds = [f"round {k + 1}: {r.used}/{r.patches} patches" for k, r in enumerate(result.rounds)]
     lines = [
-        f"{name}: {result.status} ({t.model}{' + spline' if t.local is not None else ''}), tile by tile: "
-        f"coarse on {fw}x{fh} and {mw}x{mh} px (levels {result.levels[0]} and {result.levels[1]}), "
-        + ", ".join(f"round {k + 1}: {r.used}/{r.patches} patches" for k, r in enumerate(result.rounds)),
+        ", ".join(
+            [
+                f"{name}: {result.status} ({t.model}{' + spline' if t.local is not None else ''}), tile by "
+                f"tile: coarse on {fw}x{fh} and {mw}x{mh} px "
+                f"(levels {result.levels[0]} and {result.levels[1]})",
+                *(rounds or ["no patch rounds"]),
+            ]
+        ),
         *(f"  doubt: {r}" for r in result.reasons),
     ]
     for label, tre in (("TRE", result.tre), ("coarse level alone", result.coarse_tre)):

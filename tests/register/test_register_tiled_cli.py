@@ -58,7 +58,8 @@ def run(files: dict[str, Path], out: Path, tiled: str, *extra: str) -> object:
 def test_tiled_reaches_the_truth_and_writes_a_pyramid(files: dict[str, Path], tmp_path: Path) -> None:
     done = run(files, tmp_path, "on")
     assert done.exit_code in (0, 1), done.output
-    assert "tile by tile" in done.output
+    summary = next(line for line in done.output.splitlines() if "tile by tile" in line)
+    assert not summary.rstrip().endswith(",") and ("round 1:" in summary or "no patch rounds" in summary)
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["tiled"] and report["tre"]["median_px"] < 0.5
     with tifffile.TiffFile(tmp_path / "w.ome.tif") as tif:

@@ -88,7 +88,7 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
     if not raw:
         raise RegisterError(f"{typed}: no pairs; give at least one entry with {', '.join(REQUIRED)}")
     specs, seen = [], set()
-    for i, entry in enumerate(raw):
+    for i, entry in enumerate(raw, start=1):  # entries counted from 1 in messages, as a person counts
         if not isinstance(entry, dict) or any(not entry.get(k) for k in REQUIRED):
             raise RegisterError(f"{typed}: entry {i} needs the columns {', '.join(REQUIRED)}; got {entry!r}")
         odd = [k for k in (*PATHS, "kind") if entry.get(k) and not isinstance(entry[k], str)]
@@ -126,8 +126,8 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
 def _check_nesting(names: list[str], typed: Path) -> None:
     """Refuse a pair name inside another pair's folder (``x`` and ``x/warped.png``): its folder
     would take the place of the other pair's outputs, or hold them."""
-    entry = {name: i for i, name in enumerate(names)}
-    for b, name in enumerate(names):
+    entry = {name: i for i, name in enumerate(names, start=1)}
+    for b, name in enumerate(names, start=1):
         parents = ("/".join(name.split("/")[:k]) for k in range(1, name.count("/") + 1))
         parent = next((p for p in parents if p in entry), None)
         if parent is not None:

@@ -254,7 +254,7 @@ def test_manifest_errors_name_the_file_as_typed(tmp_path, monkeypatch):
     with pytest.raises(register.RegisterError, match=r"^none\.json: manifest not found"):
         read_manifest("none.json")
     Path("bad.json").write_text("[1]")
-    with pytest.raises(register.RegisterError, match=r"^bad\.json: entry 0 needs the columns"):
+    with pytest.raises(register.RegisterError, match=r"^bad\.json: entry 1 needs the columns"):
         read_manifest("bad.json")
 
 
@@ -263,7 +263,7 @@ def test_a_path_that_is_not_a_string_is_refused_naming_the_entry(tmp_path, value
     path = tmp_path / "m.json"  # was "unsupported operand type(s) for /: 'PosixPath' and 'int'"
     path.write_text(json.dumps([{"name": "p", "fixed": value, "moving": "b.png"}]))
     with pytest.raises(
-        register.RegisterError, match=r"m\.json: entry 0: fixed is .*; give it as a path in a string"
+        register.RegisterError, match=r"m\.json: entry 1: fixed is .*; give it as a path in a string"
     ):
         read_manifest(path)
 

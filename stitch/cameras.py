@@ -2,10 +2,10 @@
 
 :data:`MODES` maps a stitching mode to its camera model (pairwise motion, ``cv2.detail``
 estimator and bundle adjuster, default projection surface, wave correction), as OpenCV's
-``Stitcher`` does for its PANORAMA and SCANS modes. AHFD features go to OpenCV as
+``Stitcher`` does for its PANORAMA mode. For the panorama, AHFD features go to OpenCV as
 ``cv2.detail.ImageFeatures`` and pairwise fits as the ``n * n`` list of
 ``cv2.detail.MatchesInfo`` (both directions, inliers only), exactly as OpenCV's matchers
-fill it.
+fill it; scans' cameras come from one least-squares fit of our own (:func:`affine_cameras`).
 """
 
 from __future__ import annotations

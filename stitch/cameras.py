@@ -11,8 +11,9 @@ fill it; scans' cameras come from one least-squares fit of our own (:func:`affin
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -28,6 +29,7 @@ __all__ = [
     "Mode",
     "affine_cameras",
     "bundle_adjust",
+    "confident_pairs",
     "control_points",
     "describe_cameras",
     "estimate_cameras",
@@ -92,6 +94,18 @@ def image_features(features: Sequence[Features]) -> list[cv2.detail.ImageFeature
     return out
 
 
+def confident_pairs(
+    keep: Sequence[int], fits: Sequence[PairFit], confidence_threshold: float
+) -> Iterator[tuple[PairFit, int, int]]:
+    """The fits that join two kept images with inliers and at least ``confidence_threshold``,
+    with the two images' positions in ``keep``: (fit, a, b)."""
+    index = {k: n for n, k in enumerate(keep)}
+    for f in fits:
+        joined = f.i in index and f.j in index and f.hom is not None and f.inliers > 0
+        if joined and f.confidence >= confidence_threshold:
+            yield f, index[f.i], index[f.j]
+
+
 def _info(
     src: int, dst: int, hom: np.ndarray, q: np.ndarray, t: np.ndarray, confidence: float
 ) -> cv2.detail.MatchesInfo:
@@ -113,17 +127,12 @@ def matches_info(
     Entries of unmatched or unconfident pairs stay empty (no matches, confidence 0), as
     OpenCV's matchers leave them.
     """
-    index = {k: n for n, k in enumerate(keep)}
     n = len(keep)
     infos = [cv2.detail.MatchesInfo() for _ in range(n * n)]
-    for f in fits:
-        if f.i not in index or f.j not in index or f.hom is None:
-            continue
-        if f.confidence < confidence_threshold:
-            continue
-        a, b = index[f.i], index[f.j]
-        infos[a * n + b] = _info(a, b, f.hom, f.query, f.train, f.confidence)
-        infos[b * n + a] = _info(b, a, np.linalg.inv(f.hom), f.train, f.query, f.confidence)
+    for f, a, b in confident_pairs(keep, fits, confidence_threshold):
+        hom = cast(np.ndarray, f.hom)  # a confident pair has its fit
+        infos[a * n + b] = _info(a, b, hom, f.query, f.train, f.confidence)
+        infos[b * n + a] = _info(b, a, np.linalg.inv(hom), f.train, f.query, f.confidence)
     return infos
 
 
@@ -158,15 +167,11 @@ def affine_cameras(
     list of cv2.detail.CameraParams
         One per kept image: ``R`` (3, 3) float32, focal 1, principal point (0, 0).
     """
-    index = {k: n for n, k in enumerate(keep)}
     n = len(keep)
     centres = [np.array(features[k].image_size[::-1], np.float64) / 2.0 for k in keep]
     normal = np.zeros((4 * n, 4 * n))
     degree = np.zeros(n)
-    for f in fits:
-        if f.i not in index or f.j not in index or f.hom is None or f.confidence < confidence_threshold:
-            continue
-        a, b = index[f.i], index[f.j]
+    for f, a, b in confident_pairs(keep, fits, confidence_threshold):
         rows = np.hstack(
             [
                 _similarity_rows(features[f.i].xy[f.query] - centres[a]),
@@ -257,20 +262,22 @@ def bundle_adjust(
 
 def solve_cameras(
     mode: Mode,
-    opencv: tuple[list[cv2.detail.ImageFeatures], list[cv2.detail.MatchesInfo]],
-    pairs: tuple[Sequence[int], Sequence[PairFit], Sequence[Features]],
+    keep: Sequence[int],
+    fits: Sequence[PairFit],
+    features: Sequence[Features],
     names: Sequence[str],
     confidence_threshold: float,
 ) -> list[cv2.detail.CameraParams]:
-    """The kept images' cameras: the mode's estimator and bundle adjuster for a rotating camera
-    (``opencv``: :func:`image_features` and :func:`matches_info` of the kept images), one
-    least-squares fit for scans (:func:`affine_cameras`; ``pairs``: the kept indices, the fits
-    and every image's features). ``names`` are the kept images' names, for the errors."""
+    """The cameras of the images ``keep`` (positions in ``features``; ``names`` are theirs, for
+    the errors): the mode's ``cv2.detail`` estimator and bundle adjuster on
+    :func:`image_features` and :func:`matches_info` for a rotating camera, one least-squares fit
+    for scans (:func:`affine_cameras`)."""
     if mode.estimator is None or mode.adjuster is None:
-        cameras = affine_cameras(*pairs, confidence_threshold)
+        cameras = affine_cameras(keep, fits, features, confidence_threshold)
         _check_scales(cameras, names)
         return cameras
-    feats, infos = opencv
+    feats = image_features([features[k] for k in keep])
+    infos = matches_info(keep, fits, confidence_threshold)
     cameras = estimate_cameras(feats, infos, names, mode.estimator)
     return bundle_adjust(feats, infos, cameras, names, mode.adjuster, confidence_threshold)
 
@@ -314,12 +321,9 @@ def reprojection_error(
     """RMS distance, in work pixels, between inlier keypoints of image j and their partners
     of image i mapped through the cameras: ``x_j ~ K_j R_j^-1 R_i K_i^-1 x_i`` for a rotating
     camera, ``x_j ~ R_j R_i^-1 x_i`` for affine cameras; NaN without a confident pair."""
-    index = {k: n for n, k in enumerate(keep)}
     sq: list[np.ndarray] = []
-    for f in fits:
-        if f.i not in index or f.j not in index or f.inliers == 0 or f.confidence < confidence_threshold:
-            continue
-        ci, cj = cameras[index[f.i]], cameras[index[f.j]]
+    for f, a, b in confident_pairs(keep, fits, confidence_threshold):
+        ci, cj = cameras[a], cameras[b]
         ri, rj = ci.R.astype(np.float64), cj.R.astype(np.float64)
         if mode.model == "affine":  # the affine estimator's R maps the panorama into the image
             hij = rj @ np.linalg.inv(ri)
@@ -417,13 +421,10 @@ def control_points(
 ) -> tuple[ControlPoints, ...]:
     """Up to ``limit`` inlier matches of every confident pair of used images, spread evenly over
     the inliers, in input pixels (``images`` are positions in ``keep``)."""
-    index = {k: n for n, k in enumerate(keep)}
     out = []
-    for f in fits:
-        if f.i not in index or f.j not in index or f.inliers == 0 or f.confidence < confidence_threshold:
-            continue
+    for f, a, b in confident_pairs(keep, fits, confidence_threshold):
         pick = np.unique(np.linspace(0, f.inliers - 1, min(limit, f.inliers)).round().astype(np.intp))
         first = (features[f.i].xy[f.query[pick]].astype(np.float64) + 0.5) / work_scale - 0.5
         second = (features[f.j].xy[f.train[pick]].astype(np.float64) + 0.5) / work_scale - 0.5
-        out.append(ControlPoints((index[f.i], index[f.j]), first, second))
+        out.append(ControlPoints((a, b), first, second))
     return tuple(out)

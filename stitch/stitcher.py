@@ -33,8 +33,6 @@ from infra.timing import Timer
 from .cameras import (
     control_points,
     describe_cameras,
-    image_features,
-    matches_info,
     reprojection_error,
     solve_cameras,
     wave_correct,
@@ -294,10 +292,8 @@ class Stitcher:
                 len(names), fits, names, threshold, c.mode, c.range_width, loaded.labels
             )
             kept = [names[k] for k in keep]
-            feats = image_features([features[k] for k in keep])
-            infos = matches_info(keep, fits, threshold)
         with timer("estimate"):
-            cameras = solve_cameras(mode, (feats, infos), (keep, fits, features), kept, threshold)
+            cameras = solve_cameras(mode, keep, fits, features, kept, threshold)
         with timer("wave_correct"):
             cameras = wave_correct(cameras, mode, surface)
             error = reprojection_error(cameras, features, keep, fits, mode, threshold) / scales.work

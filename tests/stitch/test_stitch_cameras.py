@@ -148,4 +148,4 @@ def test_scans_whose_pairs_contradict_each_other_are_refused() -> None:
     scales = [1 / np.sqrt(abs(np.linalg.det(c.R[:2, :2]))) for c in cameras]
     assert max(scales) / min(scales) > 10  # the collapse the check is for
     with pytest.raises(StitchError, match=r"scale (a|b|c)\.png by .* contradict each other"):
-        solve_cameras(MODES["scans"], ([], []), ([0, 1, 2], fits, feats), ["a.png", "b.png", "c.png"], 1.0)
+        solve_cameras(MODES["scans"], [0, 1, 2], fits, feats, ["a.png", "b.png", "c.png"], 1.0)

@@ -36,6 +36,7 @@ __all__ = [
     "colour_layout",
     "find_views",
     "made_once",
+    "pooled",
     "prepare",
     "represent",
     "to_full",
@@ -117,6 +118,12 @@ class View:
     def putative(self) -> tuple[np.ndarray, np.ndarray]:
         """(src moving, dst fixed) points of the ratio-test matches."""
         return self.moving.xy[self.matches.query], self.fixed.xy[self.matches.train]
+
+
+def pooled(views: Sequence[View]) -> tuple[np.ndarray, np.ndarray]:
+    """The ratio-test matches of every view in one set: (src moving, dst fixed), (N, 2) each."""
+    src, dst = zip(*(v.putative() for v in views), strict=True)
+    return np.concatenate(src), np.concatenate(dst)
 
 
 #: ``check_pair``'s ``channel`` when it is not known yet: any channel count is taken.

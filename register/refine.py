@@ -22,7 +22,7 @@ from .geometry import corner_distance, resize_matrix
 from .intensity import MI_GAIN, MI_MODEL, flattened, refine_mi
 from .metrics import overlap
 from .models import GENERAL, MODELS, fit_lsq, residuals, select_model, select_model_gric
-from .prepare import Prepared, View, made_once
+from .prepare import Prepared, View, made_once, pooled
 from .regions import region_hypothesis
 from .represent import SHARP
 from .search import (
@@ -330,8 +330,7 @@ def _unexplained(best: Candidate, views: Sequence[View], config: RegisterConfig)
     round's pairs are chance pairs among dense keypoints, which no model explains better than
     another. The ratio-test matches carry the motion wherever the transform is.
     """
-    src = np.concatenate([v.putative()[0] for v in views])
-    dst = np.concatenate([v.putative()[1] for v in views])
+    src, dst = pooled(views)
     cv2.setRNGSeed(config.seed)  # OpenCV's RNG is per thread: seed it where the fits run
     chosen, _, inliers = select_model_gric(src, dst, config.ransac_threshold)
     followed = int(np.count_nonzero(inliers))

@@ -22,7 +22,7 @@ from .config import RegisterConfig
 from .geometry import corner_distance, corners, transform_points
 from .guided import guided_pairs
 from .models import GENERAL, WORKING, fit_robust, residuals
-from .prepare import Prepared, View, available, find_views, made_once, represent
+from .prepare import Prepared, View, available, find_views, made_once, pooled, represent
 from .represent import BY_MODALITY, FROM_COLOUR
 from .synthesis import ViewRetry, retry_views
 
@@ -295,7 +295,7 @@ def _begin(views: Sequence[View], start: Hypothesis, model: str, config: Registe
         matrix, src, dst, inliers = done
     else:
         matrix = start.matrix
-        src, dst = (np.concatenate(c) for c in zip(*(v.putative() for v in views), strict=True))
+        src, dst = pooled(views)
         inliers = residuals(matrix, src, dst) <= config.ransac_threshold
     reach = agreeing(views, matrix, 2 * config.ransac_threshold)
     return Candidate(start, Method.GUIDED, matrix, src, dst, inliers, reach)

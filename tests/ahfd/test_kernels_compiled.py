@@ -172,7 +172,9 @@ def test_the_path_changes_with_the_kernel_table(monkeypatch):
 
 def test_compiled_kernels_release_the_gil(aot, rng):
     # Two threads of a GIL-holding kernel take as long as one after the other (measured 1.27x);
-    # of a GIL-free one, about half (0.52x) on two cores. The best of three tries is compared.
+    # of a GIL-free one, about half (0.52x) on two cores. The best of five tries is compared: on a
+    # shared virtual machine the second core is sometimes taken for seconds (once 0.96x in all
+    # three of three tries, in a CI run on 2026-12-18; 0.5x in the five runs after it).
     if (os.cpu_count() or 1) < 2:
         pytest.skip("one core: threads cannot overlap")
     image = rng.integers(0, 256, (1500, 2000), dtype=np.uint8)
@@ -183,7 +185,7 @@ def test_compiled_kernels_release_the_gil(aot, rng):
             aot.harris_response_0(image, 0.04, out)
 
     best = np.inf
-    for _ in range(3):
+    for _ in range(5):
         start = time.perf_counter()
         run(outs[0])
         run(outs[1])
